@@ -5,10 +5,10 @@ props, 4S 5000 mAh LiPo):
 
 | parameter          | value                  | unit    | why |
 |--------------------|------------------------|---------|-----|
-| mass               | 1.50                   | kg      | F450 (0.28) + 4S 5000 mAh (0.55) + motors/ESCs/Pixhawk/Jetson/camera |
+| mass               | 1.50                   | kg      | F450 0.28 + 4S 5 Ah 0.55 + motors, ESCs, FCU, Jetson |
 | inertia (x, y, z)  | 0.0150, 0.0150, 0.0270 | kg m²   | F450-class estimates (arm 0.225 m) |
 | arm length         | 0.225                  | m       | 450 mm motor-to-motor diagonal |
-| max total thrust   | 36.8                   | N       | 4 × ~0.94 kgf (920 KV, 8045, 4S static): thrust/weight ≈ 2.5 |
+| max total thrust   | 36.8                   | N       | 4 × ~0.94 kgf (920 KV, 8045, 4S): T/W ≈ 2.5 |
 | min total thrust   | 0.6                    | N       | idle spin |
 | motor time const.  | 0.035                  | s       | first-order thrust lag |
 | yaw torque / thrust| 0.016                  | m       | prop drag-to-thrust ratio |

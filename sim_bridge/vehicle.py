@@ -304,12 +304,16 @@ class SimVehicle:
         if self.mode is FlightMode.OFFBOARD:
             return self._stream.setpoint
         if self.mode is FlightMode.TAKEOFF:
-            climb = -self.px4_params["MPC_TKO_SPEED"]
-            if self.state.pos_ned_m[2] <= tgt.pos_ned_m[2] + 0.1:
+            goal = tgt.pos_ned_m.copy()
+            to_go = self.state.pos_ned_m[2] - goal[2]
+            if to_go < 0.1:
                 self._set_mode(FlightMode.HOLD, "takeoff done")
-                return Setpoint(pos_ned_m=self._target.pos_ned_m)
-            return Setpoint(pos_ned_m=np.array([tgt.pos_ned_m[0], tgt.pos_ned_m[1], np.nan]),
-                            vel_ned_m_s=np.array([0.0, 0.0, climb]))
+                self._target.pos_ned_m = goal
+                return Setpoint(pos_ned_m=goal)
+            # Climb at MPC_TKO_SPEED, slowing down over the last metre (v = min(v_tko, 1.0·Δd)).
+            climb = min(self.px4_params["MPC_TKO_SPEED"], 1.0 * to_go)
+            return Setpoint(pos_ned_m=np.array([goal[0], goal[1], np.nan]),
+                            vel_ned_m_s=np.array([0.0, 0.0, -climb]))
         if self.mode is FlightMode.LAND:
             return Setpoint(pos_ned_m=np.array([tgt.pos_ned_m[0], tgt.pos_ned_m[1], np.nan]),
                             vel_ned_m_s=np.array([0.0, 0.0, self.px4_params["MPC_LAND_SPEED"]]))
