@@ -31,6 +31,7 @@ except ModuleNotFoundError:  # pragma: no cover - 3.10
 GATE_OPENING_M = 1.6
 GATE_BAR_M = 0.15
 GATE_OUTER_M = GATE_OPENING_M + 2 * GATE_BAR_M
+MIN_GATE_HEIGHT_M = 1.0  # the bottom bar (0.95 m below the centre) stays above ground
 
 
 class TrackError(ValueError):
@@ -148,9 +149,9 @@ def track_from_dict(data: Any, source: str = "track") -> Track:
     gates = []
     for i, g in enumerate(gates_raw):
         pos, yaw = _pose(g, f"{source}: gates[{i}]")
-        if pos[2] > -0.5:
-            raise TrackError(f"{source}: gates[{i}].position_ned_m[2]: gate centre must be ≥ 0.5 m above "
-                             f"ground (d ≤ -0.5), got {pos[2]}")
+        if pos[2] > -MIN_GATE_HEIGHT_M:
+            raise TrackError(f"{source}: gates[{i}].position_ned_m[2]: the gate centre must be at least "
+                             f"{MIN_GATE_HEIGHT_M} m above ground (d ≤ -{MIN_GATE_HEIGHT_M}), got {pos[2]}")
         gates.append(Gate(pos, yaw))
     if "start" not in data:
         raise TrackError(f"{source}: start: missing")
@@ -174,11 +175,12 @@ def load_track(name_or_path: str | Path) -> Track:
     if not path.exists():
         known = ", ".join(sorted(BUILTIN_TRACKS))
         raise TrackError(f"track {text!r}: no such file, and not a built-in ({known}, random:SEED)")
+    is_toml = path.suffix.lower() == ".toml"
     try:
         raw = path.read_bytes()
-        data = tomllib.loads(raw.decode()) if path.suffix.lower() == ".toml" else json.loads(raw)
+        data = tomllib.loads(raw.decode()) if is_toml else json.loads(raw)
     except (json.JSONDecodeError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise TrackError(f"{path}: not valid {'TOML' if path.suffix == '.toml' else 'JSON'}: {exc}") from None
+        raise TrackError(f"{path}: not valid {'TOML' if is_toml else 'JSON'}: {exc}") from None
     return track_from_dict(data, str(path))
 
 

@@ -1,0 +1,671 @@
+"""Pinhole camera renderer for the simulator: sky, textured ground, gates and distractors.
+
+The stand-in for AirSim's camera. One `Renderer` per flight (or per training
+sequence): the seed draws the scene style once (domain randomisation: sky
+gradient and clouds, a procedural ground texture, the gates' red shade, sun
+direction, fog, distractor objects), and `render()` then only projects.
+
+Conventions (DESIGN §3): world NED, body FRD, camera OpenCV (x right, y down,
+z forward) mounted with a pitch-up tilt; p_cam = R_b2c · R_b2nᵀ · (p_ned − pos_ned).
+Pixel centres sit at integer coordinates, so cx = (W − 1)/2, cy = (H − 1)/2 and
+the image spans [−0.5, W − 0.5]; fx = (W/2) / tan(hfov/2), square pixels.
+
+Drawing:
+- Sky: a gradient over elevation (horizon colour → zenith colour), soft cloud
+  blobs and a sun glow at fixed world directions, evaluated at 1/4 resolution
+  (it is smooth) and upsampled.
+- Ground: the plane d = 0, drawn with one `cv2.warpPerspective` of a periodic
+  procedural texture through the ground homography H = K [r1 r2 t] A. Pixels
+  whose ray does not hit the ground in front of the camera are masked exactly
+  by the horizon half-plane, so there is no mirrored ground when looking up or
+  rolled. Distance fog blends the ground into the horizon colour (this also
+  hides texture aliasing near the horizon). The camera height used for the
+  ground is clamped to ≥ 5 cm (a drone sitting on the ground).
+- Gates (4 bars = boxes; optional support posts) and distractors (boxes and
+  poles away from the flight corridor) are flat-shaded boxes. Back faces are
+  culled, boxes are drawn far-to-near by centre distance (painter's order),
+  every face that reaches behind the near plane (or far outside the image) is
+  clipped in camera coordinates (Sutherland–Hodgman, z ≥ near plus a guard
+  band) before projection, and filled with `cv2.fillConvexPoly` at 1/16-pixel
+  vertex precision.
+
+Visibility of the next gate (`with_visibility=True`): a uint8 ID buffer is drawn
+in the same painter's order (0 = background, gate i → i + 1, 255 = posts and
+distractors) and the next gate is also drawn alone. Then
+- `in_front`: the gate centre is in front of the near plane;
+- `frac_in_view`: the fraction of the gate's outer square (1.9 m × 1.9 m, sampled
+  on a 15 × 15 grid in the gate plane) that lies in front of the camera and
+  projects inside the image;
+- `frac_unoccluded`: ID-buffer pixels of the next gate / pixels of the gate
+  drawn alone (anything nearer occludes: gates, posts, distractors);
+- `visibility`: "not_visible" if not in_front, frac_in_view < 0.05 or the gate
+  alone covers no pixel (e.g. beyond far_m); else "occluded" if
+  frac_unoccluded < 0.5 (0 when hidden entirely); else "partial" if
+  frac_in_view < 0.9 or frac_unoccluded < 0.9; else "visible".
+"""
+
+from __future__ import annotations
+
+import colorsys
+import math
+import time
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from app.frames import FloatArray, body_to_camera_rot, euler_to_rot, gate_pose_body, rot_z
+from sim_bridge.tracks import GATE_BAR_M, GATE_OPENING_M, GATE_OUTER_M, Track, paper_track
+
+RGB = tuple[int, int, int]
+ImageRGB = NDArray[np.uint8]
+
+SHIFT_BITS = 4  # fillConvexPoly vertex precision: 1/16 px
+_SHIFT_SCALE = float(1 << SHIFT_BITS)
+GUARD_BAND = 4.0  # clip polygons to 4× the half field of view so fixed-point coordinates stay small
+SKY_DOWNSAMPLE = 4
+TEXTURE_TILE_PX = 512  # period of the ground texture
+TEXTURE_M_PER_PX = 0.08  # → 41 m period; the texture holds 3 × 3 periods around the camera
+MIN_CAMERA_HEIGHT_M = 0.05
+VISIBLE_FRAC = 0.9
+OCCLUDED_FRAC = 0.5
+IN_VIEW_MIN_FRAC = 0.05
+GROUND_KINDS = ("noise", "grass", "checker", "patches", "tiles")
+OTHER_LABEL = 255  # ID-buffer value for posts and distractors
+MAX_GATES = 254
+
+# Box corners: index = (sx > 0) + 2 (sy > 0) + 4 (sz > 0); faces as corner cycles, one per axis sign.
+_SIGNS = np.array([[1 if i & 1 else -1, 1 if i & 2 else -1, 1 if i & 4 else -1] for i in range(8)], float)
+_FACES = np.array([[1, 3, 7, 5], [0, 2, 6, 4], [2, 3, 7, 6], [0, 1, 5, 4], [4, 5, 7, 6], [0, 1, 3, 2]])
+_FACE_AXIS_SIGN = ((0, 1.0), (0, -1.0), (1, 1.0), (1, -1.0), (2, 1.0), (2, -1.0))
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    width_px: int = 200
+    height_px: int = 200
+    hfov_rad: float = math.radians(90.0)
+    tilt_up_rad: float = 0.0  # pitch-up mount
+    near_m: float = 0.05
+    far_m: float = 80.0
+
+    def __post_init__(self) -> None:
+        if self.width_px < 8 or self.height_px < 8:
+            raise ValueError(f"camera: image must be at least 8×8 px, got {self.width_px}×{self.height_px}")
+        if not 0.0 < self.hfov_rad < math.pi:
+            raise ValueError(f"camera: hfov_rad must be in (0, π), got {self.hfov_rad}")
+        if not 0.0 < self.near_m < self.far_m:
+            raise ValueError(f"camera: need 0 < near_m < far_m, got {self.near_m}, {self.far_m}")
+
+    @property
+    def intrinsics(self) -> tuple[float, float, float, float]:
+        """(fx, fy, cx, cy) in pixels; fx = (W/2)/tan(hfov/2), pixel centres at integers."""
+        fx = (self.width_px / 2.0) / math.tan(self.hfov_rad / 2.0)
+        return fx, fx, (self.width_px - 1) / 2.0, (self.height_px - 1) / 2.0
+
+    @property
+    def k_matrix(self) -> FloatArray:
+        fx, fy, cx, cy = self.intrinsics
+        return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+
+    @property
+    def rot_b2c(self) -> FloatArray:
+        return body_to_camera_rot(self.tilt_up_rad)
+
+
+@dataclass(frozen=True)
+class GateVisibility:
+    in_front: bool
+    frac_in_view: float
+    frac_unoccluded: float
+    visibility: str  # "visible" | "partial" | "occluded" | "not_visible"
+    pixels: int  # unoccluded pixels of the next gate in the image
+
+
+@dataclass(frozen=True)
+class RenderOutput:
+    image_rgb: ImageRGB  # H×W×3 uint8, RGB, clean (apply sim_bridge.disturbances afterwards)
+    next_gate_index: int | None
+    gate_pose: tuple[float, float, float, float] | None  # (r, θ, ψ, φ), app.frames.gate_pose_body
+    gate_center_px: tuple[float, float] | None  # projected gate centre (u, v); None when behind
+    gate_visibility: GateVisibility | None  # None without with_visibility or without a next gate
+    labels: NDArray[np.uint8] | None  # H×W ID buffer (module docstring) with_visibility and a next gate
+
+
+def _hsv(h: float, s: float, v: float) -> RGB:
+    r, g, b = colorsys.hsv_to_rgb(h % 1.0, min(max(s, 0.0), 1.0), min(max(v, 0.0), 1.0))
+    return (round(255 * r), round(255 * g), round(255 * b))
+
+
+@dataclass(frozen=True)
+class SceneStyle:
+    """Everything random about a scene's look; `random(rng)` draws it, `plain()` is for tests."""
+
+    sky_zenith_rgb: RGB
+    sky_horizon_rgb: RGB
+    clouds: int
+    sun_glow: float  # 0 = none
+    ground_kind: str  # one of GROUND_KINDS, or "plain"
+    ground_rgb_a: RGB
+    ground_rgb_b: RGB
+    ground_feature_m: float
+    ground_rotation_rad: float
+    fog_m: float  # e-folding distance of the ground fog; math.inf = none
+    gate_rgb: RGB
+    gate_jitter: float  # per-gate relative brightness spread
+    posts: bool
+    post_rgb: RGB
+    sun_dir_ned: tuple[float, float, float]  # unit vector towards the sun
+    ambient: float  # shade = ambient + (1 − ambient) · max(0, n · sun); 1 = no shading
+
+    @classmethod
+    def plain(cls) -> SceneStyle:
+        """Uniform sky and ground, pure unshaded red gates, no posts, no fog."""
+        return cls((110, 150, 230), (110, 150, 230), 0, 0.0, "plain", (60, 140, 60), (60, 140, 60), 1.0, 0.0,
+                   math.inf, (230, 20, 20), 0.0, False, (90, 90, 90), (0.0, 0.0, -1.0), 1.0)
+
+    @classmethod
+    def random(cls, rng: np.random.Generator) -> SceneStyle:
+        u = rng.uniform
+        overcast = u() < 0.25
+        sky_h = u(0.55, 0.64)
+        zenith = _hsv(sky_h, u(0.0, 0.15) if overcast else u(0.35, 0.75), u(0.55, 0.95))
+        horizon = _hsv(sky_h + u(-0.03, 0.03), u(0.0, 0.25), u(0.75, 1.0))
+
+        def ground_colour() -> RGB:
+            h = u(0.0, 1.0)
+            if h < 0.06 or h > 0.93:  # keep saturated reds for the gates and the red distractors
+                h = u(0.08, 0.45)
+            return _hsv(h, u(0.1, 0.7), u(0.2, 0.8))
+
+        gate = _hsv(u(-0.03, 0.02), u(0.7, 1.0), u(0.55, 0.95))
+        az, el = u(-math.pi, math.pi), u(0.3, 1.3)
+        sun = (math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), -math.sin(el))
+        return cls(zenith, horizon, int(rng.integers(0, 7)), 0.0 if overcast else u(0.0, 0.6),
+                   GROUND_KINDS[int(rng.integers(len(GROUND_KINDS)))], ground_colour(), ground_colour(),
+                   u(0.3, 4.0), u(-math.pi, math.pi), u(20.0, 90.0), gate, u(0.0, 0.15), bool(u() < 0.7),
+                   _hsv(u(0, 1), u(0.0, 0.3), u(0.2, 0.7)), sun, u(0.45, 0.75))
+
+
+# ------------------------------------------------------------------------ ground texture
+
+
+def _periodic_noise(rng: np.random.Generator, n: int, feature_px: float, beta: float,
+                    stretch: float = 1.0, angle_rad: float = 0.0) -> NDArray[np.float32]:
+    """Zero-mean, unit-std, n-periodic noise with spectrum ∝ f^−β, low-passed at 1/feature_px.
+
+    `stretch` > 1 elongates features along `angle_rad` (grass-like streaks).
+    """
+    f = np.fft.fftfreq(n)
+    fr = np.fft.rfftfreq(n)
+    fy, fx = np.meshgrid(f, fr, indexing="ij")
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    fa, fb = fx * c + fy * s, -fx * s + fy * c
+    rad = np.sqrt((fa * stretch) ** 2 + fb**2)
+    rad[0, 0] = 1.0
+    amp = rad ** (-beta / 2.0 - 0.5) * np.exp(-((rad * feature_px / 2.0) ** 2))
+    amp[0, 0] = 0.0
+    spec = np.fft.rfft2(rng.standard_normal((n, n))) * amp
+    field = np.fft.irfft2(spec, s=(n, n))
+    field = (field - field.mean()) / max(field.std(), 1e-9)
+    return field.astype(np.float32)
+
+
+def make_ground_texture(style: SceneStyle, rng: np.random.Generator, n: int = TEXTURE_TILE_PX) -> ImageRGB:
+    """One n×n tile of a seamless (periodic) ground texture in the style's colours."""
+    a = np.array(style.ground_rgb_a, np.float32)
+    b = np.array(style.ground_rgb_b, np.float32)
+    if style.ground_kind == "plain":
+        return np.broadcast_to(a.astype(np.uint8), (n, n, 3)).copy()
+    feat_px = max(2.0, style.ground_feature_m / TEXTURE_M_PER_PX)
+    fine = _periodic_noise(rng, n, 1.5, 1.0)  # texel-scale grain, kept faint against aliasing
+    kind = style.ground_kind
+    if kind == "noise":
+        t = 0.5 + 0.5 * np.tanh(0.9 * _periodic_noise(rng, n, feat_px, rng.uniform(1.6, 2.6)))
+        detail = 0.06
+    elif kind == "grass":
+        t = 0.5 + 0.5 * np.tanh(0.7 * _periodic_noise(rng, n, feat_px * 2, 2.0))
+        streak = _periodic_noise(rng, n, 1.5, 0.8, stretch=6.0, angle_rad=float(rng.uniform(0, math.pi)))
+        fine = 0.5 * fine + streak
+        detail = 0.12
+    elif kind == "patches":
+        field = _periodic_noise(rng, n, feat_px, 2.2)
+        t = np.clip((field - rng.uniform(-0.4, 0.4)) / 0.25 * 0.5 + 0.5, 0.0, 1.0)
+        detail = 0.08
+    else:  # checker / tiles: periods dividing n keep the tile seamless
+        period = n // int(2 ** rng.integers(2, 5)) if kind == "checker" else n // int(2 ** rng.integers(3, 6))
+        ph = 2.0 * np.pi * np.arange(n) / period
+        if kind == "checker":
+            sig = np.sin(ph)[:, None] * np.sin(ph)[None, :]
+            t = (0.5 + 0.5 * np.tanh(6.0 * sig)).astype(np.float32)
+        else:
+            line = np.maximum(np.abs(np.cos(ph / 2))[:, None], np.abs(np.cos(ph / 2))[None, :])
+            t = np.clip((line - 0.97) / 0.03, 0.0, 1.0).astype(np.float32)
+            t = np.maximum(t, 0.15 * (0.5 + 0.5 * np.tanh(_periodic_noise(rng, n, feat_px, 2.0))))
+        detail = 0.07
+    rgb = a + (b - a) * t[..., None]
+    rgb *= 1.0 + detail * fine[..., None]
+    return np.clip(rgb, 0, 255).astype(np.uint8)
+
+
+# ------------------------------------------------------------------------ geometry
+
+
+def _clip_polygon(poly: list[tuple[float, float, float]],
+                  planes: tuple[tuple[float, float, float, float], ...]) -> list[tuple[float, float, float]]:
+    """Sutherland–Hodgman: keep the part of a convex polygon with a·x + b·y + c·z + d ≥ 0 for every plane."""
+    for a, b, c, d in planes:
+        if not poly:
+            break
+        out: list[tuple[float, float, float]] = []
+        prev = poly[-1]
+        dp = a * prev[0] + b * prev[1] + c * prev[2] + d
+        for cur in poly:
+            dc = a * cur[0] + b * cur[1] + c * cur[2] + d
+            if (dp >= 0.0) != (dc >= 0.0):
+                t = dp / (dp - dc)
+                out.append((prev[0] + t * (cur[0] - prev[0]), prev[1] + t * (cur[1] - prev[1]),
+                            prev[2] + t * (cur[2] - prev[2])))
+            if dc >= 0.0:
+                out.append(cur)
+            prev, dp = cur, dc
+        poly = out
+    return poly
+
+
+def _clip_polygon_2d(poly: list[tuple[float, float]], a: float, b: float, c: float) -> list[tuple[float, float]]:
+    """Keep the part of a convex 2-D polygon with a·u + b·v + c ≥ 0."""
+    out = [(p[0], p[1], 0.0) for p in poly]
+    return [(p[0], p[1]) for p in _clip_polygon(out, ((a, b, 0.0, c),))]
+
+
+@dataclass(frozen=True)
+class _Boxes:
+    """Oriented boxes, flattened to arrays for vectorised per-frame work."""
+
+    centres: FloatArray  # (N, 3) NED
+    corners: FloatArray  # (N, 8, 3) NED
+    face_normals: FloatArray  # (N, 6, 3)
+    face_points: FloatArray  # (N, 6, 3) a point on each face
+    face_rgb: list[list[RGB]]  # shaded colour per face
+    label: list[int]  # ID-buffer value
+    owner_gate: NDArray[np.int64]  # gate index or −1
+
+
+def _box_arrays(centre: FloatArray, rot: FloatArray, half: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    corners = centre + (_SIGNS * half) @ rot.T
+    normals = np.array([rot[:, ax] * sg for ax, sg in _FACE_AXIS_SIGN])
+    points = centre + normals * np.array([half[ax] for ax, _ in _FACE_AXIS_SIGN])[:, None]
+    return corners, normals, points
+
+
+def _shade(rgb: RGB, normals: FloatArray, style: SceneStyle) -> list[RGB]:
+    lam = np.maximum(0.0, normals @ np.asarray(style.sun_dir_ned))
+    k = style.ambient + (1.0 - style.ambient) * lam
+    return [tuple(int(min(255, round(c * kk))) for c in rgb) for kk in k]  # type: ignore[misc]
+
+
+def _corridor_distance(points_ne: FloatArray, path_ne: FloatArray) -> FloatArray:
+    """Horizontal distance from each point to the polyline through path_ne."""
+    a, b = path_ne[:-1], path_ne[1:]
+    ab = b - a
+    t = np.clip(np.einsum("psk,sk->ps", points_ne[:, None, :] - a[None], ab) / np.maximum(
+        np.einsum("sk,sk->s", ab, ab), 1e-9), 0.0, 1.0)
+    closest = a[None] + t[..., None] * ab[None]
+    return np.min(np.linalg.norm(points_ne[:, None, :] - closest, axis=-1), axis=1)
+
+
+def _build_boxes(track: Track, style: SceneStyle, n_distractors: int, rng: np.random.Generator) -> _Boxes:
+    cen, cor, nor, pts, rgb, lab, own = [], [], [], [], [], [], []
+
+    def add(centre: FloatArray, rot: FloatArray, half: FloatArray, colour: RGB, label: int, owner: int) -> None:
+        c, n, p = _box_arrays(centre, rot, half)
+        cen.append(centre), cor.append(c), nor.append(n), pts.append(p)
+        rgb.append(_shade(colour, n, style)), lab.append(label), own.append(owner)
+
+    h, o = GATE_BAR_M / 2.0, GATE_OPENING_M / 2.0
+    bars = (((0.0, 0.0, -(o + h)), (h, o + 2 * h, h)), ((0.0, 0.0, o + h), (h, o + 2 * h, h)),
+            ((0.0, -(o + h), 0.0), (h, h, o)), ((0.0, o + h, 0.0), (h, h, o)))
+    for i, gate in enumerate(track.gates):
+        k = 1.0 + style.gate_jitter * float(rng.uniform(-1.0, 1.0))
+        colour: RGB = tuple(int(min(255, round(c * k))) for c in style.gate_rgb)  # type: ignore[assignment]
+        rot = gate.rot_g2n
+        for c_g, half in bars:
+            add(gate.pos + rot @ np.array(c_g), rot, np.array(half), colour, i + 1, i)
+        bottom_d = gate.pos[2] + GATE_OUTER_M / 2.0
+        if style.posts and bottom_d < -0.05:
+            for side in (-1.0, 1.0):
+                foot = gate.pos + rot @ np.array([0.0, side * (o + h), 0.0])
+                centre = np.array([foot[0], foot[1], bottom_d / 2.0])
+                add(centre, rot, np.array([0.04, 0.04, -bottom_d / 2.0]), style.post_rgb, OTHER_LABEL, -1)
+
+    path = np.array([track.start.pos[:2]] + [g.pos[:2] for g in track.gates])
+    lo, hi = np.array(track.geofence.min_ned_m[:2]), np.array(track.geofence.max_ned_m[:2])
+    placed = 0
+    for _ in range(40 * n_distractors):
+        if placed >= n_distractors:
+            break
+        pole = bool(rng.uniform() < 0.4)
+        half = (np.array([rng.uniform(0.05, 0.15)] * 2 + [rng.uniform(0.75, 3.0)]) if pole else
+                np.array([rng.uniform(0.3, 1.2), rng.uniform(0.3, 1.2), rng.uniform(0.3, 1.5)]))
+        ne = rng.uniform(lo, hi)
+        clearance = 3.0 + float(np.hypot(half[0], half[1]))
+        if _corridor_distance(ne[None], path)[0] < clearance:
+            continue
+        colour = (_hsv(rng.uniform(-0.04, 0.04), rng.uniform(0.6, 1.0), rng.uniform(0.4, 0.9))
+                  if rng.uniform() < 0.35 else _hsv(rng.uniform(), rng.uniform(0.0, 0.9), rng.uniform(0.2, 0.9)))
+        add(np.array([ne[0], ne[1], -half[2]]), rot_z(float(rng.uniform(-math.pi, math.pi))), half, colour,
+            OTHER_LABEL, -1)
+        placed += 1
+    return _Boxes(np.array(cen), np.array(cor), np.array(nor), np.array(pts), rgb, lab, np.array(own, np.int64))
+
+
+# ------------------------------------------------------------------------ renderer
+
+
+class Renderer:
+    """Renders the clean camera image of a track from a drone pose; see the module docstring.
+
+    `seed` draws the style, texture, clouds and distractor layout (independent streams, so the number
+    of distractors does not change the look); `style=` overrides the drawn style (e.g. `SceneStyle.plain()`).
+    Construction costs ~50–100 ms (texture FFTs); `render` keeps no state and may run in any thread.
+    """
+
+    def __init__(self, track: Track, camera: CameraConfig, seed: int, distractors: int = 0,
+                 *, style: SceneStyle | None = None) -> None:
+        if len(track.gates) > MAX_GATES:
+            raise ValueError(f"renderer: at most {MAX_GATES} gates (uint8 ID buffer), got {len(track.gates)}")
+        self.track, self.camera, self.seed, self.distractors = track, camera, seed, distractors
+        style_rng, tex_rng, box_rng, sky_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(4))
+        self.style = style if style is not None else SceneStyle.random(style_rng)
+        st = self.style
+        w, h = camera.width_px, camera.height_px
+        self._fx, self._fy, self._cx, self._cy = camera.intrinsics
+        self._k = camera.k_matrix
+        self._rot_b2c = camera.rot_b2c
+
+        tile = make_ground_texture(st, tex_rng)
+        self._texture = np.tile(tile, (3, 3, 1))  # 3 × 3 periods: the camera always sits in the middle one
+        self._fog_rgb = tuple(float(c) for c in st.sky_horizon_rgb)
+        self._fog_img = np.empty((h, w, 3), np.uint8)
+        self._fog_img[:] = st.sky_horizon_rgb
+        c, s = math.cos(st.ground_rotation_rad), math.sin(st.ground_rotation_rad)
+        self._tex_m = TEXTURE_M_PER_PX * np.array([[c, -s], [s, c]])  # texel (u, v) → (n, e) metres
+        self._tex_m_inv = np.linalg.inv(self._tex_m)
+        self._tex_origin_ne = tex_rng.uniform(-50.0, 50.0, size=2)
+        self._cover_m = TEXTURE_TILE_PX * TEXTURE_M_PER_PX  # ground radius that the 3 × 3 texture always covers
+
+        # Low-resolution ray grid for the sky / fog, aligned with cv2.resize's pixel-centre convention.
+        self._lw, self._lh = max(2, math.ceil(w / SKY_DOWNSAMPLE)), max(2, math.ceil(h / SKY_DOWNSAMPLE))
+        us = ((np.arange(self._lw) + 0.5) * w / self._lw - 0.5 - self._cx) / self._fx
+        vs = ((np.arange(self._lh) + 0.5) * h / self._lh - 0.5 - self._cy) / self._fy
+        rays = np.stack(np.broadcast_arrays(us[None, :], vs[:, None], np.ones((1, 1))), axis=-1)
+        self._rays_low = (rays / np.linalg.norm(rays, axis=-1, keepdims=True)).reshape(-1, 3).T.copy()
+        self._sky_hor = np.array(st.sky_horizon_rgb, float)[:, None]
+        self._sky_span = np.array(st.sky_zenith_rgb, float)[:, None] - self._sky_hor
+        n_cl = st.clouds
+        az, el = sky_rng.uniform(-math.pi, math.pi, n_cl), sky_rng.uniform(0.05, 0.9, n_cl)
+        self._cloud_dirs = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), -np.sin(el)], axis=1)
+        self._cloud_k = 2.0 / sky_rng.uniform(0.08, 0.3, n_cl) ** 2  # 2 / angular radius²
+        self._cloud_alpha = sky_rng.uniform(0.3, 0.8, n_cl)
+        self._cloud_rgb = np.array([_hsv(0.6, 0.03, sky_rng.uniform(0.8, 1.0)) for _ in range(n_cl)], float)
+
+        self._boxes = _build_boxes(track, st, distractors, box_rng)
+        tx, ty = (w / 2.0) / self._fx, (h / 2.0) / self._fy
+        self._tan_half = (tx, ty)
+        gx, gy = GUARD_BAND * tx, GUARD_BAND * ty
+        self._clip_planes = ((0.0, 0.0, 1.0, -camera.near_m), (-1.0, 0.0, gx, 0.0), (1.0, 0.0, gx, 0.0),
+                             (0.0, -1.0, gy, 0.0), (0.0, 1.0, gy, 0.0))
+        g = np.linspace(-GATE_OUTER_M / 2.0, GATE_OUTER_M / 2.0, 15)
+        grid_g = np.stack(np.broadcast_arrays(0.0, g[:, None], g[None, :]), axis=-1).reshape(-1, 3)
+        self._gate_grids = np.array([gate.pos + grid_g @ gate.rot_g2n.T for gate in track.gates])
+
+    # -------------------------------------------------------------------- public
+
+    def world_to_camera(self, rot_b2n: FloatArray) -> FloatArray:
+        """R_w2c = R_b2c · R_b2nᵀ."""
+        return self._rot_b2c @ np.asarray(rot_b2n, dtype=float).T
+
+    def project_ned(self, points_ned_m: FloatArray, pos_ned_m: FloatArray,
+                    rot_b2n: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Pixel coordinates (N, 2) and camera depth z (N,) of NED points; uv is meaningless where z ≤ 0."""
+        p_c = (np.atleast_2d(points_ned_m) - np.asarray(pos_ned_m, dtype=float)) @ self.world_to_camera(rot_b2n).T
+        z = p_c[:, 2]
+        zs = np.where(np.abs(z) > 1e-9, z, 1e-9)
+        uv = np.stack([self._fx * p_c[:, 0] / zs + self._cx, self._fy * p_c[:, 1] / zs + self._cy], axis=1)
+        return uv, z
+
+    def render(self, pos_ned_m: FloatArray, rot_b2n: FloatArray, next_gate_index: int | None,
+               with_visibility: bool = True) -> RenderOutput:
+        pos = np.asarray(pos_ned_m, dtype=float)
+        rot_w2c = self.world_to_camera(rot_b2n)
+        img = self._background(pos, rot_w2c)
+        n_gates = len(self.track.gates)
+        nxt = next_gate_index if next_gate_index is not None and 0 <= next_gate_index < n_gates else None
+        labels = np.zeros(img.shape[:2], np.uint8) if with_visibility and nxt is not None else None
+        alone = np.zeros(img.shape[:2], np.uint8) if labels is not None else None
+        self._draw_boxes(img, labels, alone, nxt, pos, rot_w2c)
+
+        gate_pose = centre_px = vis = None
+        if nxt is not None:
+            gate = self.track.gates[nxt]
+            gate_pose = gate_pose_body(pos, np.asarray(rot_b2n, dtype=float), gate.pos, gate.yaw_rad)
+            uv, z = self.project_ned(gate.pos, pos, rot_b2n)
+            in_front = bool(z[0] > self.camera.near_m)
+            centre_px = (float(uv[0, 0]), float(uv[0, 1])) if in_front else None
+            if labels is not None and alone is not None:
+                vis = self._visibility(nxt, in_front, labels, alone, pos, rot_b2n)
+        return RenderOutput(img, nxt, gate_pose, centre_px, vis, labels)
+
+    # -------------------------------------------------------------------- background
+
+    def _background(self, pos: FloatArray, rot_w2c: FloatArray) -> ImageRGB:
+        st, w, h = self.style, self.camera.width_px, self.camera.height_px
+        rot_c2n = rot_w2c.T
+        # Channel-first (3, n) arrays: numpy is slow on a trailing axis of length 3.
+        dirs = rot_c2n @ self._rays_low  # (3, h·w) unit rays in NED
+        down = dirs[2]
+        t = np.clip(-down, 0.0, 1.0) ** 0.6  # elevation gradient, horizon → zenith
+        sky = self._sky_hor + self._sky_span * t
+        if len(self._cloud_dirs):
+            cosang = self._cloud_dirs @ dirs  # (clouds, n)
+            # Soft blob: alpha · exp(−angle² / r²) with 1 − cos ≈ angle²/2; clouds stay above the horizon.
+            wgt = self._cloud_alpha[:, None] * np.exp((cosang - 1.0) * self._cloud_k[:, None])
+            wgt *= np.clip(-down * 8.0, 0.0, 1.0)
+            total = wgt.sum(axis=0)
+            a = np.clip(total, 0.0, 1.0)
+            cloud = (self._cloud_rgb.T @ wgt) / np.maximum(total, 1e-9)
+            sky = sky * (1.0 - a) + cloud * a
+        if st.sun_glow > 0.0:
+            sky += (255.0 * st.sun_glow) * np.maximum(0.0, np.asarray(st.sun_dir_ned) @ dirs) ** 24
+        sky_u8 = cv2.merge([np.clip(ch, 0, 255).astype(np.uint8).reshape(self._lh, self._lw) for ch in sky])
+        sky_img = cv2.resize(sky_u8, (w, h), interpolation=cv2.INTER_LINEAR)
+
+        # Ground: clamp the camera to ≥ 5 cm above d = 0 so the homography never degenerates.
+        cam = pos.copy()
+        cam[2] = min(cam[2], -MIN_CAMERA_HEIGHT_M)
+        height = -cam[2]
+        cam_tex = self._tex_m_inv @ (cam[:2] - self._tex_origin_ne)
+        shift = (np.floor(cam_tex / TEXTURE_TILE_PX) - 1.0) * TEXTURE_TILE_PX  # camera in the middle period
+        origin = self._tex_origin_ne + self._tex_m @ shift
+        a_tex = np.array([[self._tex_m[0, 0], self._tex_m[0, 1], origin[0]],
+                          [self._tex_m[1, 0], self._tex_m[1, 1], origin[1]], [0.0, 0.0, 1.0]])
+        # Ground point (n, e, 0) → camera: R_w2c[:, 0] n + R_w2c[:, 1] e + t, t = −R_w2c cam.
+        h_ground = self._k @ np.column_stack([rot_w2c[:, 0], rot_w2c[:, 1], -rot_w2c @ cam])
+        h_img_from_tex = h_ground @ a_tex
+        try:
+            h_tex_from_img = np.linalg.inv(h_img_from_tex)
+        except np.linalg.LinAlgError:  # camera exactly in the ground plane direction; all sky
+            return sky_img
+        # Down component of the unnormalised ray through pixel (u, v): a u + b v + c (> 0: hits the ground).
+        r20, r21, r22 = rot_c2n[2]
+        a, b = r20 / self._fx, r21 / self._fy
+        c = r22 - a * self._cx - b * self._cy
+        rect = [(-1.0, -1.0), (w + 0.0, -1.0), (w + 0.0, h + 0.0), (-1.0, h + 0.0)]
+        # With fog, ground beyond the texture's coverage has g = 0; since |ray| ≥ 1 it lies where
+        # a u + b v + c < height / cover, so only the bounding box of the rest needs warping.
+        thresh = 0.0 if math.isinf(st.fog_m) else height / self._cover_m
+        ground_poly = np.array(_clip_polygon_2d(rect, a, b, c - thresh)).reshape(-1, 2)
+        if len(ground_poly) < 3:
+            return sky_img
+        lo, hi = ground_poly.min(axis=0), ground_poly.max(axis=0)
+        x0, y0 = max(0, math.floor(lo[0]) - 1), max(0, math.floor(lo[1]) - 1)
+        x1, y1 = min(w, math.ceil(hi[0]) + 2), min(h, math.ceil(hi[1]) + 2)
+        if x1 <= x0 or y1 <= y0:
+            return sky_img
+        ground = self._fog_img.copy()  # what the upsampled fog weight may bleed onto outside the box
+        roi = np.array([[1.0, 0.0, x0], [0.0, 1.0, y0], [0.0, 0.0, 1.0]])
+        # Without fog the ground reaches the horizon: tile it (slower); with fog it fades out inside the texture.
+        border = cv2.BORDER_WRAP if math.isinf(st.fog_m) else cv2.BORDER_CONSTANT
+        ground[y0:y1, x0:x1] = cv2.warpPerspective(self._texture, h_tex_from_img @ roi, (x1 - x0, y1 - y0),
+                                                   flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                                   borderMode=border, borderValue=self._fog_rgb)
+
+        # Ground weight g: 1 − fog, fading to 0 before the texture's coverage ends; 0 above the horizon.
+        if math.isinf(st.fog_m):
+            g3 = np.full((h, w, 3), 255, np.uint8)
+        else:
+            dist = height / np.maximum(down, 1e-6)  # ray length to d = 0
+            g = np.exp(-dist / st.fog_m) * np.clip((self._cover_m - dist) / (0.25 * self._cover_m), 0.0, 1.0)
+            g_low = (255.0 * g).astype(np.uint8).reshape(self._lh, self._lw)
+            g3 = cv2.resize(cv2.merge([g_low, g_low, g_low]), (w, h), interpolation=cv2.INTER_LINEAR)
+        sky_poly = _clip_polygon_2d(rect, -a, -b, -c)  # a u + b v + c ≤ 0: the ray misses the ground
+        if len(sky_poly) >= 3:
+            cv2.fillConvexPoly(g3, np.round(np.array(sky_poly) * _SHIFT_SCALE).astype(np.int32), (0, 0, 0),
+                               cv2.LINE_8, SHIFT_BITS)
+        # out = ground · g + sky · (1 − g), in uint8 with g in 1/255 steps.
+        return cv2.add(cv2.multiply(ground, g3, scale=1.0 / 255.0),
+                       cv2.multiply(sky_img, cv2.subtract(255, g3), scale=1.0 / 255.0))
+
+    # -------------------------------------------------------------------- boxes
+
+    def _draw_boxes(self, img: ImageRGB, labels: NDArray[np.uint8] | None, alone: NDArray[np.uint8] | None,
+                    nxt: int | None, pos: FloatArray, rot_w2c: FloatArray) -> None:
+        bx, cam = self._boxes, self.camera
+        if len(bx.centres) == 0:
+            return
+        pc = (bx.corners - pos) @ rot_w2c.T  # (N, 8, 3) camera frame
+        x, y, z = pc[..., 0], pc[..., 1], pc[..., 2]
+        tx, ty = self._tan_half
+        out = ((z < cam.near_m).all(1) | (z > cam.far_m).all(1) | (x > z * tx).all(1) | (-x > z * tx).all(1)
+               | (y > z * ty).all(1) | (-y > z * ty).all(1))
+        keep = np.flatnonzero(~out)
+        if len(keep) == 0:
+            return
+        dist = np.linalg.norm(bx.centres[keep] - pos, axis=1)
+        keep = keep[np.argsort(-dist, kind="stable")]  # painter's order: far to near
+        front = np.einsum("nfk,nfk->nf", bx.face_normals[keep], pos - bx.face_points[keep]) > 0.0
+        pk = pc[keep]
+        zk = pk[..., 2]
+        gx, gy = GUARD_BAND * tx, GUARD_BAND * ty
+        ok = (zk >= cam.near_m) & (np.abs(pk[..., 0]) <= zk * gx) & (np.abs(pk[..., 1]) <= zk * gy)
+        zs = np.where(ok, zk, 1.0)
+        uv = np.stack([self._fx * pk[..., 0] / zs + self._cx, self._fy * pk[..., 1] / zs + self._cy], axis=-1)
+        pts_fixed = np.ascontiguousarray(np.round(uv * _SHIFT_SCALE).astype(np.int32)[:, _FACES])  # (K,6,4,2)
+        face_ok = ok[:, _FACES].all(-1)
+        rows, faces = np.nonzero(front)
+        for r, f in zip(rows.tolist(), faces.tolist(), strict=True):
+            if face_ok[r, f]:
+                poly = pts_fixed[r, f]
+            else:
+                clipped = _clip_polygon([tuple(p) for p in pk[r, _FACES[f]].tolist()], self._clip_planes)
+                if len(clipped) < 3:
+                    continue
+                cp = np.array(clipped)
+                uvc = np.stack([self._fx * cp[:, 0] / cp[:, 2] + self._cx, self._fy * cp[:, 1] / cp[:, 2] + self._cy],
+                               axis=1)
+                poly = np.round(uvc * _SHIFT_SCALE).astype(np.int32)
+            b = int(keep[r])
+            cv2.fillConvexPoly(img, poly, bx.face_rgb[b][f], cv2.LINE_8, SHIFT_BITS)
+            if labels is not None and alone is not None:
+                cv2.fillConvexPoly(labels, poly, bx.label[b], cv2.LINE_8, SHIFT_BITS)
+                if bx.owner_gate[b] == nxt:
+                    cv2.fillConvexPoly(alone, poly, 1, cv2.LINE_8, SHIFT_BITS)
+
+    def _visibility(self, nxt: int, in_front: bool, labels: NDArray[np.uint8], alone: NDArray[np.uint8],
+                    pos: FloatArray, rot_b2n: FloatArray) -> GateVisibility:
+        w, h = self.camera.width_px, self.camera.height_px
+        uv, z = self.project_ned(self._gate_grids[nxt], pos, rot_b2n)
+        inside = ((z > self.camera.near_m) & (uv[:, 0] >= -0.5) & (uv[:, 0] <= w - 0.5)
+                  & (uv[:, 1] >= -0.5) & (uv[:, 1] <= h - 0.5))
+        frac_in_view = float(inside.mean())
+        n_alone = int(cv2.countNonZero(alone))
+        n_seen = int(np.count_nonzero(labels == nxt + 1))
+        frac_unocc = n_seen / n_alone if n_alone > 0 else 0.0
+        if not in_front or frac_in_view < IN_VIEW_MIN_FRAC or n_alone == 0:
+            label = "not_visible"
+        elif frac_unocc < OCCLUDED_FRAC:
+            label = "occluded"
+        elif frac_in_view < VISIBLE_FRAC or frac_unocc < VISIBLE_FRAC:
+            label = "partial"
+        else:
+            label = "visible"
+        return GateVisibility(in_front, frac_in_view, frac_unocc, label, n_seen)
+
+
+# ------------------------------------------------------------------------ benchmark
+
+
+def _bench_path(track: Track, n_frames: int, fps: float) -> list[tuple[FloatArray, FloatArray, int, FloatArray,
+                                                                         FloatArray]]:
+    """A smooth fly-through at ~3 m/s with some roll/pitch wobble: (pos, rot, next gate, ω_body, v_body)."""
+    pts = np.array([track.start.pos + np.array([0.0, 0.0, -1.5])] + [g.pos for g in track.gates])
+    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    s_cum = np.concatenate([[0.0], np.cumsum(seg)])
+    out = []
+    for i in range(n_frames):
+        t = i / fps
+        s = (3.0 * t) % s_cum[-1]
+        k = int(np.searchsorted(s_cum, s, side="right") - 1)
+        k = min(k, len(seg) - 1)
+        d = (pts[k + 1] - pts[k]) / max(seg[k], 1e-9)
+        pos = pts[k] + d * (s - s_cum[k])
+        yaw = math.atan2(d[1], d[0]) + 0.3 * math.sin(0.7 * t)
+        roll, pitch = 0.25 * math.sin(1.3 * t), -0.15 + 0.1 * math.sin(0.9 * t)
+        omega = np.array([0.33 * math.cos(1.3 * t), 0.09 * math.cos(0.9 * t), 0.21 * math.cos(0.7 * t) + 0.5])
+        out.append((pos, euler_to_rot(roll, pitch, yaw), k, omega, np.array([3.0, 0.0, 0.0])))
+    return out
+
+
+def bench_renderer(seconds: float = 3.0) -> dict[str, float | int | str]:
+    """Frames/s at 200×200 on one thread: render (no visibility) + disturbances with preset `paper`.
+
+    Also reports the render-only and disturbance-only costs and the rate with visibility on.
+    """
+    from sim_bridge.disturbances import apply_disturbances, draw_schedule  # local: disturbances imports us
+
+    prev_threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        camera = CameraConfig()
+        track = paper_track()
+        renderer = Renderer(track, camera, seed=0, distractors=8)
+        schedule = draw_schedule("paper", seed=0, duration_s=600.0)
+        rng = np.random.default_rng(0)
+        path = _bench_path(track, 900, 30.0)
+
+        def run(with_vis: bool, budget_s: float) -> tuple[int, float, float, float]:
+            n, t_render, t_dist = 0, 0.0, 0.0
+            t_start = time.perf_counter()
+            while time.perf_counter() - t_start < budget_s:
+                pos, rot, nxt, omega, vel = path[n % len(path)]
+                t0 = time.perf_counter()
+                out = renderer.render(pos, rot, nxt, with_visibility=with_vis)
+                t1 = time.perf_counter()
+                apply_disturbances(out.image_rgb, schedule.levels_at(n / 30.0), omega, vel, camera, rng)
+                t2 = time.perf_counter()
+                t_render += t1 - t0
+                t_dist += t2 - t1
+                n += 1
+            return n, time.perf_counter() - t_start, t_render, t_dist
+
+        run(False, min(0.3, seconds / 10))  # warm-up
+        n, wall, t_r, t_d = run(False, seconds)
+        n_v, wall_v, _, _ = run(True, max(0.5, seconds / 3))
+        return {"width_px": camera.width_px, "height_px": camera.height_px, "preset": "paper", "threads": 1,
+                "distractors": 8, "frames": n, "seconds": wall, "fps": n / wall,
+                "ms_per_frame": 1e3 * wall / n, "render_ms": 1e3 * t_r / n, "disturb_ms": 1e3 * t_d / n,
+                "fps_with_visibility": n_v / wall_v}
+    finally:
+        cv2.setNumThreads(prev_threads)
