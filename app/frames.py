@@ -64,13 +64,15 @@ def rot_to_euler(rot_b2n: FloatArray) -> tuple[float, float, float]:
 
 
 def quat_to_rot(q_wxyz: FloatArray) -> FloatArray:
-    w, x, y, z = (float(v) for v in q_wxyz)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
+    return np.array(quat_to_rot_rows(*np.asarray(q_wxyz, dtype=float).tolist()))
+
+
+def quat_to_rot_rows(w: float, x: float, y: float, z: float) -> tuple[tuple[float, float, float], ...]:
+    """The rotation matrix as nested float tuples (for per-physics-tick code that avoids numpy)."""
+    return (
+        (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+        (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+        (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)),
     )
 
 

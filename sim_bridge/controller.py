@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from app.frames import FloatArray, quat_to_rot, wrap_pi
+from app.frames import FloatArray, quat_to_rot_rows, wrap_pi
 from sim_bridge.dynamics import GRAVITY_M_S2, QuadParams, QuadState
 
 
@@ -106,9 +106,7 @@ def control(
     Written over plain floats: this runs at the physics rate, and numpy's per-call
     overhead on 3-vectors would dominate the lock-step simulator's speed.
     """
-    q = state.quat_wxyz.tolist()
-    rot = quat_to_rot(state.quat_wxyz)
-    r = rot.tolist()
+    r = quat_to_rot_rows(*state.quat_wxyz.tolist())
     yaw_now = math.atan2(r[1][0], r[0][0])
     if sp.yaw_rad is not None:
         cstate.yaw_sp_rad = float(sp.yaw_rad)
@@ -117,7 +115,6 @@ def control(
         cstate.yaw_sp_rad = float(wrap_pi(base + sp.yaw_rate_rad_s * dt_s))
     elif cstate.yaw_sp_rad is None:
         cstate.yaw_sp_rad = yaw_now
-    del q
 
     pos = state.pos_ned_m.tolist()
     vel = state.vel_ned_m_s.tolist()

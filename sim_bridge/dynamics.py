@@ -23,10 +23,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 
 import numpy as np
 
-from app.frames import FloatArray, quat_to_rot, rot_to_quat, rot_z
+from app.frames import FloatArray, quat_to_rot, quat_to_rot_rows, rot_to_quat, rot_z
 
 GRAVITY_M_S2 = 9.80665
 
@@ -48,6 +49,10 @@ class QuadParams:
     @property
     def thrust_to_weight(self) -> float:
         return self.max_thrust_n / (self.mass_kg * GRAVITY_M_S2)
+
+    @cached_property
+    def max_torque_nm_tuple(self) -> tuple[float, float, float]:
+        return tuple(self.max_torque_nm.tolist())  # type: ignore[return-value]
 
     @property
     def max_torque_nm(self) -> FloatArray:
@@ -119,7 +124,7 @@ def step(
     alpha = min(1.0, dt_s / params.motor_time_constant_s)
     thrust = state.thrust_n + alpha * (t_cmd - state.thrust_n)
     state.thrust_n = thrust
-    tmax = params.max_torque_nm.tolist()
+    tmax = params.max_torque_nm_tuple
     tq = [min(max(float(torque_cmd_nm[k]), -tmax[k]), tmax[k]) for k in range(3)]
 
     # J ω̇ = τ − ω × J ω
@@ -144,7 +149,7 @@ def step(
         qw, qx, qy, qz = qw / n, qx / n, qy / n, qz / n
         state.quat_wxyz = np.array([qw, qx, qy, qz])
 
-    r = quat_to_rot(state.quat_wxyz).tolist()
+    r = quat_to_rot_rows(qw, qx, qy, qz)
     vn, ve, vd = state.vel_ned_m_s.tolist()
     an, ae, ad = (vn, ve, vd) if wind_ned_m_s is None else (
         vn - float(wind_ned_m_s[0]), ve - float(wind_ned_m_s[1]), vd - float(wind_ned_m_s[2]))
