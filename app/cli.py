@@ -56,6 +56,7 @@ def _cmd_sim(args: argparse.Namespace) -> int:
 
 
 def _cmd_sitl(args: argparse.Namespace) -> int:
+    from sim_bridge.camera_sim import start_streamed_camera
     from sim_bridge.fake_px4 import FaultConfig, run_sitl
 
     faults = FaultConfig(
@@ -65,9 +66,10 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
         link_drop_s=args.link_drop_s,
         reject_commands=args.reject_commands,
         freeze_telemetry_at_s=args.freeze_telemetry_at,
+        seed=args.seed,
     )
     return run_sitl(track=args.track, seed=args.seed, mavlink_url=args.mavlink, noise=args.noise,
-                    faults=faults, camera_port=args.camera_port)
+                    faults=faults, camera_port=args.camera_port, camera_factory=start_streamed_camera)
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:

@@ -9,6 +9,7 @@ sees it.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -16,6 +17,9 @@ from numpy.typing import NDArray
 from sim_bridge.disturbances import Levels, apply_disturbances, draw_schedule
 from sim_bridge.render import CameraConfig, GateVisibility, Renderer
 from sim_bridge.vehicle import SimVehicle
+
+if TYPE_CHECKING:
+    from sim_bridge.fake_px4 import FakePx4
 
 
 @dataclass(frozen=True)
@@ -59,3 +63,39 @@ class SimCamera:
         frame = SimFrame(img, v.t_s, self._seq, out.next_gate_index, out.gate_pose, out.gate_visibility, levels)
         self._seq += 1
         return frame
+
+
+class StreamedCamera:
+    """The simulated camera served as MJPEG over HTTP, driven at camera_hz from the fake PX4's loop.
+
+    A flight app opens `url` with OpenCV (app.camera.OpenCVCamera), exactly as it opens an IP camera,
+    so the flight path has no simulator-only code.
+    """
+
+    def __init__(self, fake: FakePx4, port: int, noise: str, seed: int, host: str = "127.0.0.1",
+                 camera_hz: float = 30.0) -> None:
+        from sim_bridge.camera_stream import MjpegStreamServer
+
+        self.camera = SimCamera(fake.vehicle, seed, noise)
+        self.server = MjpegStreamServer(host=host, port=port).start()
+        self._fake = fake
+        fake.on_tick(self._tick, 1.0 / camera_hz)
+
+    @property
+    def url(self) -> str:
+        return self.server.url
+
+    def _tick(self, _now_s: float, vehicle: SimVehicle) -> None:
+        frame = self.camera.capture()
+        self.server.publish(frame.image_rgb, vehicle.t_s)
+
+    def close(self) -> None:
+        self._fake.remove_on_tick(self._tick)
+        self.server.close()
+
+
+def start_streamed_camera(fake: FakePx4, port: int, noise: str, seed: int) -> StreamedCamera:
+    """`uds sitl`'s camera factory: prints the stream URL once it is bound."""
+    cam = StreamedCamera(fake, port, noise, seed)
+    print(f"uds sitl: camera on {cam.url}", flush=True)
+    return cam
