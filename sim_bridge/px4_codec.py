@@ -98,11 +98,12 @@ def setpoint_from_target(
     if frame != mavlink2.MAV_FRAME_LOCAL_NED:
         return None
 
-    def vector(values: tuple[float, float, float], bits: tuple[int, int, int], fill: float) -> FloatArray | None:
-        used = [not (type_mask & b) and math.isfinite(v) for v, b in zip(values, bits)]
+    def vector(values: tuple[float, float, float], bits: tuple[int, int, int],
+               fill: float) -> FloatArray | None:
+        used = [not (type_mask & b) and math.isfinite(v) for v, b in zip(values, bits, strict=True)]
         if not any(used):
             return None
-        return np.array([float(v) if u else fill for v, u in zip(values, used)])
+        return np.array([float(v) if u else fill for v, u in zip(values, used, strict=True)])
 
     pos = vector(pos_ned_m, _POS_IGNORE, math.nan)
     vel = vector(vel_ned_m_s, _VEL_IGNORE, 0.0)
@@ -110,7 +111,8 @@ def setpoint_from_target(
     if pos is None and vel is None and acc is None:
         return None
     yaw = float(yaw_rad) if not type_mask & _YAW_IGNORE and math.isfinite(yaw_rad) else None
-    rate = float(yaw_rate_rad_s) if not type_mask & _YAW_RATE_IGNORE and math.isfinite(yaw_rate_rad_s) else None
+    rate_set = not type_mask & _YAW_RATE_IGNORE and math.isfinite(yaw_rate_rad_s)
+    rate = float(yaw_rate_rad_s) if rate_set else None
     return Setpoint(pos_ned_m=pos, vel_ned_m_s=vel, acc_ned_m_s2=acc, yaw_rad=yaw, yaw_rate_rad_s=rate)
 
 
@@ -207,7 +209,8 @@ def _geodetic(s: StateSample, home: Home) -> tuple[int, int, int]:
     return int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000.0))
 
 
-def global_position_int(mav: mavlink2.MAVLink, s: StateSample, home: Home, t_s: float) -> mavlink2.MAVLink_message:
+def global_position_int(mav: mavlink2.MAVLink, s: StateSample, home: Home,
+                        t_s: float) -> mavlink2.MAVLink_message:
     lat, lon, alt_mm = _geodetic(s, home)
     rel_mm = int(round((home.pos_ned_m[2] - s.pos_ned_m[2]) * 1000.0))
     v = s.vel_ned_m_s
@@ -245,27 +248,30 @@ def sys_status(mav: mavlink2.MAVLink, voltage_v: float, current_a: float, remain
     health = SENSOR_BITS | (mavlink2.MAV_SYS_STATUS_PREARM_CHECK if armable else 0)
     present = SENSOR_BITS | mavlink2.MAV_SYS_STATUS_PREARM_CHECK
     return mav.sys_status_encode(present, present, health, 150, int(round(voltage_v * 1000.0)),
-                                 int(round(current_a * 100.0)), int(round(remaining * 100.0)), 0, 0, 0, 0, 0, 0)
+                                 int(round(current_a * 100.0)), int(round(remaining * 100.0)),
+                                 0, 0, 0, 0, 0, 0)
 
 
 def battery_status(mav: mavlink2.MAVLink, voltage_v: float, current_a: float, used_ah: float,
                    remaining: float) -> mavlink2.MAVLink_message:
-    voltages = [int(round(voltage_v * 1000.0))] + [0xFFFF] * 9  # total in cell 0, as PX4 does when not per-cell
+    # The pack total in cell 0, as PX4 sends it without per-cell readings.
+    voltages = [int(round(voltage_v * 1000.0))] + [0xFFFF] * 9
     return mav.battery_status_encode(0, mavlink2.MAV_BATTERY_FUNCTION_ALL, mavlink2.MAV_BATTERY_TYPE_LIPO,
                                      0x7FFF, voltages, int(round(current_a * 100.0)),
                                      int(round(used_ah * 1000.0)), -1, int(round(remaining * 100.0)))
 
 
 def autopilot_version(mav: mavlink2.MAVLink) -> mavlink2.MAVLink_message:
-    return mav.autopilot_version_encode(CAPABILITIES, PX4_FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
-                                        0, 0, 0x55445300_00000001)
+    return mav.autopilot_version_encode(CAPABILITIES, PX4_FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8,
+                                        [0] * 8, 0, 0, 0x55445300_00000001)
 
 
 def position_target_local_ned(mav: mavlink2.MAVLink, sp: Setpoint, t_s: float) -> mavlink2.MAVLink_message:
     """PX4 echoes the setpoint it is flying; unset parts carry their ignore bits."""
     mask = 0
     out: list[float] = []
-    for vec, bits in ((sp.pos_ned_m, _POS_IGNORE), (sp.vel_ned_m_s, _VEL_IGNORE), (sp.acc_ned_m_s2, _ACC_IGNORE)):
+    parts = ((sp.pos_ned_m, _POS_IGNORE), (sp.vel_ned_m_s, _VEL_IGNORE), (sp.acc_ned_m_s2, _ACC_IGNORE))
+    for vec, bits in parts:
         if vec is None:
             mask |= bits[0] | bits[1] | bits[2]
             out += [math.nan] * 3

@@ -181,6 +181,11 @@ class SimVehicle:
         return self.referee.lap_time_s
 
     @property
+    def crashed(self) -> bool:
+        """A crash cut the motors: arming is refused for good (the fake PX4 reports prearm unhealthy)."""
+        return self._crashed
+
+    @property
     def battery_remaining(self) -> float:
         return max(0.0, 1.0 - self.state.battery_used_ah / self.params.battery_capacity_ah)
 

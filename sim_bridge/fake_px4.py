@@ -1,0 +1,702 @@
+"""The fake PX4: a MAVLink 2 endpoint over UDP in front of a `SimVehicle` (DESIGN §6).
+
+Any MAVLink client (MAVSDK, MAVProxy, QGroundControl, pymavlink) sees a PX4
+v1.14 quadrotor: system 1, component 1, HEARTBEAT at 10 Hz with PX4 custom
+modes, COMMAND_ACK for the commands MAVSDK sends, the PARAM protocol over the
+vehicle's parameters, offboard setpoints via SET_POSITION_TARGET_LOCAL_NED,
+and telemetry streams. The commander rules (offboard needs a > 2 Hz stream
+alive > 1 s, offboard-loss failsafe, land and auto-disarm) live in the vehicle;
+this module only translates.
+
+One thread runs the loop at ~400 Hz: read the socket (select with a short
+timeout), advance the vehicle to the wall clock, send what is due, run the
+on_tick hooks (e.g. the camera renderer at 30 Hz). The vehicle is touched only
+from that thread, under `lock`; other threads read `snapshot()`.
+
+    with FakePx4(SimVehicle(paper_track()), "udpin://127.0.0.1:0") as fake:
+        print(fake.client_url)   # udpout://127.0.0.1:PORT, for MAVSDK
+
+`realtime=False` runs simulated time as fast as the loop goes (1/loop_hz per
+iteration, no sleeping): only for clients that do not time out on the wall clock.
+Faults (mavlink_io.FaultConfig) act on the link and on commands/telemetry; the
+offboard-loss failsafe is the vehicle's own behaviour, not a fault.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import signal
+import sys
+import threading
+import time
+import traceback
+from collections.abc import Callable
+from dataclasses import dataclass, fields
+from typing import Any, TextIO
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+from app.frames import FloatArray
+from sim_bridge import px4_codec as codec
+from sim_bridge.controller import Setpoint
+from sim_bridge.mavlink_io import (
+    NO_FAULTS,
+    Address,
+    FaultConfig,
+    FaultyUdpLink,
+    MavlinkUrl,
+    parse_mavlink_url,
+)
+from sim_bridge.px4_streams import (
+    DEFAULT_RATES,
+    STATE_IDS,
+    STREAM_IDS,
+    TelemetryRates,
+    live_sample,
+    vehicle_message,
+)
+from sim_bridge.vehicle import FlightMode, LandedState, SimVehicle
+
+_JOIN_TIMEOUT_S = 5.0
+
+# PX4 identity/calibration params (INT32) that ground stations read to judge calibration (QGC, MAVSDK ≤ 2);
+# the fake's own, beside the vehicle's.
+_FIXED_INT_PARAMS: dict[str, int] = {
+    "CAL_ACC0_ID": 1310988,
+    "CAL_GYRO0_ID": 1310988,
+    "CAL_MAG0_ID": 197388,
+    "SYS_HITL": 0,
+}
+
+_EVENT_SEVERITY = {
+    "failsafe": mavlink2.MAV_SEVERITY_WARNING,
+    "gate_collision": mavlink2.MAV_SEVERITY_CRITICAL,
+    "missed_gate": mavlink2.MAV_SEVERITY_CRITICAL,
+    "ground": mavlink2.MAV_SEVERITY_CRITICAL,
+    "geofence": mavlink2.MAV_SEVERITY_CRITICAL,
+    "timeout": mavlink2.MAV_SEVERITY_WARNING,
+}
+
+
+@dataclass(frozen=True)
+class VehicleSnapshot:
+    """A consistent copy of the vehicle, safe to read from any thread."""
+
+    t_s: float
+    pos_ned_m: FloatArray
+    vel_ned_m_s: FloatArray
+    quat_wxyz: FloatArray
+    omega_body_rad_s: FloatArray
+    armed: bool
+    mode: FlightMode
+    landed_state: LandedState
+    gates_passed: int
+    gates_total: int
+    outcome: str | None
+
+
+@dataclass(frozen=True)
+class SetpointReceipt:
+    """One offboard setpoint: when the fake took it off the link and when the controller first flew it.
+
+    Times are the fake's clock (`now_s`, = monotonic − t0 in real time). `consumed_s`
+    is the end of the first physics step that ran with it (None until then).
+    """
+
+    setpoint: Setpoint
+    received_s: float
+    consumed_s: float | None = None
+
+
+@dataclass
+class _TickHook:
+    callback: Callable[[float, SimVehicle], None]
+    period_s: float | None
+    next_s: float = 0.0
+
+
+class FakePx4:
+    """MAVLink endpoint for a SimVehicle. `start()` runs it in a thread; `run_forever()` in the caller's."""
+
+    def __init__(
+        self,
+        vehicle: SimVehicle,
+        url: str,
+        faults: FaultConfig = NO_FAULTS,
+        realtime: bool = True,
+        loop_hz: float = 400.0,
+        rates: TelemetryRates = DEFAULT_RATES,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        if loop_hz <= 0:
+            raise ValueError(f"loop_hz must be > 0, got {loop_hz}")
+        self.vehicle = vehicle
+        self.url: MavlinkUrl = parse_mavlink_url(url)
+        self.faults = faults
+        self.realtime = realtime
+        self.loop_period_s = 1.0 / loop_hz
+        self.lock = threading.RLock()
+        self.error: BaseException | None = None
+        self.iterations = 0
+        self.counters: collections.Counter[str] = collections.Counter()
+        self.recent_setpoints: collections.deque[SetpointReceipt] = collections.deque(maxlen=256)
+        self._clock = clock
+        self._link: FaultyUdpLink | None = None
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._hooks: list[_TickHook] = []
+        self._tx = mavlink2.MAVLink(None, srcSystem=codec.SYSTEM_ID, srcComponent=codec.COMPONENT_ID)
+        self._rx = mavlink2.MAVLink(None)
+        self._rx.robust_parsing = True
+        self._period_s = {mid: (1.0 / getattr(rates, name) if getattr(rates, name) > 0 else math.inf)
+                          for name, mid in STREAM_IDS.items()}
+        self._default_period_s = dict(self._period_s)
+        # Disabled streams are due never, so they cannot shorten the loop's sleep.
+        self._next_s = {mid: (0.0 if math.isfinite(p) else math.inf) for mid, p in self._period_s.items()}
+        self._t0_mono_s = 0.0
+        self._now_s = vehicle.t_s
+        self._events_forwarded = len(vehicle.events)
+        self._frozen: codec.StateSample | None = None
+        self._pending: list[tuple[SetpointReceipt, float]] = []  # with the vehicle time at receipt
+        self._warned: set[str] = set()
+        self._int_params = dict(_FIXED_INT_PARAMS)
+        self._snapshot = self._take_snapshot()
+
+    # ------------------------------------------------------------------ lifecycle
+    def open(self) -> FakePx4:
+        """Bind the socket (PortInUseError / ValueError here). Idempotent."""
+        if self._link is None:
+            self._link = FaultyUdpLink(self.url, self.faults)
+            # The fake's clock continues the vehicle's: now_s = monotonic − t0.
+            self._t0_mono_s = self._clock() - self.vehicle.t_s
+        return self
+
+    def start(self) -> FakePx4:
+        """Bind and run the loop in a daemon thread; returns self."""
+        self.open()
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._thread_main, name="fake-px4", daemon=True)
+            self._thread.start()
+        return self
+
+    def run_forever(self, stop_event: threading.Event | None = None) -> None:
+        """Run the loop in this thread until stop_event (or close()) is set."""
+        link = self.open()._link
+        assert link is not None
+        while not self._stop.is_set() and not (stop_event is not None and stop_event.is_set()):
+            now_s = self._advance_clock()
+            with self.lock:
+                self._step(now_s)
+            if self.realtime:
+                wake_s = min(now_s + self.loop_period_s, min(self._next_s.values()))
+                link.wait(wake_s - self.now_s(), self.now_s())
+
+    def close(self) -> None:
+        """Stop the loop, join its thread, close the socket; re-raises a loop failure."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(_JOIN_TIMEOUT_S)
+            if self._thread.is_alive():  # pragma: no cover - a hook that never returns
+                raise RuntimeError("fake PX4 loop did not stop within 5 s")
+            self._thread = None
+        if self._link is not None:
+            self._link.close()
+            self._link = None
+        if self.error is not None:
+            raise RuntimeError(f"fake PX4 loop failed: {self.error!r}") from self.error
+
+    def __enter__(self) -> FakePx4:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _thread_main(self) -> None:
+        try:
+            self.run_forever()
+        except BaseException as exc:  # noqa: BLE001 - reported by close(), printed now for the operator
+            self.error = exc
+            traceback.print_exc(file=sys.stderr)
+
+    # ------------------------------------------------------------------ public read-outs
+    @property
+    def bound_port(self) -> int:
+        if self._link is None:
+            raise RuntimeError("fake PX4 is not open yet: call open() or start()")
+        return self._link.bound_port
+
+    @property
+    def bound_url(self) -> str:
+        """The URL actually in use (the real port when the request was port 0)."""
+        if self.url.mode == "udpin":
+            return f"udpin://{self.url.host}:{self.bound_port}"
+        return str(self.url)
+
+    @property
+    def client_url(self) -> str:
+        """What a MAVSDK client passes to add_any_connection to reach this fake."""
+        if self.url.mode == "udpin":
+            host = "127.0.0.1" if self.url.host in ("0.0.0.0", "") else self.url.host
+            return f"udpout://{host}:{self.bound_port}"
+        return f"udpin://{self.url.host}:{self.url.port}"
+
+    @property
+    def link_stats(self) -> dict[str, int]:
+        if self._link is None:
+            return {}
+        return {f.name: getattr(self._link.stats, f.name) for f in fields(self._link.stats)}
+
+    @property
+    def t0_mono_s(self) -> float:
+        """time.monotonic() at the fake's t = 0: a monotonic time m is fake time m − t0_mono_s (real time)."""
+        return self._t0_mono_s
+
+    def set_faults(self, faults: FaultConfig) -> None:
+        """Change the injected faults while running (their times stay on the fake's clock)."""
+        with self.lock:
+            self.faults = faults
+            if self._link is not None:
+                self._link.faults = faults
+
+    def now_s(self) -> float:
+        """The fake's clock: seconds since the vehicle's t = 0, on the monotonic clock in real time."""
+        return self._clock() - self._t0_mono_s if self.realtime else self._now_s
+
+    def snapshot(self) -> VehicleSnapshot:
+        return self._snapshot
+
+    def on_tick(self, callback: Callable[[float, SimVehicle], None], period_s: float | None = None) -> None:
+        """Call callback(now_s, vehicle) in the loop thread, under `lock`: each iteration or each period_s."""
+        with self.lock:
+            self._hooks.append(_TickHook(callback, period_s, self._now_s))
+
+    def remove_on_tick(self, callback: Callable[[float, SimVehicle], None]) -> None:
+        with self.lock:
+            self._hooks = [h for h in self._hooks if h.callback is not callback]
+
+    # ------------------------------------------------------------------ the loop
+    def _advance_clock(self) -> float:
+        if self.realtime:
+            self._now_s = max(self._now_s, self._clock() - self._t0_mono_s)
+        else:
+            self._now_s += self.loop_period_s  # simulated time: as fast as the loop runs
+        return self._now_s
+
+    def _step(self, now_s: float) -> None:
+        link = self._link
+        assert link is not None
+        self.iterations += 1
+        for data, addr in link.receive(now_s):
+            for msg in self._rx.parse_buffer(data) or []:
+                self._handle(msg, addr, now_s)
+        self.vehicle.advance_to(now_s)
+        self._mark_consumed()
+        self._forward_events(now_s)
+        self._send_streams(now_s)
+        for hook in self._hooks:
+            if hook.period_s is None or now_s >= hook.next_s:
+                if hook.period_s is not None:  # steady cadence; after a stall, skip rather than burst
+                    nxt = hook.next_s + hook.period_s
+                    hook.next_s = nxt if nxt > now_s else now_s + hook.period_s
+                hook.callback(now_s, self.vehicle)
+        link.flush(now_s)
+        self._snapshot = self._take_snapshot()
+
+    def _take_snapshot(self) -> VehicleSnapshot:
+        v, s = self.vehicle, self.vehicle.state
+        return VehicleSnapshot(v.t_s, s.pos_ned_m.copy(), s.vel_ned_m_s.copy(), s.quat_wxyz.copy(),
+                               s.omega_body_rad_s.copy(), v.armed, v.mode, v.landed_state, v.gates_passed,
+                               v.gates_total, v.outcome)
+
+    def _mark_consumed(self) -> None:
+        if not self._pending:
+            return
+        keep = []
+        offboard = self.vehicle.mode is FlightMode.OFFBOARD
+        for receipt, vehicle_t_s in self._pending:
+            if offboard and self.vehicle.t_s > vehicle_t_s + 1e-9:  # a physics step has run with it
+                flown = SetpointReceipt(receipt.setpoint, receipt.received_s, self.now_s())
+                self.recent_setpoints.append(flown)
+            elif offboard:
+                keep.append((receipt, vehicle_t_s))
+            else:
+                self.recent_setpoints.append(receipt)  # streamed outside OFFBOARD: received, not flown
+        self._pending = keep
+
+    def _send(self, msg: Any, now_s: float, addr: Address | None = None) -> None:
+        buf = msg.pack(self._tx)
+        self._tx.seq = (self._tx.seq + 1) % 256
+        assert self._link is not None
+        self._link.send(buf, now_s, addr)
+
+    def _statustext(self, severity: int, text: str, now_s: float) -> None:
+        self._send(codec.statustext(self._tx, severity, text), now_s)
+
+    def _forward_events(self, now_s: float) -> None:
+        events = self.vehicle.events
+        for ev in events[self._events_forwarded:]:
+            text = f"{ev.kind}: {ev.detail}" if ev.detail else ev.kind
+            self._statustext(_EVENT_SEVERITY.get(ev.kind, mavlink2.MAV_SEVERITY_INFO), text, now_s)
+        self._events_forwarded = len(events)
+
+    # ------------------------------------------------------------------ telemetry
+    def _sample(self, now_s: float) -> codec.StateSample | None:
+        """The state to report, honouring a telemetry-freeze fault (None = send nothing)."""
+        if self.faults.telemetry_frozen(now_s):
+            if self.faults.freeze_mode == "silent":
+                return None
+            if self._frozen is None:
+                self._frozen = live_sample(self.vehicle)
+            return self._frozen
+        self._frozen = None
+        return live_sample(self.vehicle)
+
+    def _build(self, msg_id: int, now_s: float) -> Any | None:
+        sample = self._sample(now_s) if msg_id in STATE_IDS else None
+        if msg_id in STATE_IDS and sample is None:
+            return None
+        echo = self.recent_setpoints[-1].setpoint if self.recent_setpoints else None
+        return vehicle_message(self._tx, msg_id, self.vehicle, sample, echo)
+
+    def _send_streams(self, now_s: float) -> None:
+        for msg_id, period in self._period_s.items():
+            if not math.isfinite(period) or now_s < self._next_s[msg_id]:
+                continue
+            # Keep a steady cadence; after a stall, restart from now instead of bursting.
+            nxt = self._next_s[msg_id] + period
+            self._next_s[msg_id] = nxt if nxt > now_s else now_s + period
+            msg = self._build(msg_id, now_s)
+            if msg is not None:
+                self._send(msg, now_s)
+
+    # ------------------------------------------------------------------ incoming
+    def _handle(self, msg: Any, addr: Address, now_s: float) -> None:
+        kind = msg.get_type()
+        self.counters[kind] += 1
+        if kind == "BAD_DATA":
+            return
+        target = getattr(msg, "target_system", None)
+        if target not in (None, 0, codec.SYSTEM_ID):
+            return  # for another vehicle on the same link
+        if kind == "SET_POSITION_TARGET_LOCAL_NED":
+            self._on_position_target(msg, now_s)
+        elif kind == "COMMAND_LONG":
+            self._on_command(msg.command, (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5,
+                                           msg.param6, msg.param7), msg, addr, now_s)
+        elif kind == "COMMAND_INT":
+            # x, y are degE7 integers for global frames; no command the fake handles reads them.
+            self._on_command(msg.command, (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x),
+                                           float(msg.y), msg.z), msg, addr, now_s)
+        elif kind == "PARAM_REQUEST_LIST":
+            for index in range(len(self._param_names())):
+                self._send_param(index, now_s, addr)
+        elif kind == "PARAM_REQUEST_READ":
+            self._on_param_read(msg, addr, now_s)
+        elif kind == "PARAM_SET":
+            self._on_param_set(msg, addr, now_s)
+        elif kind == "PING" and msg.target_system == 0:  # a ping request: answer to the sender, as PX4
+            pong = self._tx.ping_encode(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent())
+            self._send(pong, now_s, addr)
+        elif kind == "SET_ATTITUDE_TARGET":
+            self._warn_once("attitude", "fake PX4: SET_ATTITUDE_TARGET is not flown; use position/velocity",
+                            now_s)
+
+    def _warn_once(self, key: str, text: str, now_s: float) -> None:
+        if key not in self._warned:
+            self._warned.add(key)
+            self._statustext(mavlink2.MAV_SEVERITY_WARNING, text, now_s)
+
+    def _on_position_target(self, msg: Any, now_s: float) -> None:
+        sp = codec.setpoint_from_target(msg.type_mask, msg.coordinate_frame, (msg.x, msg.y, msg.z),
+                                        (msg.vx, msg.vy, msg.vz), (msg.afx, msg.afy, msg.afz), msg.yaw,
+                                        msg.yaw_rate)
+        if sp is None:
+            self.counters["setpoints_ignored"] += 1
+            if msg.coordinate_frame != mavlink2.MAV_FRAME_LOCAL_NED:
+                self._warn_once("frame", f"fake PX4: setpoint frame {msg.coordinate_frame} ignored; "
+                                         "use MAV_FRAME_LOCAL_NED", now_s)
+            return
+        self.counters["setpoints"] += 1
+        self.vehicle.offboard_setpoint(sp)
+        self._pending.append((SetpointReceipt(sp, now_s), self.vehicle.t_s))
+
+    # ------------------------------------------------------------------ commands
+    def _on_command(self, command: int, p: tuple[float, ...], msg: Any, addr: Address, now_s: float) -> None:
+        if msg.target_component not in (0, codec.COMPONENT_ID):
+            return
+        self.counters[f"command_{command}"] += 1
+        follow_up: Any | None = None
+        if self.faults.rejects(command):
+            result, reason = mavlink2.MAV_RESULT_DENIED, "rejected by fault injection"
+        else:
+            result, reason, follow_up = self._dispatch(command, p)
+        ack = self._tx.command_ack_encode(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+        self._send(ack, now_s, addr)
+        if result != mavlink2.MAV_RESULT_ACCEPTED and reason:
+            self._statustext(mavlink2.MAV_SEVERITY_CRITICAL, f"cmd {command} denied: {reason}", now_s)
+        if follow_up is not None:
+            self._send(follow_up, now_s, addr)
+
+    def _dispatch(self, command: int, p: tuple[float, ...]) -> tuple[int, str, Any | None]:
+        v = self.vehicle
+        accepted, denied = mavlink2.MAV_RESULT_ACCEPTED, mavlink2.MAV_RESULT_DENIED
+        unsupported = mavlink2.MAV_RESULT_UNSUPPORTED
+        if command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
+            force = abs(p[1] - codec.FORCE_ARM_MAGIC) < 0.5
+            res = v.arm() if p[0] >= 0.5 else v.disarm(force=force)
+        elif command == mavlink2.MAV_CMD_DO_SET_MODE:
+            if not int(p[0]) & mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                return denied, "only PX4 custom modes are supported", None
+            mode = FlightMode.from_px4(int(p[1]), int(p[2]))
+            if mode is None:
+                return denied, f"mode {int(p[1])}/{int(p[2])} not simulated", None
+            res = v.set_mode(mode)
+        elif command == mavlink2.MAV_CMD_NAV_TAKEOFF:
+            # param7 is the AMSL altitude; NaN (MAVSDK's default) means MIS_TAKEOFF_ALT.
+            rel_m = p[6] - v.home_alt_m if math.isfinite(p[6]) else None
+            res = v.takeoff(rel_m)
+        elif command == mavlink2.MAV_CMD_NAV_LAND:
+            res = v.land()
+        elif command == mavlink2.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            res = v.rtl()
+        elif command in (mavlink2.MAV_CMD_REQUEST_MESSAGE, mavlink2.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
+            msg_id = int(p[0]) if command == mavlink2.MAV_CMD_REQUEST_MESSAGE else \
+                mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION
+            msg = self._build(msg_id, self._now_s)
+            if msg is None:
+                return unsupported, "", None  # e.g. COMPONENT_METADATA: MAVSDK then stops asking
+            return accepted, "", msg
+        elif command == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL:
+            return self._set_interval(int(p[0]), p[1]), "", None
+        else:
+            return unsupported, "", None
+        return (accepted, "", None) if res.accepted else (denied, res.reason, None)
+
+    def _set_interval(self, msg_id: int, interval_us: float) -> int:
+        if msg_id not in self._period_s:
+            return mavlink2.MAV_RESULT_UNSUPPORTED
+        if interval_us < 0:  # -1: stop the stream
+            self._period_s[msg_id] = math.inf
+        elif interval_us == 0:  # 0: back to the default rate
+            self._period_s[msg_id] = self._default_period_s[msg_id]
+        else:
+            self._period_s[msg_id] = max(interval_us * 1e-6, self.loop_period_s)
+        self._next_s[msg_id] = self._now_s if math.isfinite(self._period_s[msg_id]) else math.inf
+        return mavlink2.MAV_RESULT_ACCEPTED
+
+    # ------------------------------------------------------------------ params
+    def _param_names(self) -> list[str]:
+        return sorted(set(self.vehicle.param_names()) | set(self._int_params))
+
+    def _param(self, name: str) -> tuple[float, int]:
+        if name in self._int_params:
+            return float(self._int_params[name]), mavlink2.MAV_PARAM_TYPE_INT32
+        return self.vehicle.get_param(name), mavlink2.MAV_PARAM_TYPE_REAL32
+
+    def _send_param(self, index: int, now_s: float, addr: Address) -> None:
+        names = self._param_names()
+        value, ptype = self._param(names[index])
+        msg = self._tx.param_value_encode(names[index].encode("ascii"), codec.encode_param(value, ptype),
+                                          ptype, len(names), index)
+        self._send(msg, now_s, addr)
+
+    def _on_param_read(self, msg: Any, addr: Address, now_s: float) -> None:
+        names = self._param_names()
+        if msg.param_index >= 0:
+            if msg.param_index < len(names):
+                self._send_param(msg.param_index, now_s, addr)
+            return
+        name = codec.param_id_text(msg.param_id)
+        if name in names:  # unknown names get no answer, as PX4
+            self._send_param(names.index(name), now_s, addr)
+
+    def _on_param_set(self, msg: Any, addr: Address, now_s: float) -> None:
+        name = codec.param_id_text(msg.param_id)
+        names = self._param_names()
+        if name not in names:
+            return
+        _, ptype = self._param(name)  # the stored type decides the decoding, as PX4
+        value = codec.decode_param(msg.param_value, ptype)
+        if name in self._int_params:
+            self._int_params[name] = int(value)
+        elif not self.vehicle.set_param(name, value):
+            self.counters["param_set_refused"] += 1
+        self._send_param(names.index(name), now_s, addr)  # the current value: echo on success, old on refusal
+
+
+# ---------------------------------------------------------------------------- CLI entry
+
+
+NOISE_LEVELS = ("none", "paper", "heavy")
+
+
+def run_sitl(
+    track: str = "paper",
+    seed: int = 0,
+    mavlink_url: str = "udpout://127.0.0.1:14540",
+    noise: str = "none",
+    faults: FaultConfig = NO_FAULTS,
+    ready_callback: Callable[[FakePx4], None] | None = None,
+    stop_event: threading.Event | None = None,
+    out: TextIO | None = None,
+    err: TextIO | None = None,
+    camera_port: int = -1,
+    camera_factory: Callable[[FakePx4, int, str, int], Any] | None = None,
+) -> int:
+    """`uds sitl`: serve one simulated vehicle until SIGINT/SIGTERM (or stop_event). Returns the exit code.
+
+    Prints `uds sitl: listening on udpin://IP:PORT` (or `sending to udpout://…`) once
+    bound. User mistakes (bad URL or track, port in use) print one line on err
+    and return 2. The camera is the renderer's: with camera_port ≥ 0,
+    `camera_factory(fake, camera_port, noise, seed)` must start it (typically
+    `fake.on_tick(render_and_publish, 1 / 30)` plus an MJPEG server) and return
+    something with close(); `noise` is only validated here.
+    """
+    from sim_bridge.tracks import TrackError, load_track  # noqa: PLC0415 - keep import time of the module low
+
+    out = out or sys.stdout
+    err = err or sys.stderr
+    try:
+        if noise not in NOISE_LEVELS:
+            raise ValueError(f"noise {noise!r}: expected one of {', '.join(NOISE_LEVELS)}")
+        vehicle = SimVehicle(load_track(track), seed=seed)
+        fake = FakePx4(vehicle, mavlink_url, faults).open()
+    except (ValueError, TrackError, OSError) as exc:  # PortInUseError is an OSError
+        print(f"uds sitl: error: {exc}", file=err)
+        return 2
+    stop = stop_event or threading.Event()
+    previous: dict[int, Any] = {}
+    camera: Any | None = None
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, lambda *_: stop.set())
+    try:
+        if fake.url.mode == "udpin":
+            print(f"uds sitl: listening on {fake.bound_url}", file=out, flush=True)
+        else:
+            print(f"uds sitl: sending to {fake.url} from udp port {fake.bound_port}", file=out, flush=True)
+        if camera_port >= 0 and camera_factory is not None:
+            camera = camera_factory(fake, camera_port, noise, seed)
+        elif camera_port >= 0:
+            print("uds sitl: camera off (no renderer wired in)", file=out, flush=True)
+        if ready_callback is not None:
+            ready_callback(fake)
+        fake.run_forever(stop)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        fake.close()
+        if camera is not None:
+            camera.close()
+    snap = fake.snapshot()
+    print(f"uds sitl: stopped at t={snap.t_s:.1f} s, gates {snap.gates_passed}/{snap.gates_total}, "
+          f"outcome {snap.outcome or 'none'}", file=out, flush=True)
+    return 0
+
+
+# ---------------------------------------------------------------------------- benchmark
+
+
+def bench_fake_px4(seconds: float = 5.0) -> dict[str, Any]:
+    """Telemetry rates and setpoint latency seen by a pymavlink client on loopback, in real time.
+
+    - `*_hz`: messages received per second over the measuring window, while hovering in OFFBOARD.
+    - `setpoint_to_consumed_ms`: from the client's sendto() of a new position setpoint to the end
+      of the first physics step that flew it (the fake's clock, same process, same monotonic clock).
+    - `setpoint_to_response_ms`: from that sendto() to the first LOCAL_POSITION_NED the client
+      receives whose north velocity has changed by 0.05 m/s toward the new target: link + loop +
+      the vehicle's own dynamics (motor lag, tilt-up), so mostly physics.
+    Steps of ±0.25 m north about the hover point every 1 s, setpoints streamed at 50 Hz.
+    """
+    from sim_bridge.mavlink_io import UdpMavClient  # noqa: PLC0415
+    from sim_bridge.tracks import paper_track  # noqa: PLC0415
+
+    hover = np.array([0.0, 0.0, -2.0])
+    fake = FakePx4(SimVehicle(paper_track(), seed=0), "udpin://127.0.0.1:0").start()
+    client = UdpMavClient(("127.0.0.1", fake.bound_port))
+    target = hover.copy()
+    last_send = [0.0]
+
+    def pump(duration_s: float, until: Callable[[Any], bool] | None = None) -> Any | None:
+        end = time.monotonic() + duration_s
+        while time.monotonic() < end:
+            if time.monotonic() - last_send[0] >= 0.02:
+                client.send_position_target(target)
+                last_send[0] = time.monotonic()
+            for msg in client.receive(0.005):
+                if until is not None and until(msg):
+                    return msg
+        return None
+
+    try:
+        client.heartbeat()
+        pump(1.3)
+        for cmd, params in ((400, (1.0,)), (176, (1.0, 6.0, 0.0))):
+            ack = client.command(cmd, *params)
+            if ack is None or ack.result != mavlink2.MAV_RESULT_ACCEPTED:
+                raise RuntimeError(f"bench: command {cmd} not accepted: {ack}")
+        pump(15.0, lambda m: m.get_type() == "LOCAL_POSITION_NED" and abs(m.z - hover[2]) < 0.05
+             and abs(m.vz) < 0.05)
+        counts: collections.Counter[str] = collections.Counter()
+        last_vx = [0.0]
+        consumed_ms: list[float] = []
+        response_ms: list[float] = []
+        t_start = time.monotonic()
+        step = 0
+        while time.monotonic() - t_start < seconds:
+            step += 1
+            direction = 1.0 if step % 2 else -1.0
+            target = hover + np.array([0.25 * direction, 0.0, 0.0])
+            sent_mono = time.monotonic()
+            client.send_position_target(target)
+            last_send[0] = sent_mono
+            state = {"responded": False, "vx0": last_vx[0]}
+
+            def watch(msg: Any, direction: float = direction, sent_mono: float = sent_mono,
+                      state: dict[str, Any] = state) -> bool:
+                counts[msg.get_type()] += 1
+                if msg.get_type() != "LOCAL_POSITION_NED":
+                    return False
+                last_vx[0] = msg.vx
+                if not state["responded"] and (msg.vx - state["vx0"]) * direction > 0.05:
+                    state["responded"] = True
+                    response_ms.append((msg.recv_mono_s - sent_mono) * 1000.0)
+                return False
+
+            pump(1.0, watch)
+            for receipt in list(fake.recent_setpoints):
+                sp = receipt.setpoint
+                fresh = receipt.received_s + fake.t0_mono_s >= sent_mono - 0.001
+                if (fresh and sp.pos_ned_m is not None and abs(sp.pos_ned_m[0] - target[0]) < 1e-6
+                        and receipt.consumed_s is not None):
+                    consumed_ms.append((receipt.consumed_s + fake.t0_mono_s - sent_mono) * 1000.0)
+                    break
+        window_s = time.monotonic() - t_start
+
+        def summary(values: list[float]) -> dict[str, float]:
+            if not values:
+                return {"n": 0}
+            arr = np.asarray(values)
+            return {"n": len(values), "p50": float(np.percentile(arr, 50)),
+                    "p95": float(np.percentile(arr, 95)), "max": float(arr.max())}
+
+        return {
+            "seconds": window_s,
+            "local_position_ned_hz": counts["LOCAL_POSITION_NED"] / window_s,
+            "attitude_quaternion_hz": counts["ATTITUDE_QUATERNION"] / window_s,
+            "heartbeat_hz": counts["HEARTBEAT"] / window_s,
+            "setpoint_to_consumed_ms": summary(consumed_ms),
+            "setpoint_to_response_ms": summary(response_ms),
+            "fake_loop_hz": fake.iterations / max(fake.now_s(), 1e-9),
+        }
+    finally:
+        client.close()
+        fake.close()
+
+
+if __name__ == "__main__":  # pragma: no cover - manual benchmark
+    import json
+
+    print(json.dumps(bench_fake_px4(), indent=2))
