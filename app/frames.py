@@ -100,10 +100,12 @@ def rot_to_quat(rot: FloatArray) -> FloatArray:
 def cart_to_spherical(p_body_m: FloatArray) -> tuple[float, float, float]:
     """(r, θ, ψ): r = |p|, θ = arccos(z/r), ψ = atan2(y, x) (standard convention, not paper Eq. 2)."""
     x, y, z = (float(v) for v in p_body_m)
-    r = math.sqrt(x * x + y * y + z * z)
+    rho = math.hypot(x, y)
+    r = math.hypot(rho, z)
     if r < 1e-12:
         return 0.0, math.pi / 2, 0.0
-    theta = math.acos(max(-1.0, min(1.0, z / r)))
+    # θ = arccos(z/r), computed as atan2(ρ, z): arccos loses precision near the poles.
+    theta = math.atan2(rho, z)
     psi = math.atan2(y, x)
     return r, theta, psi
 
