@@ -1,0 +1,202 @@
+"""The motion-planning strategies (paper §III-A) as pure functions: state + gate → trajectory.
+
+Every strategy flies two segments: from the current commanded state to the
+gate centre, then on along the gate normal to an exit point behind it. The
+15 Hz replanning starts each plan from the previous plan's commanded
+(p, v, a) at "now", so the setpoint stream is continuous in what each
+polynomial can match:
+
+| strategy        | polynomial          | start matches | at the gate      | end            |
+|-----------------|---------------------|---------------|------------------|----------------|
+| `min-vel`       | linear (Eq. 3)      | p             | p                | p              |
+| `min-acc`       | cubic (Eq. 4)       | p, v          | p, v_pass        | p, v_pass      |
+| `min-jerk`      | quintic (Eq. 5)     | p, v, a       | p, v_pass, a = 0 | p, v_pass, 0   |
+| `min-jerk-stop` | quintic             | p, v, a       | p, v_pass, a = 0 | p, v = a = 0   |
+| `safe`          | quintic braking     | p, v, a       | —                | stop, then hold|
+| `ruckig`        | time-optimal, jerk-limited (beyond the paper), same targets as `min-jerk` |
+
+Time allocation: one table, `TIME_ALLOCATION`. These are the initial values;
+issue 4 tunes them against the label distribution so that the paper's
+ordering appears (min-acc fastest, min-vel slowest and safest).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+
+from app import polynomials as poly
+from app.frames import FloatArray
+
+
+class Strategy(str, Enum):
+    MIN_VEL = "min-vel"
+    MIN_ACC = "min-acc"
+    MIN_JERK = "min-jerk"
+    MIN_JERK_STOP = "min-jerk-stop"
+    SAFE = "safe"
+    RUCKIG = "ruckig"
+
+
+# The switcher's five classes, in the paper's order.
+SWITCHER_CLASSES: tuple[Strategy, ...] = (Strategy.MIN_VEL, Strategy.MIN_ACC, Strategy.MIN_JERK,
+                                          Strategy.MIN_JERK_STOP, Strategy.SAFE)
+
+
+@dataclass(frozen=True)
+class Allocation:
+    """Nominal speed through the gate and the acceleration used to allocate segment times."""
+
+    speed_m_s: float
+    accel_m_s2: float
+    exit_m: float  # exit point behind the gate along its normal
+
+
+TIME_ALLOCATION: dict[Strategy, Allocation] = {
+    Strategy.MIN_VEL: Allocation(speed_m_s=1.2, accel_m_s2=1.5, exit_m=1.0),
+    Strategy.MIN_ACC: Allocation(speed_m_s=3.0, accel_m_s2=5.0, exit_m=1.5),
+    Strategy.MIN_JERK: Allocation(speed_m_s=2.5, accel_m_s2=4.0, exit_m=1.5),
+    Strategy.MIN_JERK_STOP: Allocation(speed_m_s=2.2, accel_m_s2=3.5, exit_m=1.2),
+    Strategy.SAFE: Allocation(speed_m_s=0.0, accel_m_s2=2.5, exit_m=0.0),
+    Strategy.RUCKIG: Allocation(speed_m_s=2.5, accel_m_s2=5.0, exit_m=1.5),
+}
+
+# ruckig limits (per axis: north, east, down): documented here, used only by the ruckig strategy.
+RUCKIG_MAX_VEL_M_S = (4.0, 4.0, 2.0)
+RUCKIG_MAX_ACC_M_S2 = (5.0, 5.0, 3.0)
+RUCKIG_MAX_JERK_M_S3 = (25.0, 25.0, 15.0)
+
+MIN_SEGMENT_S = 0.2
+
+
+@dataclass(frozen=True)
+class KinematicState:
+    pos_ned_m: FloatArray
+    vel_ned_m_s: FloatArray
+    acc_ned_m_s2: FloatArray
+
+    @staticmethod
+    def at_rest(pos_ned_m: FloatArray) -> KinematicState:
+        return KinematicState(np.asarray(pos_ned_m, float), np.zeros(3), np.zeros(3))
+
+
+@dataclass(frozen=True)
+class Segment:
+    coeffs: FloatArray  # (3, deg + 1), lowest order first
+    duration_s: float
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    strategy: Strategy
+    segments: tuple[Segment, ...]
+    yaw_rad: float
+    ruckig_traj: object | None = None  # ruckig.Trajectory for the ruckig strategy
+
+    @property
+    def duration_s(self) -> float:
+        if self.ruckig_traj is not None:
+            return float(self.ruckig_traj.duration)  # type: ignore[attr-defined]
+        return float(sum(s.duration_s for s in self.segments))
+
+    def sample(self, t_s: float) -> KinematicState:
+        """(p, v, a) at t; after the end the final point is held at rest."""
+        if self.ruckig_traj is not None:
+            t = min(max(t_s, 0.0), self.duration_s)
+            p, v, a = self.ruckig_traj.at_time(t)  # type: ignore[attr-defined]
+            if t_s > self.duration_s:
+                return KinematicState.at_rest(np.array(p))
+            return KinematicState(np.array(p), np.array(v), np.array(a))
+        t = max(t_s, 0.0)
+        for seg in self.segments:
+            if t <= seg.duration_s:
+                p, v, a = poly.sample(seg.coeffs, t)
+                return KinematicState(p, v, a)
+            t -= seg.duration_s
+        last = self.segments[-1]
+        return KinematicState.at_rest(poly.evaluate(last.coeffs, last.duration_s))
+
+
+def segment_time(distance_m: float, speed_m_s: float, accel_m_s2: float) -> float:
+    """T = max(d / v, 2 √(d / a), T_min): cruise-limited or acceleration-limited, whichever is longer."""
+    d = max(distance_m, 0.0)
+    t_cruise = d / speed_m_s if speed_m_s > 0 else math.inf
+    return max(MIN_SEGMENT_S, min(t_cruise, 1e3), 2.0 * math.sqrt(d / accel_m_s2))
+
+
+def gate_yaw_target(pos_ned_m: FloatArray, gate_pos_ned_m: FloatArray, gate_yaw_rad: float,
+                    align_within_m: float = 1.5) -> float:
+    """Face the gate centre; within align_within_m (horizontally) face along the gate normal."""
+    d = np.asarray(gate_pos_ned_m) - np.asarray(pos_ned_m)
+    horiz = math.hypot(float(d[0]), float(d[1]))
+    return gate_yaw_rad if horiz < align_within_m else math.atan2(float(d[1]), float(d[0]))
+
+
+def plan(strategy: Strategy, start: KinematicState, gate_pos_ned_m: FloatArray, gate_yaw_rad: float,
+         table: dict[Strategy, Allocation] = TIME_ALLOCATION) -> Trajectory:
+    """The trajectory of one strategy from the commanded state through the gate."""
+    alloc = table[strategy]
+    p0, v0, a0 = start.pos_ned_m, start.vel_ned_m_s, start.acc_ned_m_s2
+    yaw = gate_yaw_target(p0, gate_pos_ned_m, gate_yaw_rad)
+    if strategy is Strategy.SAFE:
+        return _safe(start, alloc, yaw)
+    normal = np.array([math.cos(gate_yaw_rad), math.sin(gate_yaw_rad), 0.0])
+    centre = np.asarray(gate_pos_ned_m, dtype=float)
+    exit_pt = centre + alloc.exit_m * normal
+    v_pass = alloc.speed_m_s * normal
+    t1 = segment_time(float(np.linalg.norm(centre - p0)), alloc.speed_m_s, alloc.accel_m_s2)
+    t2 = segment_time(alloc.exit_m, alloc.speed_m_s, alloc.accel_m_s2)
+    zero = np.zeros(3)
+    if strategy is Strategy.MIN_VEL:
+        segs = (Segment(poly.linear(p0, centre, t1), t1), Segment(poly.linear(centre, exit_pt, t2), t2))
+    elif strategy is Strategy.MIN_ACC:
+        segs = (Segment(poly.cubic(p0, v0, centre, v_pass, t1), t1),
+                Segment(poly.cubic(centre, v_pass, exit_pt, v_pass, t2), t2))
+    elif strategy is Strategy.MIN_JERK:
+        segs = (Segment(poly.quintic(p0, v0, a0, centre, v_pass, zero, t1), t1),
+                Segment(poly.quintic(centre, v_pass, zero, exit_pt, v_pass, zero, t2), t2))
+    elif strategy is Strategy.MIN_JERK_STOP:
+        # The stop segment needs time to brake from v_pass: 2·exit/speed (mean speed v/2).
+        t2 = max(t2, 2.0 * alloc.exit_m / max(alloc.speed_m_s, 1e-6))
+        segs = (Segment(poly.quintic(p0, v0, a0, centre, v_pass, zero, t1), t1),
+                Segment(poly.quintic(centre, v_pass, zero, exit_pt, zero, zero, t2), t2))
+    elif strategy is Strategy.RUCKIG:
+        return _ruckig(start, centre, v_pass, yaw)
+    else:  # pragma: no cover - every Strategy is handled above
+        raise ValueError(f"unknown strategy {strategy!r}")
+    return Trajectory(strategy, segs, yaw)
+
+
+def _safe(start: KinematicState, alloc: Allocation, yaw: float) -> Trajectory:
+    """Brake smoothly to a stop point p + v|v|/(2a), then hold there at zero velocity."""
+    v = start.vel_ned_m_s
+    speed = float(np.linalg.norm(v))
+    stop = start.pos_ned_m + v * speed / (2.0 * alloc.accel_m_s2)
+    t = max(MIN_SEGMENT_S, 2.0 * speed / alloc.accel_m_s2)
+    zero = np.zeros(3)
+    return Trajectory(Strategy.SAFE, (Segment(poly.quintic(start.pos_ned_m, v, start.acc_ned_m_s2, stop, zero, zero,
+                                                           t), t),), yaw)
+
+
+def _ruckig(start: KinematicState, target: FloatArray, v_target: FloatArray, yaw: float) -> Trajectory:
+    from ruckig import InputParameter, Result, Ruckig
+    from ruckig import Trajectory as RuckigTrajectory
+
+    inp = InputParameter(3)
+    inp.current_position = start.pos_ned_m.tolist()
+    inp.current_velocity = start.vel_ned_m_s.tolist()
+    inp.current_acceleration = start.acc_ned_m_s2.tolist()
+    inp.target_position = np.asarray(target, float).tolist()
+    inp.target_velocity = np.clip(v_target, -np.array(RUCKIG_MAX_VEL_M_S), np.array(RUCKIG_MAX_VEL_M_S)).tolist()
+    inp.target_acceleration = [0.0, 0.0, 0.0]
+    inp.max_velocity = list(RUCKIG_MAX_VEL_M_S)
+    inp.max_acceleration = list(RUCKIG_MAX_ACC_M_S2)
+    inp.max_jerk = list(RUCKIG_MAX_JERK_M_S3)
+    traj = RuckigTrajectory(3)
+    result = Ruckig(3).calculate(inp, traj)
+    if result not in (Result.Working, Result.Finished):
+        raise ValueError(f"ruckig could not plan: {result.name}")
+    return Trajectory(Strategy.RUCKIG, (), yaw, ruckig_traj=traj)
