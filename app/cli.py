@@ -135,11 +135,9 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--config", required=True)
     f.set_defaults(func=_not_yet("fly", "a later issue: the flight runtime"))
 
-    for name, issue in (("data", "issues 3 and 4"), ("train", "issues 3 and 4"), ("eval", "issues 3 and 4")):
-        x = sub.add_parser(name, help=f"the model pipeline ({issue})")
-        x.add_argument("what", nargs="?", default="perception")
-        outputs(x)
-        x.set_defaults(func=_not_yet(name, issue))
+    from models.cli import add_model_commands
+
+    add_model_commands(sub, outputs)
     e = sub.add_parser("export", help="export networks (issue 3)")
     e.add_argument("what", nargs="?", default="onnx")
     e.set_defaults(func=_not_yet("export", "issue 3"))
