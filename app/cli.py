@@ -34,7 +34,7 @@ def emit(result: dict[str, Any], args: argparse.Namespace) -> None:
         print(json.dumps(result))
 
 
-def _not_yet(what: str, issue: str) -> Callable[[argparse.Namespace], int]:
+def not_yet(what: str, issue: str) -> Callable[[argparse.Namespace], int]:
     def run(_args: argparse.Namespace) -> int:
         print(f"uds {what}: not yet implemented ({issue})", file=sys.stderr)
         return 2
@@ -74,7 +74,7 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
 
 def _cmd_bench(args: argparse.Namespace) -> int:
     if args.what == "race":
-        return _not_yet("bench race", "issue 4 and later: needs the planners and UDS")(args)
+        return not_yet("bench race", "issue 4 and later: needs the planners and UDS")(args)
     from sim_bridge.bench import run_bench_sim
 
     result = run_bench_sim(seconds=args.seconds)
@@ -129,18 +129,18 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("video")
     d.add_argument("--telemetry", metavar="CSV")
     outputs(d)
-    d.set_defaults(func=_not_yet("dry-run", "a later issue: needs perception and the switcher"))
+    d.set_defaults(func=not_yet("dry-run", "a later issue: needs perception and the switcher"))
 
     f = sub.add_parser("fly", help="the real flight (what systemd runs)")
     f.add_argument("--config", required=True)
-    f.set_defaults(func=_not_yet("fly", "a later issue: the flight runtime"))
+    f.set_defaults(func=not_yet("fly", "a later issue: the flight runtime"))
 
     from models.cli import add_model_commands
 
     add_model_commands(sub, outputs)
     e = sub.add_parser("export", help="export networks (issue 3)")
     e.add_argument("what", nargs="?", default="onnx")
-    e.set_defaults(func=_not_yet("export", "issue 3"))
+    e.set_defaults(func=not_yet("export", "issue 3"))
     return p
 
 

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -16,11 +15,9 @@ Outputs = Callable[[argparse.ArgumentParser], None]
 
 
 def _stub(what: str, issue: str) -> Callable[[argparse.Namespace], int]:
-    def run(_args: argparse.Namespace) -> int:
-        print(f"uds {what}: not yet implemented ({issue})", file=sys.stderr)
-        return 2
+    from app.cli import not_yet  # app.cli is loaded already: it is what calls add_model_commands
 
-    return run
+    return not_yet(what, issue)
 
 
 # ------------------------------------------------------------------------ handlers
