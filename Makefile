@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 sim: $(STAMP)
-	$(BIN)/uds sim --transport mavlink --track paper
+	$(BIN)/uds sim --transport mavlink --track paper --json
 
 test: $(STAMP)
 	$(BIN)/python -m pytest
