@@ -41,7 +41,7 @@ Presets (`draw_schedule(preset, seed, duration_s)`):
   saturation up to 0.05, exposure ±3.5, blur up to 8, noise up to 5);
   baseline noise 0.6 (σ ≈ 3.6).
 Over 200 seeds, `paper` is disturbed ~28 % of the time (~3 episodes in a
-20 s lap), `heavy` ~83 % (~6 episodes). Overlapping episodes combine by the
+20 s lap), `heavy` ~81 % (~6 episodes; `preset_stats`, printed by `uds bench sim`). Overlapping episodes combine by the
 per-channel maximum (exposure: the value of largest magnitude); the baseline
 noise adds to the episodes' noise.
 
@@ -311,3 +311,14 @@ def apply_disturbances(image_rgb: ImageRGB, levels: Levels, omega_body_rad_s: ND
         img = cv2.addWeighted(img, 1.0, noise, sigma if sign else -sigma, 0.0, dtype=cv2.CV_8U)
 
     return img if img is not image_rgb else image_rgb.copy()
+
+
+def preset_stats(preset: str, n_seeds: int = 200, duration_s: float = 20.0, dt_s: float = 0.05) -> dict[str, float]:
+    """Share of time with an active episode, and episodes per flight, over seeds 0..n_seeds-1."""
+    active = episodes = 0.0
+    ts = np.arange(0.0, duration_s, dt_s)
+    for seed in range(n_seeds):
+        sched = draw_schedule(preset, seed, duration_s)
+        active += float(np.mean([sched.active_at(float(t)) for t in ts]))
+        episodes += sum(1 for ep in sched.episodes if ep.onset_s < duration_s)
+    return {"disturbed_share": active / n_seeds, "episodes_per_flight": episodes / n_seeds}
