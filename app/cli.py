@@ -75,6 +75,13 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
 def _cmd_bench(args: argparse.Namespace) -> int:
     if args.what == "race":
         return not_yet("bench race", "issue 4 and later: needs the planners and UDS")(args)
+    if args.what == "perception":
+        from models.bench_perception import print_bench, run_bench_perception
+
+        result = run_bench_perception(seconds=args.seconds)
+        print_bench(result)
+        emit(result, args)
+        return 0
     from sim_bridge.bench import run_bench_sim
 
     result = run_bench_sim(seconds=args.seconds)
@@ -116,7 +123,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.set_defaults(func=_cmd_sitl)
 
     b = sub.add_parser("bench", help="benchmarks that print figures")
-    b.add_argument("what", choices=("sim", "race"))
+    b.add_argument("what", choices=("sim", "perception", "race"))
     b.add_argument("--seconds", type=float, default=3.0, help="duration of each timed section")
     b.add_argument("--flights", type=int, default=40)
     b.add_argument("--planners", default=",".join(PLANNERS))
@@ -138,9 +145,6 @@ def build_parser() -> argparse.ArgumentParser:
     from models.cli import add_model_commands
 
     add_model_commands(sub, outputs)
-    e = sub.add_parser("export", help="export networks (issue 3)")
-    e.add_argument("what", nargs="?", default="onnx")
-    e.set_defaults(func=not_yet("export", "issue 3"))
     return p
 
 

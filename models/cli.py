@@ -49,7 +49,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     if args.what == "switcher":
         return _stub("train switcher", "issue 4")(args)
     if args.what == "perception":
-        return _stub("train perception", "issue 3 phase 2; use `uds train dronet` then `uds train covnet`")(args)
+        return _train_perception(args)
     if args.what == "dronet":
         from models.train_dronet import DronetTrainConfig, train_dronet
 
@@ -72,10 +72,56 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _train_perception(args: argparse.Namespace) -> int:
+    """DroNet, then CovNet on it (--loss), then covnet.pt = covnet_{loss}.pt and the ONNX export."""
+    import shutil
+
+    from models.export_onnx import export_onnx
+    from models.train_covnet import CovnetTrainConfig, train_covnet
+    from models.train_dronet import DronetTrainConfig, train_dronet
+
+    out = Path(args.out)
+    dres = train_dronet(Path(args.data), out, DronetTrainConfig(
+        epochs=args.epochs or 15, seed=args.seed, batch_size=args.batch_size, lr=args.lr,
+        weight_decay=args.weight_decay, threads=args.threads, flip=not args.no_flip, max_steps=args.max_steps,
+        max_train_frames=args.max_train_frames, bf16=not args.fp32), resume=args.resume, progress=not args.quiet)
+    cres = train_covnet(Path(args.data), out, CovnetTrainConfig(
+        epochs=args.covnet_epochs, seed=args.seed, loss=args.loss, threads=args.threads, max_steps=args.max_steps),
+        dronet_path=str(out / "dronet.pt"), progress=not args.quiet)
+    shutil.copyfile(out / f"covnet_{args.loss}.pt", out / "covnet.pt")
+    xres = export_onnx(out / "dronet.pt", out / "covnet.pt", out)
+    result = {"dronet": dres, "covnet": cres, "onnx": xres}
+    if args.json:
+        print(json.dumps(result))
+    return 0
+
+
 def _cmd_eval(args: argparse.Namespace) -> int:
     if args.what == "switcher":
         return _stub("eval switcher", "issue 4")(args)
-    return _stub("eval perception", "issue 3 phase 2")(args)
+    from app.cli import emit
+    from models.eval_perception import eval_perception
+
+    result = eval_perception(args.data, args.dronet, args.covnet, figure=args.figure, workers=args.workers,
+                             progress=not args.quiet)
+    d, c = result["dronet"], result["covnet"]
+    g = d["mae_clean_visible_2_10m"]
+    print(f"uds eval perception: DroNet clean visible 2-10 m MAE r {g['r_m']} m, theta {g['theta_deg']} deg, "
+          f"psi {g['psi_deg']} deg, phi {g['phi_deg']} deg; CovNet mean z2 {c['mean_z2']}, 1-sigma "
+          f"{c['coverage_1sigma']}, disturbed/clean var ratio {c['disturbed_to_clean_var_ratio']}", flush=True)
+    emit(result, args)
+    return 0
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    from app.cli import emit
+    from models.export_onnx import export_onnx
+
+    result = export_onnx(args.dronet, args.covnet, args.out_dir)
+    print(f"uds export onnx: {result['dronet_onnx']}, {result['covnet_onnx']} (max |onnx - torch| "
+          f"{max(result['max_abs_diff_dronet'], result['max_abs_diff_covnet']):.1e})", flush=True)
+    emit(result, args)
+    return 0
 
 
 # ------------------------------------------------------------------------ parsers
@@ -117,7 +163,23 @@ def add_model_commands(sub: Any, outputs: Outputs) -> None:
     t.add_argument("--json", action="store_true")
     t.set_defaults(func=_cmd_train)
 
-    e = sub.add_parser("eval", help="evaluate networks on held-out data (issue 3 phase 2; switcher: issue 4)")
+    t.add_argument("--covnet-epochs", type=int, default=20, help="perception: CovNet epochs after DroNet's")
+
+    e = sub.add_parser("eval", help="evaluate networks on held-out data (switcher: issue 4)")
     e.add_argument("what", choices=("perception", "switcher"))
+    e.add_argument("--data", default="data/perception", help="the folder holding dronet_test and covnet_test")
+    e.add_argument("--dronet", default="models/weights/dronet.pt")
+    e.add_argument("--covnet", default="models/weights/covnet.pt")
+    e.add_argument("--figure", default=None, metavar="PNG", help="write the noise-level figure here")
+    e.add_argument("--workers", type=int, default=2, help="processes that replay covnet_test flights (once)")
+    e.add_argument("--quiet", action="store_true")
     outputs(e)
     e.set_defaults(func=_cmd_eval)
+
+    x = sub.add_parser("export", help="export the perception networks to ONNX (for onnxruntime)")
+    x.add_argument("what", choices=("onnx",))
+    x.add_argument("--dronet", default="models/weights/dronet.pt")
+    x.add_argument("--covnet", default="models/weights/covnet.pt")
+    x.add_argument("--out-dir", default="models/weights", help="writes dronet.onnx and covnet.onnx here")
+    outputs(x)
+    x.set_defaults(func=_cmd_export)

@@ -74,7 +74,7 @@ def build_windows(labels: dict[str, NDArray[Any]], pred: NDArray[np.float32], no
     return Windows(pn[gather].astype(np.float32), sq[ends], ends)
 
 
-def _spearman(a: NDArray[np.float64], b: NDArray[np.float64]) -> float | None:
+def spearman(a: NDArray[np.float64], b: NDArray[np.float64]) -> float | None:
     if len(a) < 3:
         return None
     ra, rb = np.argsort(np.argsort(a)), np.argsort(np.argsort(b))
@@ -91,7 +91,7 @@ def calibration(var: NDArray[np.float64], sq_err: NDArray[np.float64]) -> dict[s
         out["mean_z2"][name] = round(float(z2[:, k].mean()), 4) if len(z2) else None
         out["coverage_1sigma"][name] = round(float(np.mean(z2[:, k] <= 1.0)), 4) if len(z2) else None
         out["coverage_2sigma"][name] = round(float(np.mean(z2[:, k] <= 4.0)), 4) if len(z2) else None
-        sp = _spearman(var[:, k], sq_err[:, k])
+        sp = spearman(var[:, k], sq_err[:, k])
         out["spearman"][name] = None if sp is None else round(sp, 4)
     return out
 

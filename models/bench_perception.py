@@ -1,0 +1,118 @@
+"""`uds bench perception`: per-tick perception latency (DroNet on the newest frame + CovNet on the buffer) for
+each backend and thread count, the naive alternative (DroNet re-run over all 12 frames, then CovNet) beside
+it, and the resident memory of a fresh process that has loaded perception and run it.
+
+Frames are fixed-seed random 200×200 RGB images: the networks' cost does not depend on the content.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from models.perception import SEQ_LEN, Perception, default_paths, load_perception
+
+
+def _stats_ms(samples: list[float]) -> dict[str, float]:
+    a = np.asarray(samples) * 1e3
+    return {"median_ms": round(float(np.median(a)), 3), "p99_ms": round(float(np.percentile(a, 99)), 3),
+            "mean_ms": round(float(a.mean()), 3), "n": len(a)}
+
+
+def _time_ticks(p: Perception, images: np.ndarray, seconds: float) -> dict[str, float]:
+    for img in images[:SEQ_LEN + 5]:  # warm up: fill the buffer, let the backend allocate
+        p.step(img)
+    samples: list[float] = []
+    t_end = time.perf_counter() + seconds
+    k = 0
+    while time.perf_counter() < t_end or len(samples) < 50:
+        t0 = time.perf_counter()
+        p.step(images[k % len(images)])
+        samples.append(time.perf_counter() - t0)
+        k += 1
+    return _stats_ms(samples)
+
+
+def _time_naive(p: Perception, images: np.ndarray, seconds: float) -> dict[str, float]:
+    """DroNet over the last 12 frames every tick (what the ring buffer avoids), then CovNet."""
+    b = p.backend
+    samples: list[float] = []
+    t_end = time.perf_counter() + seconds
+    k = 0
+    while time.perf_counter() < t_end or len(samples) < 10:
+        t0 = time.perf_counter()
+        seq = np.stack([b.dronet(images[(k + j) % len(images)])[:4] for j in range(SEQ_LEN)])
+        b.covnet(seq.astype(np.float32))  # DroNet's outputs are normalised already
+        samples.append(time.perf_counter() - t0)
+        k += 1
+    return _stats_ms(samples)
+
+
+_RSS_SNIPPET = """
+import json, sys, numpy as np
+from models.perception import load_perception
+p = load_perception(sys.argv[1], sys.argv[2], sys.argv[3], threads=1)
+img = np.random.default_rng(0).integers(0, 256, (200, 200, 3), dtype=np.uint8)
+for _ in range(30):
+    p.step(img)
+rss = peak = 0
+for line in open('/proc/self/status'):
+    if line.startswith('VmRSS:'):
+        rss = int(line.split()[1])
+    if line.startswith('VmHWM:'):
+        peak = int(line.split()[1])
+print(json.dumps({'rss_mb': round(rss / 1024, 1), 'peak_rss_mb': round(peak / 1024, 1),
+                  'torch_imported': 'torch' in sys.modules}))
+"""
+
+
+def _rss(backend: str, dronet: Path, covnet: Path) -> dict[str, Any]:
+    out = subprocess.run([sys.executable, "-c", _RSS_SNIPPET, backend, str(dronet), str(covnet)],
+                         capture_output=True, text=True, timeout=300, check=False)
+    if out.returncode != 0:
+        return {"error": (out.stderr.strip().splitlines() or ["failed"])[-1]}
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def run_bench_perception(seconds: float = 3.0, threads: tuple[int, ...] = (1, 2),
+                         weights_dir: str | Path | None = None) -> dict[str, Any]:
+    images = np.random.default_rng(0).integers(0, 256, (32, 200, 200, 3), dtype=np.uint8)
+    result: dict[str, Any] = {"seconds_per_section": seconds, "backends": {}}
+    for backend in ("onnx", "torch"):
+        d, c = default_paths(backend) if weights_dir is None else default_paths(backend, weights_dir)
+        entry: dict[str, Any] = {"files": [str(d), str(c)]}
+        for n in threads:
+            p = load_perception(backend, d, c, threads=n)
+            entry[f"threads_{n}"] = {"tick": _time_ticks(p, images, seconds),
+                                     "naive_12_frames": _time_naive(p, images, seconds / 2)}
+        entry["memory"] = _rss(backend, d, c)
+        result["backends"][backend] = entry
+    best = min(((b, k, v["tick"]["median_ms"]) for b, e in result["backends"].items()
+                for k, v in e.items() if k.startswith("threads_")), key=lambda t: t[2])
+    result["fastest"] = {"backend": best[0], "config": best[1],
+                         **result["backends"][best[0]][best[1]]["tick"]}
+    return result
+
+
+def print_bench(result: dict[str, Any]) -> None:
+    print("perception per tick (DroNet + CovNet), and the naive 12-frame recompute:")
+    for b, e in result["backends"].items():
+        for k, v in e.items():
+            if k.startswith("threads_"):
+                t, n = v["tick"], v["naive_12_frames"]
+                print(f"  {b:5s} {k.replace('_', ' '):9s}: tick median {t['median_ms']:.2f} ms, p99 "
+                      f"{t['p99_ms']:.2f} ms | naive median {n['median_ms']:.1f} ms, p99 {n['p99_ms']:.1f} ms")
+        m = e["memory"]
+        if "error" in m:
+            print(f"  {b:5s} memory: {m['error']}")
+        else:
+            print(f"  {b:5s} memory: RSS {m['rss_mb']} MB (peak {m['peak_rss_mb']} MB), torch imported: "
+                  f"{m['torch_imported']}")
+    f = result["fastest"]
+    print(f"fastest: {f['backend']} {f['config']}: median {f['median_ms']} ms, p99 {f['p99_ms']} ms")

@@ -1,0 +1,182 @@
+"""`uds eval perception`: DroNet and CovNet on the held-out test splits (seeds 700,000… and 800,000…).
+
+DroNet is scored on DATA/dronet_test (stored frames): mean absolute error per variable (r in m, angles in
+degrees) on frames where the gate is seen, clean vs disturbed, per distance band, per disturbance severity
+and per kind; the visibility ("no gate") output's accuracy per visibility class; and a constant prediction
+(the training mean) as the baseline every learned figure must beat.
+
+CovNet is scored on every 12-frame window of DATA/covnet_test whose newest frame shows the gate; DroNet's
+predictions on it come from replaying the flights (models/covnet_data.py, done once, cached beside the set):
+per variable mean z² = e²/σ̂² (1 when calibrated), 1σ and 2σ coverage (68.3 / 95.4 % for a Gaussian), the
+Spearman rank correlation of σ̂² with e², and the ratio of mean predicted σ²_sum (m² + rad², as the paper's
+noise table) on disturbed frames to clean ones.
+
+Severity of a frame's disturbance = the largest of its levels, each divided by the `paper` preset's
+maximum (brightness 4, contrast 4, saturation 0.04, |exposure| 2.5, blur 4, noise above baseline 3); 0 is
+clean (no episode active), (0, 0.5] mild, (0.5, 1] moderate, > 1 severe (only `heavy` goes there).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from models.covnet import load_covnet
+from models.covnet_data import file_sha256, label_sequences, load_predictions
+from models.dataset import DISTANCE_BANDS_M, DataError, load_frames, load_sequences
+from models.dronet import POSE_NAMES, PoseNorm, load_dronet
+from models.flights import VIS_CODES
+from models.train_covnet import build_windows, calibration, predict_var, spearman
+from models.train_dronet import BASELINE_NOISE_MAX, clean_mask, mae_dict, masks, pose_errors, predict
+
+LEVEL_NAMES = ("brightness", "contrast", "saturation", "exposure", "blur", "noise")
+PAPER_MAX = np.array([4.0, 4.0, 0.04, 2.5, 4.0, 3.0])
+SEVERITY_BINS = (("clean", 0.0, 0.0), ("mild", 0.0, 0.5), ("moderate", 0.5, 1.0), ("severe", 1.0, math.inf))
+
+
+def severity(levels: NDArray[np.float32]) -> NDArray[np.float64]:
+    lv = np.abs(np.asarray(levels, np.float64)).copy()
+    lv[:, 5] = np.maximum(0.0, lv[:, 5] - BASELINE_NOISE_MAX)  # the always-on sensor noise is not an episode
+    s = (lv / PAPER_MAX).max(axis=1)
+    s[clean_mask(levels)] = 0.0
+    return s
+
+
+def severity_bin(sev: NDArray[np.float64]) -> NDArray[np.int64]:
+    out = np.zeros(len(sev), np.int64)
+    for k, (_, lo, hi) in enumerate(SEVERITY_BINS[1:], start=1):
+        out[(sev > lo) & (sev <= hi)] = k
+    return out
+
+
+def dominant_kind(levels: NDArray[np.float32]) -> NDArray[np.int64]:
+    lv = np.abs(np.asarray(levels, np.float64)).copy()
+    lv[:, 5] = np.maximum(0.0, lv[:, 5] - BASELINE_NOISE_MAX)
+    return np.argmax(lv / PAPER_MAX, axis=1)
+
+
+def _band_names() -> list[str]:
+    e = DISTANCE_BANDS_M
+    return [f"{e[k]:g}-{e[k + 1]:g} m" if math.isfinite(e[k + 1]) else f">= {e[k]:g} m" for k in range(len(e) - 1)]
+
+
+def eval_dronet(dronet_path: str | Path, data_dir: Path) -> tuple[dict[str, Any], PoseNorm]:
+    model, norm, _ = load_dronet(dronet_path)
+    fs = load_frames(data_dir / "dronet_test")
+    pose, prob = predict(model, norm, fs)
+    lab = fs.labels
+    reg, vis_t = masks(lab)
+    true = lab["pose"].astype(np.float64)
+    err = pose_errors(pose, true)
+    const = pose_errors(np.broadcast_to(np.asarray(norm.mean), true.shape).copy(), true)
+    clean = clean_mask(lab["levels"])
+    r = true[:, 0]
+    goal = reg & clean & (lab["vis"] == 0) & (r >= 2.0) & (r <= 10.0)
+    bands = np.searchsorted(np.asarray(DISTANCE_BANDS_M[1:-1]), r, side="right")
+    sev_bin = severity_bin(severity(lab["levels"]))
+    kind = dominant_kind(lab["levels"])
+    vis_pred = prob >= 0.5
+    return {
+        "frames": len(fs),
+        "frames_seen": int(reg.sum()),
+        "mae_clean": mae_dict(err[reg & clean]),
+        "mae_disturbed": mae_dict(err[reg & ~clean]),
+        "mae_clean_visible_2_10m": mae_dict(err[goal]),
+        "frames_clean_visible_2_10m": int(goal.sum()),
+        "mae_seen": mae_dict(err[reg]),
+        "constant_baseline_mae_seen": mae_dict(const[reg]),
+        "by_distance": {name: {"frames": int((reg & (bands == k)).sum()), **mae_dict(err[reg & (bands == k)])}
+                        for k, name in enumerate(_band_names())},
+        "by_severity": {name: {"frames": int((reg & (sev_bin == k)).sum()), **mae_dict(err[reg & (sev_bin == k)])}
+                        for k, (name, _, _) in enumerate(SEVERITY_BINS)},
+        "by_kind_disturbed": {name: {"frames": int((reg & ~clean & (kind == k)).sum()),
+                                     **mae_dict(err[reg & ~clean & (kind == k)])}
+                              for k, name in enumerate(LEVEL_NAMES)},
+        "visibility": {
+            "accuracy": round(float(np.mean(vis_pred == vis_t)), 4),
+            "recall_gate": round(float(np.mean(vis_pred[vis_t])), 4) if vis_t.any() else None,
+            "no_gate_recall": round(float(np.mean(~vis_pred[~vis_t])), 4) if (~vis_t).any() else None,
+            "by_class": {name: {"frames": int((lab["vis"] == k).sum()),
+                                "said_gate": round(float(np.mean(vis_pred[lab["vis"] == k])), 4)
+                                if (lab["vis"] == k).any() else None}
+                         for k, name in enumerate(VIS_CODES)},
+        },
+    }, norm
+
+
+def _sum_phys(v_norm: NDArray[np.float64], std: NDArray[np.float64]) -> NDArray[np.float64]:
+    return (v_norm * std**2).sum(axis=1)
+
+
+def eval_covnet(covnet_path: str | Path, dronet_path: str | Path, data_dir: Path, norm: PoseNorm,
+                workers: int = 2, progress: bool = True) -> tuple[dict[str, Any], dict[str, Any]]:
+    model, cck = load_covnet(covnet_path)
+    sha = file_sha256(dronet_path)
+    if cck.get("dronet_sha256") != sha:
+        raise DataError(f"{covnet_path}: trained on another DroNet than {dronet_path}")
+    seq_dir = data_dir / "covnet_test"
+    ss = load_sequences(seq_dir)
+    try:
+        load_predictions(seq_dir, sha)
+    except DataError:
+        label_sequences(seq_dir, dronet_path, workers=workers, progress=progress)
+    pred, _, _ = load_predictions(seq_dir, sha)
+    win = build_windows(ss.labels, pred, norm, stride=1)
+    var = predict_var(model, win.inputs)
+    sq = win.sq_err.astype(np.float64)
+    std = np.asarray(norm.std, np.float64)
+    levels = ss.labels["levels"][win.end]
+    clean = clean_mask(levels)
+    var_sum = _sum_phys(var, std)
+    err_sum = _sum_phys(sq, std)
+    sev_bin = severity_bin(severity(levels))
+    cal = calibration(var, sq)
+    ratio = float(var_sum[~clean].mean() / var_sum[clean].mean()) if clean.any() and (~clean).any() else None
+    out = {
+        "windows": len(win.end),
+        "loss": str(cck.get("loss")),
+        **cal,
+        "disturbed_to_clean_var_ratio": None if ratio is None else round(ratio, 3),
+        "mean_var_sum_clean": round(float(var_sum[clean].mean()), 4) if clean.any() else None,
+        "mean_var_sum_disturbed": round(float(var_sum[~clean].mean()), 4) if (~clean).any() else None,
+        "mean_sq_err_sum_clean": round(float(err_sum[clean].mean()), 4) if clean.any() else None,
+        "mean_sq_err_sum_disturbed": round(float(err_sum[~clean].mean()), 4) if (~clean).any() else None,
+        "spearman_var_sum_vs_err_sum": _round(spearman(var_sum, err_sum)),
+        "calibration_clean": calibration(var[clean], sq[clean]),
+        "calibration_disturbed": calibration(var[~clean], sq[~clean]),
+        "by_severity": {name: {"windows": int((sev_bin == k).sum()),
+                               "mean_var_sum": _round(float(var_sum[sev_bin == k].mean()))
+                               if (sev_bin == k).any() else None,
+                               "mean_sq_err_sum": _round(float(err_sum[sev_bin == k].mean()))
+                               if (sev_bin == k).any() else None}
+                        for k, (name, _, _) in enumerate(SEVERITY_BINS)},
+    }
+    extra = {"win": win, "var": var, "pred": pred, "labels": ss.labels, "std": std}
+    return out, extra
+
+
+def _round(v: float | None, nd: int = 4) -> float | None:
+    return None if v is None or not math.isfinite(v) else round(v, nd)
+
+
+def eval_perception(data_dir: str | Path, dronet_path: str | Path, covnet_path: str | Path,
+                    figure: str | Path | None = None, workers: int = 2, progress: bool = True) -> dict[str, Any]:
+    import torch
+
+    torch.set_num_threads(2)
+    data = Path(data_dir)
+    dronet, norm = eval_dronet(dronet_path, data)
+    covnet, extra = eval_covnet(covnet_path, dronet_path, data, norm, workers, progress)
+    result: dict[str, Any] = {"frames": dronet["frames"], "dronet": dronet, "covnet": covnet,
+                              "weights": {"dronet": str(dronet_path), "covnet": str(covnet_path)},
+                              "variables": list(POSE_NAMES)}
+    if figure is not None:
+        from models.perception_figure import noise_figure
+
+        fig = noise_figure(extra, Path(figure))
+        result["figure"] = None if fig is None else str(fig)
+    return result

@@ -1,0 +1,175 @@
+"""The perception component, ONNX export/parity and `uds eval perception`, on a tiny freshly trained pair.
+
+`uds train perception` runs end to end here (a few steps): DroNet, CovNet on it, covnet.pt, ONNX export.
+The shipped weights are checked in tests/test_shipped_weights.py.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.cli import main
+from models.dataset import gen_config, generate
+from models.perception import (
+    SEQ_LEN,
+    Perception,
+    PerceptionEstimate,
+    PerceptionLoadError,
+    load_perception,
+)
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    data = tmp_path_factory.mktemp("data")
+    for split in ("train", "val", "test"):
+        generate(gen_config("dronet", split, 24, workers=1), data / f"dronet_{split}", progress=False)
+        generate(gen_config("covnet", split, 4, workers=1), data / f"covnet_{split}", progress=False)
+    out = tmp_path_factory.mktemp("weights")
+    rc = main(["train", "perception", "--data", str(data), "--out", str(out), "--epochs", "1", "--covnet-epochs",
+               "1", "--max-steps", "3", "--batch-size", "8", "--fp32", "--quiet"])
+    assert rc == 0
+    return data, out
+
+
+def _frames(n: int, seed: int = 0) -> np.ndarray:
+    return np.random.default_rng(seed).integers(0, 256, (n, 200, 200, 3), dtype=np.uint8)
+
+
+def test_train_perception_writes_all_files(tiny: tuple[Path, Path]) -> None:
+    _, out = tiny
+    for name in ("dronet.pt", "covnet.pt", "covnet_nll.pt", "dronet.onnx", "covnet.onnx"):
+        assert (out / name).is_file(), name
+
+
+@pytest.mark.parametrize("backend", ["torch", "onnx"])
+def test_ring_buffer_warms_up_then_reports_variances(tiny: tuple[Path, Path], backend: str) -> None:
+    _, out = tiny
+    ext = "onnx" if backend == "onnx" else "pt"
+    p = load_perception(backend, out / f"dronet.{ext}", out / f"covnet.{ext}")
+    ests = [p.step(img) for img in _frames(SEQ_LEN + 2)]
+    assert all(e.warming_up and e.var is None for e in ests[:SEQ_LEN - 1])
+    assert all(not e.warming_up and e.var is not None and all(v > 0 for v in e.var) for e in ests[SEQ_LEN - 1:])
+    assert p.buffered == SEQ_LEN
+    p.reset()
+    assert p.step(_frames(1)[0]).warming_up
+
+
+def test_onnx_matches_torch_within_1e4(tiny: tuple[Path, Path]) -> None:
+    _, out = tiny
+    pt = load_perception("torch", out / "dronet.pt", out / "covnet.pt")
+    ox = load_perception("onnx", out / "dronet.onnx", out / "covnet.onnx")
+    for img in _frames(SEQ_LEN + 4, seed=3):
+        a, b = pt.step(img), ox.step(img)
+        np.testing.assert_allclose(a.pose, b.pose, atol=1e-4, rtol=0)
+        assert abs(a.gate_prob - b.gate_prob) <= 1e-4
+        if a.var is not None:
+            assert b.var is not None
+            np.testing.assert_allclose(pt.backend.covnet(np.zeros((12, 4), np.float32)),
+                                       ox.backend.covnet(np.zeros((12, 4), np.float32)), atol=1e-4)
+            np.testing.assert_allclose(a.var, b.var, atol=1e-4, rtol=1e-4)
+
+
+def test_step_is_thread_safe(tiny: tuple[Path, Path]) -> None:
+    """Concurrent steps are serialised: the buffer ends full and every call returns a whole estimate."""
+    _, out = tiny
+    p = load_perception("onnx", out / "dronet.onnx", out / "covnet.onnx")
+    frames = _frames(8)
+    results: list[PerceptionEstimate] = []
+    lock = threading.Lock()
+
+    def worker(k: int) -> None:
+        for j in range(6):
+            e = p.step(frames[(k + j) % len(frames)])
+            with lock:
+                results.append(e)
+
+    threads = [threading.Thread(target=worker, args=(k,)) for k in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=60)
+    assert len(results) == 24 and p.buffered == SEQ_LEN
+    assert sum(not e.warming_up for e in results) == 24 - (SEQ_LEN - 1)
+
+
+def test_bad_frames_and_nan_outputs(tiny: tuple[Path, Path]) -> None:
+    _, out = tiny
+    p = load_perception("onnx", out / "dronet.onnx", out / "covnet.onnx")
+    with pytest.raises(ValueError, match=r"\(200, 200, 3\) uint8"):
+        p.step(np.zeros((100, 100, 3), np.uint8))
+    with pytest.raises(ValueError, match="uint8"):
+        p.step(np.zeros((200, 200, 3), np.float32))
+
+    class NanBackend:
+        meta = p.meta
+
+        def dronet(self, image_rgb: np.ndarray) -> np.ndarray:
+            return np.full(5, np.nan, np.float32)
+
+        def covnet(self, seq_norm: np.ndarray) -> np.ndarray:  # pragma: no cover - never reached
+            return np.ones(4, np.float32)
+
+    q = Perception(NanBackend())
+    e = q.step(_frames(1)[0])
+    assert e.fault is not None and "non-finite" in e.fault and not e.gate_visible and q.buffered == 0
+
+
+def test_bad_weight_files_are_one_line_errors(tiny: tuple[Path, Path], tmp_path: Path,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    _, out = tiny
+    with pytest.raises(PerceptionLoadError, match="no such ONNX file"):
+        load_perception("onnx", tmp_path / "x.onnx", out / "covnet.onnx")
+    bad = tmp_path / "bad.onnx"
+    bad.write_bytes(b"not a model")
+    with pytest.raises(PerceptionLoadError, match="corrupt"):
+        load_perception("onnx", bad, out / "covnet.onnx")
+    with pytest.raises(PerceptionLoadError, match="architecture"):
+        load_perception("onnx", out / "covnet.onnx", out / "covnet.onnx")
+    with pytest.raises(PerceptionLoadError, match="another DroNet"):  # covnet.pt was trained on another DroNet
+        load_perception("torch", Path("models/weights/dronet.pt"), out / "covnet.pt")
+    with pytest.raises(PerceptionLoadError, match="backend"):
+        load_perception("tensorrt")
+    assert main(["export", "onnx", "--dronet", str(tmp_path / "none.pt"), "--covnet", str(out / "covnet.pt"),
+                 "--out-dir", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no such weights file" in err[0]
+
+
+def test_export_cli_reports_parity(tiny: tuple[Path, Path], tmp_path: Path,
+                                   capsys: pytest.CaptureFixture[str]) -> None:
+    _, out = tiny
+    assert main(["export", "onnx", "--dronet", str(out / "dronet.pt"), "--covnet", str(out / "covnet.pt"),
+                 "--out-dir", str(tmp_path), "--json"]) == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert res["max_abs_diff_dronet"] <= 1e-4 and res["max_abs_diff_covnet"] <= 1e-4
+
+
+def test_eval_perception_json_has_the_contract_keys(tiny: tuple[Path, Path], tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    data, out = tiny
+    rc = main(["eval", "perception", "--data", str(data), "--dronet", str(out / "dronet.pt"), "--covnet",
+               str(out / "covnet.pt"), "--workers", "1", "--quiet", "--json", "--out", str(tmp_path),
+               "--figure", str(tmp_path / "noise.png")])
+    assert rc == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert res["frames"] == 24
+    for key in ("mae_clean", "mae_disturbed"):
+        assert set(res["dronet"][key]) == {"r_m", "theta_deg", "psi_deg", "phi_deg"}
+    for key in ("mean_z2", "coverage_1sigma", "coverage_2sigma", "spearman"):
+        assert set(res["covnet"][key]) == {"r", "theta", "psi", "phi"}
+    assert "disturbed_to_clean_var_ratio" in res["covnet"]
+    assert (tmp_path / "result.json").is_file()
+    if res.get("figure"):
+        assert Path(res["figure"]).stat().st_size > 1000
+
+
+def test_eval_perception_missing_data_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["eval", "perception", "--data", str(tmp_path), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "meta.json" in err[0]
