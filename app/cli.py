@@ -42,11 +42,26 @@ def not_yet(what: str, issue: str) -> Callable[[argparse.Namespace], int]:
     return run
 
 
+FIXED = ("min-vel", "min-acc", "min-jerk", "min-jerk-stop", "ruckig")
+
+
 def _cmd_sim(args: argparse.Namespace) -> int:
     if args.planner != "scripted":
-        print(f"uds sim --planner {args.planner}: not yet implemented (issue 4: planners and switcher)",
-              file=sys.stderr)
-        return 2
+        if args.planner not in FIXED or args.transport != "lockstep":
+            print(f"uds sim --planner {args.planner} --transport {args.transport}: not yet implemented "
+                  "(issue 4: the switcher; the MAVLink flight runtime is a later issue)", file=sys.stderr)
+            return 2
+        from app.lockstep_runner import RunConfig, run_lockstep
+        from models.perception import load_perception
+        from sim_bridge.tracks import load_track
+
+        course = load_track(args.track)
+        perception = load_perception(args.perception_backend)
+        result = run_lockstep(course, args.planner, perception,
+                              RunConfig(seed=args.seed, noise=args.noise, use_filter=not args.no_filter),
+                              verbose=not args.quiet)
+        emit(result, args)
+        return 0 if result["success"] else 1
     from sim_bridge.demo import run_demo
 
     result = run_demo(track=args.track, seed=args.seed, noise=args.noise, transport=args.transport,
@@ -103,6 +118,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=1_000_000)
     s.add_argument("--noise", choices=NOISE, default="paper")
     s.add_argument("--transport", choices=("lockstep", "mavlink"), default="lockstep")
+    s.add_argument("--perception-backend", choices=("onnx", "torch"), default="onnx")
+    s.add_argument("--no-filter", action="store_true", help="plan on DroNet's raw gate estimate (no Kalman filter)")
     s.add_argument("--quiet", action="store_true")
     outputs(s)
     s.set_defaults(func=_cmd_sim)

@@ -120,11 +120,25 @@ class Trajectory:
         return KinematicState.at_rest(poly.evaluate(last.coeffs, last.duration_s))
 
 
-def segment_time(distance_m: float, speed_m_s: float, accel_m_s2: float) -> float:
-    """T = max(d / v, 2 √(d / a), T_min): cruise-limited or acceleration-limited, whichever is longer."""
+def segment_time(distance_m: float, speed_m_s: float, accel_m_s2: float, v0_m_s: float = 0.0) -> float:
+    """Trapezoidal time to cover d from speed v0 (along the segment) toward the nominal speed at accel a.
+
+    v0 → v_nom takes |v_nom − v0|/a over (v_nom² − v0²)/(2a) metres, the rest cruises at v_nom; a segment too
+    short to reach v_nom ends at v_end = √(v0² ± 2ad) and takes 2d/(v0 + v_end). From rest this is
+    max(d/v, 2√(d/a))-like; starting at speed it does not brake in the middle of the segment (Zeno replanning).
+    """
     d = max(distance_m, 0.0)
-    t_cruise = d / speed_m_s if speed_m_s > 0 else math.inf
-    return max(MIN_SEGMENT_S, min(t_cruise, 1e3), 2.0 * math.sqrt(d / accel_m_s2))
+    if speed_m_s <= 0.0:
+        return max(MIN_SEGMENT_S, 2.0 * math.sqrt(d / accel_m_s2))
+    v0 = min(max(v0_m_s, 0.0), 2.0 * speed_m_s)
+    d_ramp = abs(speed_m_s**2 - v0**2) / (2.0 * accel_m_s2)
+    if d >= d_ramp:
+        t = abs(speed_m_s - v0) / accel_m_s2 + (d - d_ramp) / speed_m_s
+    else:
+        sign = 1.0 if speed_m_s > v0 else -1.0
+        v_end = math.sqrt(max(v0**2 + sign * 2.0 * accel_m_s2 * d, 0.0))
+        t = 2.0 * d / max(v0 + v_end, 1e-6)
+    return max(MIN_SEGMENT_S, t)
 
 
 def gate_yaw_target(pos_ned_m: FloatArray, gate_pos_ned_m: FloatArray, gate_yaw_rad: float,
@@ -147,8 +161,11 @@ def plan(strategy: Strategy, start: KinematicState, gate_pos_ned_m: FloatArray, 
     centre = np.asarray(gate_pos_ned_m, dtype=float)
     exit_pt = centre + alloc.exit_m * normal
     v_pass = alloc.speed_m_s * normal
-    t1 = segment_time(float(np.linalg.norm(centre - p0)), alloc.speed_m_s, alloc.accel_m_s2)
-    t2 = segment_time(alloc.exit_m, alloc.speed_m_s, alloc.accel_m_s2)
+    to_gate = centre - p0
+    dist = float(np.linalg.norm(to_gate))
+    v_along = float(v0 @ to_gate) / dist if dist > 1e-9 else 0.0
+    t1 = segment_time(dist, alloc.speed_m_s, alloc.accel_m_s2, v_along)
+    t2 = segment_time(alloc.exit_m, alloc.speed_m_s, alloc.accel_m_s2, alloc.speed_m_s)
     zero = np.zeros(3)
     if strategy is Strategy.MIN_VEL:
         segs = (Segment(poly.linear(p0, centre, t1), t1), Segment(poly.linear(centre, exit_pt, t2), t2))

@@ -1,0 +1,134 @@
+"""`uds sim --transport lockstep --planner P`: one race on the lock-step simulator, flown by the pipeline core
+with the learned perception (DroNet + CovNet on rendered frames) in the loop.
+
+Flight: arm and climb in offboard to the first gate's height above the start (takeoff is not timed; the lap
+is first gate → last gate, DESIGN / issue 2), then a 15 Hz perception tick drives `app.pipeline.Pipeline`
+and its trajectory is sampled at 60 Hz as position + velocity + acceleration + yaw setpoints. After the last
+gate (or any end of the flight) the drone lands.
+
+The lock-step camera renders at the 15 Hz tick rate, not 30 Hz: the tick only ever uses the newest frame,
+so the in-between renders would cost half the wall time and change nothing but the noise draw.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from app.pipeline import FixedSelector, Pipeline, PipelineConfig, Selector, TickOutput, VehicleState
+from app.planners import Strategy
+from firmware_interface.protocol import NedSetpoint
+from models.perception import Perception
+from sim_bridge.lockstep import LockstepConfig, LockstepSim
+from sim_bridge.tracks import Track
+
+TICK_HZ = 15.0
+SETPOINT_PER_TICK = 4  # 60 Hz setpoints
+CLIMB_TIMEOUT_S = 8.0
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    seed: int = 1_000_000
+    noise: str = "paper"
+    use_filter: bool = True
+    time_limit_s: float = 90.0
+
+
+def _state(sim: LockstepSim) -> VehicleState:
+    st = sim.vehicle.state
+    return VehicleState(st.pos_ned_m.copy(), st.vel_ned_m_s.copy(), st.quat_wxyz.copy(), st.omega_body_rad_s.copy())
+
+
+def climb(sim: LockstepSim, track: Track) -> None:
+    """Offboard climb to the first gate's height over the start point, facing the course."""
+    start = track.start.pos
+    first = track.gates[0].pos
+    target = np.array([start[0], start[1], first[2]])
+    yaw = math.atan2(first[1] - start[1], first[0] - start[0])
+    sim.start_offboard(NedSetpoint(target, yaw, np.zeros(3), np.zeros(3)))
+    sim.arm()
+    t_end = sim.t_s + CLIMB_TIMEOUT_S
+    while sim.t_s < t_end and sim.vehicle.outcome is None:
+        sim.set_position_velocity_acceleration_ned(target, np.zeros(3), np.zeros(3), yaw)
+        sim.step(0.1)
+        st = sim.vehicle.state
+        if abs(st.pos_ned_m[2] - target[2]) < 0.15 and float(np.linalg.norm(st.vel_ned_m_s)) < 0.3:
+            break
+
+
+def fly_pipeline(sim: LockstepSim, pipe: Pipeline, time_limit_s: float,
+                 on_tick: Callable[[TickOutput], None] | None = None) -> Counter[str]:
+    """Tick the pipeline until the referee ends the flight or the pipeline passed every gate."""
+    shares: Counter[str] = Counter()
+    dt_tick = 1.0 / TICK_HZ
+    t_end = sim.t_s + time_limit_s
+    sim.step(dt_tick)
+    while sim.vehicle.outcome is None and not pipe.done and sim.t_s < t_end:
+        frame = sim.latest_frame()
+        out = pipe.tick(sim.t_s, None if frame is None else frame.image_rgb, _state(sim))
+        shares[out.strategy.value] += 1
+        if on_tick is not None:
+            on_tick(out)
+        for _ in range(SETPOINT_PER_TICK):
+            sp = out.setpoint(sim.t_s)
+            sim.set_position_velocity_acceleration_ned(sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2,
+                                                       out.trajectory.yaw_rad)
+            sim.step(dt_tick / SETPOINT_PER_TICK)
+            if sim.vehicle.outcome is not None:
+                break
+    return shares
+
+
+def land(sim: LockstepSim) -> None:
+    if sim.vehicle.armed and sim.vehicle.outcome in (None, "success"):
+        sim.land()
+        for _ in range(300):
+            if not sim.vehicle.armed:
+                break
+            sim.step(0.1)
+
+
+def make_selector(planner: str) -> Selector:
+    try:
+        strategy = Strategy(planner)
+    except ValueError:
+        raise ValueError(f"planner {planner!r}: not a fixed strategy") from None
+    return FixedSelector(strategy)
+
+
+def run_lockstep(track: Track, planner: str, perception: Perception, cfg: RunConfig = RunConfig(),
+                 selector: Selector | None = None, verbose: bool = False) -> dict[str, Any]:
+    t_wall = time.perf_counter()
+    sim = LockstepSim(LockstepConfig(track, seed=cfg.seed, noise=cfg.noise, camera_hz=TICK_HZ,
+                                     time_limit_s=cfg.time_limit_s + 30.0))
+    perception.reset()
+    pipe = Pipeline(perception, selector or make_selector(planner), [(g.pos, g.yaw_rad) for g in track.gates],
+                    PipelineConfig(use_filter=cfg.use_filter))
+    climb(sim, track)
+    seen = 0
+
+    def show(out: TickOutput) -> None:
+        nonlocal seen
+        if verbose:
+            for ev in sim.vehicle.events[seen:]:
+                if ev.kind == "gate_passed" or ev.kind in ("success", "gate_collision", "missed_gate", "ground",
+                                                           "geofence", "timeout", "failsafe"):
+                    print(f"[sim {ev.t_s:6.2f} s] {ev.kind} {ev.detail}".rstrip(), flush=True)
+            seen = len(sim.vehicle.events)
+
+    shares = fly_pipeline(sim, pipe, cfg.time_limit_s, show)
+    land(sim)
+    total = sum(shares.values()) or 1
+    result = sim.result(time.perf_counter() - t_wall, {k: round(v / total, 4) for k, v in sorted(shares.items())})
+    if result["crash"] is None and not result["success"]:
+        result["crash"] = "timeout"
+    result.update({"planner": planner, "seed": cfg.seed, "noise": cfg.noise, "track": track.name,
+                   "filter": cfg.use_filter})
+    return result

@@ -1,0 +1,204 @@
+"""The per-tick pipeline core (DESIGN §1): frame + vehicle state → the trajectory to follow.
+
+    perception (DroNet → ring buffer → CovNet) → gate estimate in NED (Kalman filter with CovNet's R)
+    → 17 features → selector (switcher MLP, a fixed strategy, or the threshold rule) → planner
+
+No I/O and no clocks: the caller passes each tick's time, frame and state, and samples the returned
+trajectory at its own setpoint rate. The lock-step runner, label generation and (later) the asyncio flight
+runtime all drive this one class.
+
+Rules the paper leaves open (DESIGN "do what a user flying a real drone would expect"):
+
+- **Target gate.** The core keeps its own index of the gate it is flying to. It advances when the drone
+  crosses the estimated gate plane (forward, within `pass_radius_m` of the estimated centre); then the
+  filter restarts from the track file's approximate position of the next gate, used only as a prior.
+- **Commit.** Closer than `commit_within_m` to the estimated centre the gate overflows the view and DroNet's
+  errors grow, so the estimate is frozen and flown through. After a pass, a measurement within
+  `previous_gate_m` of the gate just passed is that gate seen again, not the next one, and is dropped.
+- **No gate in view.** When DroNet's visibility output is below 0.5 (or the frame is missing), the last
+  estimate is flown for `coast_s`; after that, or when the target has never been seen, the strategy is
+  `safe` (brake to a hover) with yaw toward the filter's estimate (the prior until a measurement arrives),
+  so the camera turns to find the gate. A perception fault (NaN) is treated the same way.
+- **Warming up.** Until CovNet has 12 predictions the features carry `WARMUP_VARIANCE` (maximal uncertainty).
+- **Continuity.** Each plan starts from the previous plan's commanded (p, v, a) at the tick's time, so the
+  setpoint stream stays continuous (the first plan starts from the measured state).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from app.features import WARMUP_VARIANCE, features
+from app.frames import FloatArray, quat_to_rot, rot_to_euler, wrap_pi
+from app.gate_filter import FilterConfig, GateEstimator, measurement
+from app.planners import KinematicState, Strategy, Trajectory, plan
+from models.perception import Perception, PerceptionEstimate
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    pos_ned_m: FloatArray
+    vel_ned_m_s: FloatArray
+    quat_wxyz: FloatArray
+    omega_body_rad_s: FloatArray
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    use_filter: bool = True
+    gate_prob_min: float = 0.5
+    coast_s: float = 0.6  # keep flying the last estimate this long after the gate leaves the view
+    pass_radius_m: float = 1.5  # a plane crossing this close to the estimated centre counts as a pass
+    commit_within_m: float = 1.5  # closer than this the gate fills the view: stop updating its estimate
+    previous_gate_m: float = 2.0  # a measurement this close to the gate just passed is that gate, not the next
+    filter: FilterConfig = field(default_factory=FilterConfig)
+
+
+class Selector(Protocol):
+    name: str
+
+    def select(self, feats: FloatArray, est: PerceptionEstimate | None) -> tuple[Strategy, FloatArray | None]:
+        """The strategy for this tick, and class probabilities when the selector has them."""
+        ...
+
+
+@dataclass(frozen=True)
+class FixedSelector:
+    strategy: Strategy
+
+    @property
+    def name(self) -> str:
+        return self.strategy.value
+
+    def select(self, feats: FloatArray, est: PerceptionEstimate | None) -> tuple[Strategy, FloatArray | None]:
+        return self.strategy, None
+
+
+@dataclass(frozen=True)
+class TickOutput:
+    trajectory: Trajectory
+    t0_s: float  # the trajectory's time origin: sample it at (now − t0_s)
+    strategy: Strategy  # what flies (safe when the gate is lost)
+    chosen: Strategy | None  # what the selector chose (None when the no-gate rule overrode it)
+    probs: FloatArray | None
+    estimate: PerceptionEstimate | None
+    features: FloatArray
+    target_gate: int
+    gate_pos_ned_m: FloatArray
+    gate_yaw_rad: float
+    reason: str  # "track" | "coast" | "search" | "fault" | "done"
+
+    def setpoint(self, t_s: float) -> KinematicState:
+        return self.trajectory.sample(t_s - self.t0_s)
+
+
+class Pipeline:
+    """One instance per flight. `tick(t, frame, state)` at 15 Hz."""
+
+    def __init__(self, perception: Perception, selector: Selector, gate_priors: list[tuple[FloatArray, float]],
+                 config: PipelineConfig = PipelineConfig()) -> None:
+        if not gate_priors:
+            raise ValueError("pipeline: the course has no gates")
+        self.perception = perception
+        self.selector = selector
+        self.priors = [(np.asarray(p, float), float(y)) for p, y in gate_priors]
+        self.config = config
+        self.target = 0
+        self.filter = GateEstimator(config.filter)
+        self.filter.reset(*self.priors[0])
+        self._seen_target = False
+        self._last_seen_t: float | None = None
+        self._last_t: float | None = None
+        self._last_raw: tuple[FloatArray, float] | None = None
+        self._out: TickOutput | None = None
+        self._prev_side: float | None = None
+        self._passed: FloatArray | None = None  # estimated centre of the gate passed last
+
+    @property
+    def done(self) -> bool:
+        return self.target >= len(self.priors)
+
+    def _gate(self) -> tuple[FloatArray, float]:
+        if self.config.use_filter or self._last_raw is None:
+            return self.filter.pos_ned_m, self.filter.yaw_rad
+        return self._last_raw
+
+    def _advance_if_passed(self, pos_ned_m: FloatArray) -> None:
+        gate_pos, gate_yaw = self._gate()
+        normal = np.array([math.cos(gate_yaw), math.sin(gate_yaw), 0.0])
+        rel = np.asarray(pos_ned_m) - gate_pos
+        side = float(rel @ normal)
+        lateral = float(np.linalg.norm(rel - side * normal))
+        crossed = self._prev_side is not None and self._prev_side < 0.0 <= side
+        self._prev_side = side
+        if crossed and lateral <= self.config.pass_radius_m and self._seen_target:
+            self._passed = gate_pos
+            self.target += 1
+            self._prev_side = None
+            self._seen_target = False
+            self._last_seen_t = None
+            self._last_raw = None
+            if not self.done:
+                self.filter.reset(*self.priors[self.target])
+
+    def _start(self, t_s: float, state: VehicleState) -> KinematicState:
+        if self._out is None:
+            return KinematicState(np.asarray(state.pos_ned_m, float), np.asarray(state.vel_ned_m_s, float),
+                                  np.zeros(3))
+        return self._out.setpoint(t_s)
+
+    def tick(self, t_s: float, image_rgb: np.ndarray | None, state: VehicleState) -> TickOutput:
+        rot = quat_to_rot(np.asarray(state.quat_wxyz, float))
+        start = self._start(t_s, state)
+        self._advance_if_passed(state.pos_ned_m)
+        est = self.perception.step(image_rgb) if image_rgb is not None else None
+        if self._last_t is not None:
+            self.filter.predict(max(0.0, t_s - self._last_t))
+        self._last_t = t_s
+        fault = est is not None and est.fault is not None
+        if self.done:
+            return self._emit(t_s, start, Strategy.SAFE, None, None, est, self._feats(state, rot, est), "done")
+        if est is not None and est.gate_visible:
+            var = est.var if est.var is not None else WARMUP_VARIANCE
+            m = measurement(est.pose, var, state.pos_ned_m, rot, self.config.filter.min_var)
+            committed = self._seen_target and float(np.linalg.norm(self._gate()[0] - state.pos_ned_m)) \
+                < self.config.commit_within_m
+            stale = self._passed is not None and float(np.linalg.norm(m.pos_ned_m - self._passed)) \
+                < self.config.previous_gate_m
+            if committed:
+                self._last_seen_t = t_s  # in view, close: keep flying the committed estimate
+            elif not stale and self.filter.update(m):
+                self._last_raw = (m.pos_ned_m, m.yaw_rad)
+                self._seen_target = True
+                self._last_seen_t = t_s
+        feats = self._feats(state, rot, est)
+        chosen, probs = self.selector.select(feats, est)
+        visible_recently = self._last_seen_t is not None and t_s - self._last_seen_t <= self.config.coast_s
+        if fault:
+            return self._emit(t_s, start, Strategy.SAFE, None, probs, est, feats, "fault")
+        if not visible_recently:
+            return self._emit(t_s, start, Strategy.SAFE, None, probs, est, feats, "search")
+        reason = "track" if self._last_seen_t == t_s else "coast"
+        return self._emit(t_s, start, chosen, chosen, probs, est, feats, reason)
+
+    def _feats(self, state: VehicleState, rot: FloatArray, est: PerceptionEstimate | None) -> FloatArray:
+        gate_pos, gate_yaw = self._gate()
+        var = None if est is None or est.var is None or est.fault is not None else est.var
+        return features(state.pos_ned_m, rot, state.vel_ned_m_s, state.omega_body_rad_s, gate_pos, gate_yaw, var)
+
+    def _emit(self, t_s: float, start: KinematicState, strategy: Strategy, chosen: Strategy | None,
+              probs: FloatArray | None, est: PerceptionEstimate | None, feats: FloatArray,
+              reason: str) -> TickOutput:
+        gate_pos, gate_yaw = self._gate()
+        traj = plan(strategy, start, gate_pos, gate_yaw)  # safe: brake and hover, yaw toward the estimate
+        self._out = TickOutput(traj, t_s, strategy, chosen, probs, est, feats, self.target, gate_pos, gate_yaw,
+                               reason)
+        return self._out
+
+
+def yaw_of(quat_wxyz: FloatArray) -> float:
+    return float(wrap_pi(rot_to_euler(quat_to_rot(np.asarray(quat_wxyz, float)))[2]))
