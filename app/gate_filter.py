@@ -37,7 +37,7 @@ class GateMeasurement:
 class FilterConfig:
     process_noise_m2_s: float = 0.01   # Q = q·dt·I: gates do not move, but the drone's own estimate drifts
     yaw_process_noise_rad2_s: float = 0.001
-    initial_var_m2: float = 25.0       # prior from the track's approximate gate position
+    initial_var_m2: float = 4.0        # prior from the track's approximate gate position (σ 2 m)
     gate_chi2: float = CHI2_3DOF_99
     min_var: float = 1e-6              # floor on CovNet's variances, so R stays positive definite
 

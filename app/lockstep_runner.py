@@ -4,7 +4,8 @@ with the learned perception (DroNet + CovNet on rendered frames) in the loop.
 Flight: arm and climb in offboard to the first gate's height above the start (takeoff is not timed; the lap
 is first gate → last gate, DESIGN / issue 2), then a 15 Hz perception tick drives `app.pipeline.Pipeline`
 and its trajectory is sampled at 60 Hz as position + velocity + acceleration + yaw setpoints. After the last
-gate (or any end of the flight) the drone lands.
+gate (or any end of the flight) the drone lands. The pipeline knows the course only as the organisers'
+approximate gate positions (`approximate_gates`: the truth perturbed per seed), used as a prior.
 
 The lock-step camera renders at the 15 Hz tick rate, not 30 Hz: the tick only ever uses the newest frame,
 so the in-between renders would cost half the wall time and change nothing but the noise draw.
@@ -31,6 +32,9 @@ from sim_bridge.tracks import Track
 TICK_HZ = 15.0
 SETPOINT_PER_TICK = 4  # 60 Hz setpoints
 CLIMB_TIMEOUT_S = 8.0
+PRIOR_SIGMA_NE_M = 0.5
+PRIOR_SIGMA_D_M = 0.2
+PRIOR_SIGMA_YAW_RAD = math.radians(5.0)
 
 
 @dataclass(frozen=True)
@@ -95,6 +99,19 @@ def land(sim: LockstepSim) -> None:
             sim.step(0.1)
 
 
+def approximate_gates(track: Track, seed: int) -> list[tuple[np.ndarray, float]]:
+    """The organisers' approximate gate positions: truth + N(0, 0.5 m) north/east, N(0, 0.2 m) down, N(0, 5°) yaw.
+
+    The pipeline uses them only as the filter's prior and to turn toward an unseen gate.
+    """
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 7]))
+    out = []
+    for g in track.gates:
+        off = rng.normal(0.0, [PRIOR_SIGMA_NE_M, PRIOR_SIGMA_NE_M, PRIOR_SIGMA_D_M])
+        out.append((g.pos + off, float(g.yaw_rad + rng.normal(0.0, PRIOR_SIGMA_YAW_RAD))))
+    return out
+
+
 def make_selector(planner: str) -> Selector:
     try:
         strategy = Strategy(planner)
@@ -109,7 +126,7 @@ def run_lockstep(track: Track, planner: str, perception: Perception, cfg: RunCon
     sim = LockstepSim(LockstepConfig(track, seed=cfg.seed, noise=cfg.noise, camera_hz=TICK_HZ,
                                      time_limit_s=cfg.time_limit_s + 30.0))
     perception.reset()
-    pipe = Pipeline(perception, selector or make_selector(planner), [(g.pos, g.yaw_rad) for g in track.gates],
+    pipe = Pipeline(perception, selector or make_selector(planner), approximate_gates(track, cfg.seed),
                     PipelineConfig(use_filter=cfg.use_filter))
     climb(sim, track)
     seen = 0

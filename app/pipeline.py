@@ -13,8 +13,11 @@ Rules the paper leaves open (DESIGN "do what a user flying a real drone would ex
   crosses the estimated gate plane (forward, within `pass_radius_m` of the estimated centre); then the
   filter restarts from the track file's approximate position of the next gate, used only as a prior.
 - **Commit.** Closer than `commit_within_m` to the estimated centre the gate overflows the view and DroNet's
-  errors grow, so the estimate is frozen and flown through. After a pass, a measurement within
-  `previous_gate_m` of the gate just passed is that gate seen again, not the next one, and is dropped.
+  errors grow, so the estimate is frozen and the current trajectory flown through the gate unchanged.
+  After a pass, a measurement within `previous_gate_m` of the gate just passed is that gate seen again,
+  not the next one, and is dropped; so is a first sighting closer than `first_range_min_m` (the next gate
+  is never that close after a pass). If the gate just passed is seen again *ahead* of the drone, the pass
+  was counted too early: the target goes back to it.
 - **No gate in view.** When DroNet's visibility output is below 0.5 (or the frame is missing), the last
   estimate is flown for `coast_s`; after that, or when the target has never been seen, the strategy is
   `safe` (brake to a hover) with yaw toward the filter's estimate (the prior until a measurement arrives),
@@ -27,14 +30,14 @@ Rules the paper leaves open (DESIGN "do what a user flying a real drone would ex
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 import numpy as np
 
 from app.features import WARMUP_VARIANCE, features
 from app.frames import FloatArray, quat_to_rot, rot_to_euler, wrap_pi
-from app.gate_filter import FilterConfig, GateEstimator, measurement
+from app.gate_filter import FilterConfig, GateEstimator, GateMeasurement, measurement
 from app.planners import KinematicState, Strategy, Trajectory, plan
 from models.perception import Perception, PerceptionEstimate
 
@@ -55,6 +58,8 @@ class PipelineConfig:
     pass_radius_m: float = 1.5  # a plane crossing this close to the estimated centre counts as a pass
     commit_within_m: float = 1.5  # closer than this the gate fills the view: stop updating its estimate
     previous_gate_m: float = 2.0  # a measurement this close to the gate just passed is that gate, not the next
+    first_range_min_m: float = 2.5  # a target not yet seen is never this close (gates stand ≥ 3.5 m apart)
+    revert_margin_m: float = 0.5  # the passed gate seen this far ahead of the drone: the pass did not happen
     filter: FilterConfig = field(default_factory=FilterConfig)
 
 
@@ -90,7 +95,7 @@ class TickOutput:
     target_gate: int
     gate_pos_ned_m: FloatArray
     gate_yaw_rad: float
-    reason: str  # "track" | "coast" | "search" | "fault" | "done"
+    reason: str  # "track" | "coast" | "commit" | "search" | "fault" | "done"
 
     def setpoint(self, t_s: float) -> KinematicState:
         return self.trajectory.sample(t_s - self.t0_s)
@@ -117,6 +122,7 @@ class Pipeline:
         self._out: TickOutput | None = None
         self._prev_side: float | None = None
         self._passed: FloatArray | None = None  # estimated centre of the gate passed last
+        self.reverts = 0
 
     @property
     def done(self) -> bool:
@@ -145,6 +151,23 @@ class Pipeline:
             if not self.done:
                 self.filter.reset(*self.priors[self.target])
 
+    def _still_ahead(self, m: GateMeasurement, pos_ned_m: FloatArray) -> bool:
+        """The gate counted as passed is seen again ahead of the drone: the pass was counted too early."""
+        if self._passed is None or self.target == 0:
+            return False
+        normal = np.array([math.cos(m.yaw_rad), math.sin(m.yaw_rad), 0.0])
+        return float((np.asarray(pos_ned_m) - m.pos_ned_m) @ normal) < -self.config.revert_margin_m
+
+    def _revert(self, m: GateMeasurement) -> None:
+        self.target -= 1
+        self.filter.reset(*self.priors[self.target])
+        self.filter.update(m)
+        self._last_raw = (m.pos_ned_m, m.yaw_rad)
+        self._passed = None
+        self._seen_target = True
+        self._prev_side = None
+        self.reverts += 1
+
     def _start(self, t_s: float, state: VehicleState) -> KinematicState:
         if self._out is None:
             return KinematicState(np.asarray(state.pos_ned_m, float), np.asarray(state.vel_ned_m_s, float),
@@ -162,15 +185,21 @@ class Pipeline:
         fault = est is not None and est.fault is not None
         if self.done:
             return self._emit(t_s, start, Strategy.SAFE, None, None, est, self._feats(state, rot, est), "done")
+        committed = self._seen_target and float(np.linalg.norm(self._gate()[0] - state.pos_ned_m)) \
+            < self.config.commit_within_m
+        if committed and not fault and self._out is not None and self._out.reason in ("track", "coast", "commit"):
+            # Close to the gate: fly the current trajectory through it; re-timing it here only adds jitter.
+            self._out = replace(self._out, estimate=est, features=self._feats(state, rot, est), reason="commit")
+            return self._out
         if est is not None and est.gate_visible:
             var = est.var if est.var is not None else WARMUP_VARIANCE
             m = measurement(est.pose, var, state.pos_ned_m, rot, self.config.filter.min_var)
-            committed = self._seen_target and float(np.linalg.norm(self._gate()[0] - state.pos_ned_m)) \
-                < self.config.commit_within_m
-            stale = self._passed is not None and float(np.linalg.norm(m.pos_ned_m - self._passed)) \
-                < self.config.previous_gate_m
-            if committed:
-                self._last_seen_t = t_s  # in view, close: keep flying the committed estimate
+            stale = (self._passed is not None and float(np.linalg.norm(m.pos_ned_m - self._passed))
+                     < self.config.previous_gate_m) or (not self._seen_target
+                                                        and est.pose[0] < self.config.first_range_min_m)
+            if stale and self._still_ahead(m, state.pos_ned_m):
+                self._revert(m)
+                self._last_seen_t = t_s
             elif not stale and self.filter.update(m):
                 self._last_raw = (m.pos_ned_m, m.yaw_rad)
                 self._seen_target = True

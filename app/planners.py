@@ -65,9 +65,10 @@ TIME_ALLOCATION: dict[Strategy, Allocation] = {
 }
 
 # ruckig limits (per axis: north, east, down): documented here, used only by the ruckig strategy.
-RUCKIG_MAX_VEL_M_S = (4.0, 4.0, 2.0)
-RUCKIG_MAX_ACC_M_S2 = (5.0, 5.0, 3.0)
-RUCKIG_MAX_JERK_M_S3 = (25.0, 25.0, 15.0)
+# Chosen near min-acc's nominal speed: the PX4-like controller tracks ≤ 3 m/s turns cleanly (issue 2).
+RUCKIG_MAX_VEL_M_S = (3.0, 3.0, 1.5)
+RUCKIG_MAX_ACC_M_S2 = (4.0, 4.0, 2.5)
+RUCKIG_MAX_JERK_M_S3 = (20.0, 20.0, 12.0)
 
 MIN_SEGMENT_S = 0.2
 
@@ -108,7 +109,9 @@ class Trajectory:
             t = min(max(t_s, 0.0), self.duration_s)
             p, v, a = self.ruckig_traj.at_time(t)  # type: ignore[attr-defined]
             if t_s > self.duration_s:
-                return KinematicState.at_rest(np.array(p))
+                # It ends in the gate at v_pass: coast on through it (the next tick replans to the next gate).
+                v_end = np.array(v)
+                return KinematicState(np.array(p) + v_end * (t_s - self.duration_s), v_end, np.zeros(3))
             return KinematicState(np.array(p), np.array(v), np.array(a))
         t = max(t_s, 0.0)
         for seg in self.segments:
