@@ -25,7 +25,17 @@ def _stub(what: str, issue: str) -> Callable[[argparse.Namespace], int]:
 
 def _cmd_data(args: argparse.Namespace) -> int:
     if args.what == "planner":
-        return _stub("data planner", "issue 4")(args)
+        from models.planner_data import PlannerDataConfig, generate_planner_data
+
+        pcfg = PlannerDataConfig(flights=args.flights, seed0=args.seed0, workers=args.workers,
+                                 horizon_s=args.horizon, flight_limit_s=args.flight_limit)
+        meta = generate_planner_data(pcfg, Path(args.out or "data/planner"), weights_dir=args.weights,
+                                     progress=not args.quiet)
+        print(f"uds data planner: {meta['samples']} samples from {meta['flights']} flights in {meta['wall_time_s']} s "
+              f"({meta['samples_per_min']} samples/min); class share {meta['class_share']}", flush=True)
+        if args.json:
+            print(json.dumps(meta))
+        return 0
     from models.dataset import SPLITS, gen_config, generate
 
     products = ("dronet", "covnet") if args.product == "all" else (args.product,)
@@ -35,10 +45,10 @@ def _cmd_data(args: argparse.Namespace) -> int:
         for split in splits:
             size = args.frames if product == "dronet" else args.sequences
             cfg = gen_config(product, split, size, workers=args.workers)
-            meta = generate(cfg, Path(args.out) / f"{product}_{split}", progress=not args.quiet)
+            meta = generate(cfg, Path(args.out or "data/perception") / f"{product}_{split}", progress=not args.quiet)
             result[f"{product}_{split}"] = meta
             print(f"uds data perception: {product} {split}: {meta['frames']} frames from {meta['flights']} flights "
-                  f"in {meta['wall_time_s']} s ({meta['frames_per_s']} frames/s) -> {Path(args.out)}/"
+                  f"in {meta['wall_time_s']} s ({meta['frames_per_s']} frames/s) -> {args.out or 'data/perception'}/"
                   f"{product}_{split}", flush=True)
     if args.json:
         print(json.dumps(result))
@@ -46,8 +56,17 @@ def _cmd_data(args: argparse.Namespace) -> int:
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
+    if args.what != "switcher" and args.data is None:
+        args.data = "data/perception"
     if args.what == "switcher":
-        return _stub("train switcher", "issue 4")(args)
+        from models.train_switcher import SwitcherTrainConfig, train_switcher
+
+        res = train_switcher(Path(args.data or "data/planner"), Path(args.out), SwitcherTrainConfig(
+            epochs=args.epochs or 60, seed=args.seed, max_steps=args.max_steps), progress=not args.quiet)
+        print(f"uds train switcher: best val loss {res['best_val_loss']:.4f} -> {res['weights']}", flush=True)
+        if args.json:
+            print(json.dumps(res))
+        return 0
     if args.what == "perception":
         return _train_perception(args)
     if args.what == "dronet":
@@ -97,13 +116,20 @@ def _train_perception(args: argparse.Namespace) -> int:
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
-    if args.what == "switcher":
-        return _stub("eval switcher", "issue 4")(args)
     from app.cli import emit
+
+    if args.what == "switcher":
+        from models.train_switcher import eval_switcher
+
+        sres = eval_switcher(args.data or "data/planner", args.switcher, figure=args.figure)
+        print(f"uds eval switcher: test accuracy {sres['test']['accuracy']} (majority baseline "
+              f"{sres['majority_baseline_accuracy']}); test mean cost {sres['test_mean_cost']}", flush=True)
+        emit(sres, args)
+        return 0
     from models.eval_perception import eval_perception
 
-    result = eval_perception(args.data, args.dronet, args.covnet, figure=args.figure, workers=args.workers,
-                             progress=not args.quiet)
+    result = eval_perception(args.data or "data/perception", args.dronet, args.covnet, figure=args.figure,
+                             workers=args.workers, progress=not args.quiet)
     d, c = result["dronet"], result["covnet"]
     g = d["mae_clean_visible_2_10m"]
     print(f"uds eval perception: DroNet clean visible 2-10 m MAE r {g['r_m']} m, theta {g['theta_deg']} deg, "
@@ -130,20 +156,28 @@ def _cmd_export(args: argparse.Namespace) -> int:
 def add_model_commands(sub: Any, outputs: Outputs) -> None:
     d = sub.add_parser("data", help="generate training data (perception; planner: issue 4)")
     d.add_argument("what", choices=("perception", "planner"))
-    d.add_argument("--out", default="data/perception", help="output folder (one subfolder per product/split)")
+    d.add_argument("--out", default=None, help="output folder (default data/perception, one subfolder per "
+                   "product/split; planner: data/planner)")
     d.add_argument("--split", choices=("train", "val", "test", "all"), default="all")
     d.add_argument("--product", choices=("dronet", "covnet", "all"), default="dronet",
                    help="dronet: single frames with images; covnet: 12-frame sequences (ground truth only)")
     d.add_argument("--frames", type=int, default=None, help="DroNet frames (default 60000 train, 6000 val/test)")
     d.add_argument("--sequences", type=int, default=None, help="CovNet sequences (default 20000 train, 2000 val/test)")
     d.add_argument("--workers", type=int, default=2)
+    d.add_argument("--flights", type=int, default=400, help="planner: flights to branch (seeds from --seed0)")
+    d.add_argument("--seed0", type=int, default=900_000, help="planner: first flight seed (900,000-999,999)")
+    d.add_argument("--horizon", type=float, default=3.0, help="planner: rollout horizon in seconds")
+    d.add_argument("--flight-limit", type=float, default=60.0, help="planner: seconds of each behaviour flight")
+    d.add_argument("--weights", default=None, help="planner: folder with dronet.onnx and covnet.onnx "
+                   "(default: the shipped models/weights)")
     d.add_argument("--quiet", action="store_true", help="no progress bar")
     d.add_argument("--json", action="store_true", help="print the data summaries as the last line")
     d.set_defaults(func=_cmd_data)
 
     t = sub.add_parser("train", help="train a network: dronet, covnet (switcher: issue 4)")
     t.add_argument("what", choices=("dronet", "covnet", "perception", "switcher"))
-    t.add_argument("--data", default="data/perception", help="the folder `uds data perception` wrote")
+    t.add_argument("--data", default=None, help="the folder `uds data` wrote (default data/perception; "
+                   "switcher: data/planner)")
     t.add_argument("--out", default="models/weights", help="checkpoint folder")
     t.add_argument("--epochs", type=int, default=None, help="default: dronet 15, covnet 20")
     t.add_argument("--seed", type=int, default=0)
@@ -167,7 +201,9 @@ def add_model_commands(sub: Any, outputs: Outputs) -> None:
 
     e = sub.add_parser("eval", help="evaluate networks on held-out data (switcher: issue 4)")
     e.add_argument("what", choices=("perception", "switcher"))
-    e.add_argument("--data", default="data/perception", help="the folder holding dronet_test and covnet_test")
+    e.add_argument("--data", default=None, help="perception: the folder with dronet_test and covnet_test "
+                   "(default data/perception); switcher: the `uds data planner` folder (default data/planner)")
+    e.add_argument("--switcher", default="models/weights/switcher.pt")
     e.add_argument("--dronet", default="models/weights/dronet.pt")
     e.add_argument("--covnet", default="models/weights/covnet.pt")
     e.add_argument("--figure", default=None, metavar="PNG", help="write the noise-level figure here")

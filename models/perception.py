@@ -186,6 +186,16 @@ class Perception:
         with self._lock:
             self._buffer.clear()
 
+    def snapshot(self) -> list[NDArray[np.float32]]:
+        """The ring buffer's contents (for branching a simulated flight; the arrays are never mutated)."""
+        with self._lock:
+            return list(self._buffer)
+
+    def restore(self, buffer: list[NDArray[np.float32]]) -> None:
+        with self._lock:
+            self._buffer.clear()
+            self._buffer.extend(buffer[-SEQ_LEN:])
+
     @property
     def buffered(self) -> int:
         return len(self._buffer)

@@ -110,10 +110,3 @@ def test_bad_weights_give_one_line_errors(weights: Path, tmp_path: Path, data_di
     assert main(["train", "covnet", "--data", str(data_dir), "--out", str(tmp_path), "--dronet", str(corrupt)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "corrupt" in err[0]
-
-
-@pytest.mark.parametrize("args", [["data", "planner"], ["train", "switcher"], ["eval", "switcher"]])
-def test_issue4_commands_are_honest_stubs(args: list[str], capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(args) != 0
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "not yet implemented (issue 4)" in err[0]

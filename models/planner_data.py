@@ -1,0 +1,222 @@
+"""`uds data planner`: switcher labels by branching the lock-step simulator (paper §III-B, DESIGN §4).
+
+One flight per seed (planner seeds 900,000–999,999: disjoint from every perception seed and below the
+benchmark's): course `random_track(seed)`, disturbance preset none / paper / heavy with probability 1/3 each,
+the organisers' approximate gates as the prior. A behaviour policy flies the course: every decision window it
+draws one of the 5 switcher classes at random (so the snapshots cover the states every strategy leads to),
+with the learned perception in the loop.
+
+Every `DECISION_TICKS` ticks while the pipeline is tracking a gate, the whole state is snapshotted (vehicle,
+camera schedule position, pipeline, CovNet's ring buffer) and each of the 5 strategies is rolled forward from
+the same snapshot, with the same noise and the same perception, until the referee counts the target gate
+passed, the flight ends (crash or miss), or `HORIZON_S` runs out. Its cost is the paper's
+
+    L = √(Δx² + Δy² + Δz² + (|Δψ| − π/2)²) · T_arrival  (+ CRASH_PENALTY on a crash or miss)
+
+with Δ between the true target gate and the drone at the end of the rollout and T_arrival the rollout's
+length (`app.features.cost`). The label is the cheapest strategy; the 17 features are the pipeline's at the
+snapshot (what the switcher sees at run time). Rows keep the flight seed, so splits can be made by flight.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import multiprocessing as mp
+import os
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from app.features import CRASH_PENALTY, N_FEATURES, cost
+from app.frames import quat_to_rot, rot_to_euler, wrap_pi
+from app.lockstep_runner import SETPOINT_PER_TICK, TICK_HZ, approximate_gates, climb
+from app.pipeline import FixedSelector, Pipeline, PipelineConfig, TickOutput, VehicleState
+from app.planners import SWITCHER_CLASSES, Strategy
+from models.perception import Perception
+from sim_bridge.disturbances import PRESETS
+from sim_bridge.lockstep import LockstepConfig, LockstepSim
+from sim_bridge.tracks import random_track
+
+PLANNER_SEED0 = 900_000
+PLANNER_SEED_END = 1_000_000
+DECISION_TICKS = 10  # a snapshot every 10 ticks (0.67 s) while tracking
+HORIZON_S = 3.0
+FLIGHT_LIMIT_S = 60.0
+DATA_VERSION = 1
+
+
+@dataclass(frozen=True)
+class PlannerDataConfig:
+    flights: int
+    seed0: int = PLANNER_SEED0
+    workers: int = 2
+    decision_ticks: int = DECISION_TICKS
+    horizon_s: float = HORIZON_S
+    use_filter: bool = True
+    flight_limit_s: float = FLIGHT_LIMIT_S
+
+    def __post_init__(self) -> None:
+        if self.flights < 1 or self.workers < 1:
+            raise ValueError("flights and workers must be ≥ 1")
+        if not (PLANNER_SEED0 <= self.seed0 and self.seed0 + self.flights <= PLANNER_SEED_END):
+            raise ValueError(f"planner seeds must lie in [{PLANNER_SEED0}, {PLANNER_SEED_END})")
+
+
+def _state(sim: LockstepSim) -> VehicleState:
+    st = sim.vehicle.state
+    return VehicleState(st.pos_ned_m.copy(), st.vel_ned_m_s.copy(), st.quat_wxyz.copy(), st.omega_body_rad_s.copy())
+
+
+def _run_ticks(sim: LockstepSim, pipe: Pipeline, out: TickOutput | None, n_ticks: int | None,
+               stop_gate: int | None, limit_s: float) -> tuple[TickOutput | None, float]:
+    """Tick the pipeline (and stream its setpoints) for n ticks, or until gate `stop_gate` is passed."""
+    dt = 1.0 / TICK_HZ
+    t0 = sim.t_s
+    k = 0
+    while sim.vehicle.outcome is None and sim.t_s - t0 < limit_s and (n_ticks is None or k < n_ticks):
+        if stop_gate is not None and sim.vehicle.gates_passed > stop_gate:
+            break
+        frame = sim.latest_frame()
+        out = pipe.tick(sim.t_s, None if frame is None else frame.image_rgb, _state(sim))
+        for _ in range(SETPOINT_PER_TICK):
+            sp = out.setpoint(sim.t_s)
+            sim.set_position_velocity_acceleration_ned(sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2,
+                                                       out.trajectory.yaw_rad)
+            sim.step(dt / SETPOINT_PER_TICK)
+            if sim.vehicle.outcome is not None or (stop_gate is not None and sim.vehicle.gates_passed > stop_gate):
+                break
+        k += 1
+    return out, sim.t_s - t0
+
+
+def _snapshot(sim: LockstepSim, pipe: Pipeline) -> tuple[LockstepSim, Pipeline, list[NDArray[np.float32]]]:
+    cam = sim.camera
+    memo: dict[int, Any] = {id(pipe.perception): pipe.perception, id(sim.cfg): sim.cfg}
+    if cam is not None:
+        memo.update({id(cam.renderer): cam.renderer, id(cam.schedule): cam.schedule})
+    sim_c, pipe_c = copy.deepcopy((sim, pipe), memo)
+    return sim_c, pipe_c, pipe.perception.snapshot()
+
+
+def rollout_costs(sim: LockstepSim, pipe: Pipeline, horizon_s: float) -> tuple[NDArray[np.float64], list[str]]:
+    """Cost of each switcher class from this state; the state itself is left untouched."""
+    gate_index = sim.vehicle.gates_passed
+    gate = sim.cfg.track.gates[gate_index]
+    buffer = pipe.perception.snapshot()
+    costs = np.zeros(len(SWITCHER_CLASSES))
+    outcomes: list[str] = []
+    for k, strategy in enumerate(SWITCHER_CLASSES):
+        s, p, _ = _snapshot(sim, pipe)
+        p.perception.restore(buffer)
+        p.selector = FixedSelector(strategy)
+        _, elapsed = _run_ticks(s, p, None, None, gate_index, horizon_s)
+        st = s.vehicle.state
+        yaw = rot_to_euler(quat_to_rot(st.quat_wxyz))[2]
+        crashed = s.vehicle.outcome not in (None, "success")
+        arrived = s.vehicle.gates_passed > gate_index
+        dpos = np.zeros(3) if arrived else gate.pos - st.pos_ned_m
+        costs[k] = cost(dpos, float(wrap_pi(gate.yaw_rad - yaw)), max(elapsed, 1.0 / TICK_HZ), crashed)
+        outcomes.append("crash" if crashed else "arrived" if arrived else "horizon")
+    pipe.perception.restore(buffer)
+    return costs, outcomes
+
+
+_WORKER: dict[str, Any] = {}
+
+
+def _init(weights_dir: str | None) -> None:
+    import cv2
+
+    from models.perception import load_perception
+
+    cv2.setNumThreads(1)
+    d = None if weights_dir is None else Path(weights_dir) / "dronet.onnx"
+    c = None if weights_dir is None else Path(weights_dir) / "covnet.onnx"
+    _WORKER["perception"] = load_perception("onnx", d, c, threads=1)
+
+
+def flight_samples(seed: int, perception: Perception, cfg: PlannerDataConfig) -> dict[str, NDArray[Any]]:
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 11]))
+    preset = PRESETS[int(rng.integers(len(PRESETS)))]
+    track = random_track(seed)
+    sim = LockstepSim(LockstepConfig(track, seed=seed, noise=preset, camera_hz=TICK_HZ,
+                                     time_limit_s=cfg.flight_limit_s + 30.0))
+    perception.reset()
+    pipe = Pipeline(perception, FixedSelector(Strategy.MIN_VEL), approximate_gates(track, seed),
+                    PipelineConfig(use_filter=cfg.use_filter))
+    climb(sim, track)
+    feats, costs, outcomes, ts = [], [], [], []
+    out: TickOutput | None = None
+    behaviour_p = np.array([0.22, 0.22, 0.22, 0.22, 0.12])
+    t_end = sim.t_s + cfg.flight_limit_s
+    while sim.vehicle.outcome is None and not pipe.done and sim.t_s < t_end:
+        if out is not None and out.reason == "track" and sim.vehicle.gates_passed < len(track.gates):
+            c, o = rollout_costs(sim, pipe, cfg.horizon_s)
+            feats.append(out.features.astype(np.float32))
+            costs.append(c)
+            outcomes.append([("crash", "arrived", "horizon").index(x) for x in o])
+            ts.append(sim.t_s)
+        pipe.selector = FixedSelector(SWITCHER_CLASSES[int(rng.choice(len(SWITCHER_CLASSES), p=behaviour_p))])
+        out, _ = _run_ticks(sim, pipe, out, cfg.decision_ticks, None, cfg.flight_limit_s)
+    n = len(feats)
+    return {"seed": np.full(n, seed, np.int32), "t_s": np.asarray(ts, np.float32).reshape(n),
+            "features": np.asarray(feats, np.float32).reshape(n, N_FEATURES),
+            "costs": np.asarray(costs, np.float64).reshape(n, len(SWITCHER_CLASSES)),
+            "outcomes": np.asarray(outcomes, np.int8).reshape(n, len(SWITCHER_CLASSES)),
+            "preset": np.full(n, PRESETS.index(preset), np.int8)}
+
+
+def _job(seed: int) -> tuple[int, dict[str, NDArray[Any]]]:
+    return seed, flight_samples(seed, _WORKER["perception"], _WORKER["cfg"])
+
+
+def _init_job(weights_dir: str | None, cfg: PlannerDataConfig) -> None:
+    _init(weights_dir)
+    _WORKER["cfg"] = cfg
+
+
+def generate_planner_data(cfg: PlannerDataConfig, out_dir: Path, weights_dir: str | None = None,
+                          progress: bool = True) -> dict[str, Any]:
+    """Write out_dir/samples.npz and meta.json (class distribution, throughput)."""
+    from tqdm import tqdm
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    seeds = list(range(cfg.seed0, cfg.seed0 + cfg.flights))
+    parts: dict[int, dict[str, NDArray[Any]]] = {}
+    bar = tqdm(total=len(seeds), unit="flight", desc="planner labels", disable=not progress,
+               mininterval=0.1 if sys.stderr.isatty() else 30.0)
+    ctx = mp.get_context("spawn")
+    n = 0
+    with ctx.Pool(cfg.workers, initializer=_init_job, initargs=(weights_dir, cfg)) as pool:
+        for seed, rows in pool.imap_unordered(_job, seeds, chunksize=1):
+            parts[seed] = rows
+            n += len(rows["seed"])
+            bar.update(1)
+            bar.set_postfix(samples=n)
+    bar.close()
+    keys = ("seed", "t_s", "features", "costs", "outcomes", "preset")
+    data = {k: np.concatenate([parts[s][k] for s in seeds]) for k in keys}
+    labels = np.argmin(data["costs"], axis=1).astype(np.int8)
+    wall = time.perf_counter() - t0
+    counts = np.bincount(labels, minlength=len(SWITCHER_CLASSES))
+    meta = {"version": DATA_VERSION, "config": asdict(cfg), "samples": int(len(labels)), "flights": len(seeds),
+            "classes": [s.value for s in SWITCHER_CLASSES],
+            "class_counts": {s.value: int(c) for s, c in zip(SWITCHER_CLASSES, counts, strict=True)},
+            "class_share": {s.value: round(float(c) / max(1, len(labels)), 4)
+                            for s, c in zip(SWITCHER_CLASSES, counts, strict=True)},
+            "crash_share_per_class": {s.value: round(float(np.mean(data["outcomes"][:, k] == 0)), 4)
+                                      if len(labels) else None for k, s in enumerate(SWITCHER_CLASSES)},
+            "wall_time_s": round(wall, 1), "samples_per_min": round(60.0 * len(labels) / wall, 1),
+            "crash_penalty": CRASH_PENALTY, "horizon_s": cfg.horizon_s}
+    tmp = out_dir / "samples.tmp.npz"
+    np.savez(tmp, labels=labels, **data)
+    os.replace(tmp, out_dir / "samples.npz")
+    (out_dir / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
+    return meta

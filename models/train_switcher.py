@@ -1,0 +1,213 @@
+"""`uds train switcher` and `uds eval switcher`: the MLP on `uds data planner`'s samples, split by flight.
+
+Split: the flights (seeds) are shuffled with the training seed and cut 80 / 10 / 10 into train / val / test,
+so no test sample shares a flight with a training sample. Training: AdamW lr 1e-3, weight decay 1e-4,
+batch 256, cross-entropy, the checkpoint with the lowest validation loss is kept. The threshold baseline is
+tuned on the validation split only: the σ²_sum cut points (validation quantiles) and the three strategies
+minimising the mean realised cost. Evaluation reports the paper's Table (size, accuracy, loss per split), the
+majority-class baseline (the training split's most common label), the mean realised cost per method on test
+(each fixed strategy, threshold, the switcher, and the hindsight oracle), and a confusion-matrix PNG.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from app.planners import SWITCHER_CLASSES
+from models.dataset import DataError
+from models.switcher import ARCH_SWITCHER, HIDDEN, build_mlp, load_switcher
+
+SPLIT_SHARE = (0.8, 0.1, 0.1)
+
+
+@dataclass(frozen=True)
+class SwitcherTrainConfig:
+    epochs: int = 60
+    seed: int = 0
+    batch_size: int = 256
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    max_steps: int | None = None
+
+
+def load_samples(data_dir: str | Path) -> dict[str, NDArray[Any]]:
+    p = Path(data_dir) / "samples.npz"
+    if not p.is_file():
+        raise DataError(f"{p}: missing; make it with `uds data planner`")
+    try:
+        with np.load(p) as z:
+            data = {k: z[k] for k in z.files}
+    except (OSError, ValueError, EOFError) as exc:
+        raise DataError(f"{p}: unreadable ({exc})") from None
+    if not {"seed", "features", "costs", "labels"} <= set(data) or len(data["labels"]) == 0:
+        raise DataError(f"{p}: not a planner sample set (or empty)")
+    return data
+
+
+def split_by_flight(seeds: NDArray[np.int32], seed: int) -> dict[str, NDArray[np.bool_]]:
+    flights = np.unique(seeds)
+    order = np.random.default_rng(seed).permutation(flights)
+    n_train = max(1, int(round(SPLIT_SHARE[0] * len(order))))
+    n_val = max(1, int(round(SPLIT_SHARE[1] * len(order)))) if len(order) > 2 else 0
+    parts = {"train": order[:n_train], "val": order[n_train:n_train + n_val], "test": order[n_train + n_val:]}
+    return {k: np.isin(seeds, v) for k, v in parts.items()}
+
+
+def _ce(probs: NDArray[np.float64], labels: NDArray[np.int64]) -> float:
+    if not len(labels):
+        return math.nan
+    return float(-np.mean(np.log(np.clip(probs[np.arange(len(labels)), labels], 1e-12, 1.0))))
+
+
+def tune_threshold(feats: NDArray[np.float64], costs: NDArray[np.float64]) -> dict[str, Any]:
+    """The (t₁, t₂, three strategies) with the lowest mean realised cost on these (validation) samples."""
+    v = feats[:, 16]
+    qs = np.unique(np.quantile(v, np.linspace(0.0, 1.0, 21))) if len(v) else np.zeros(1)
+    best: tuple[float, Any] = (math.inf, None)
+    for t1, t2 in itertools.combinations_with_replacement(qs, 2):
+        band = np.where(v <= t1, 0, np.where(v <= t2, 1, 2))
+        for trip in itertools.product(range(len(SWITCHER_CLASSES)), repeat=3):
+            c = float(costs[np.arange(len(v)), np.asarray(trip)[band]].mean())
+            if c < best[0]:
+                best = (c, (float(t1), float(t2), trip))
+    t1, t2, trip = best[1]
+    return {"thresholds": [t1, t2], "strategies": [SWITCHER_CLASSES[k].value for k in trip],
+            "val_mean_cost": round(best[0], 4)}
+
+
+def train_switcher(data_dir: Path, out_dir: Path, cfg: SwitcherTrainConfig = SwitcherTrainConfig(),
+                   progress: bool = True) -> dict[str, Any]:
+    import torch
+
+    from models.dronet import count_params, save_checkpoint
+
+    torch.manual_seed(cfg.seed)
+    data = load_samples(data_dir)
+    masks = split_by_flight(data["seed"], cfg.seed)
+    x = data["features"].astype(np.float64)
+    y = data["labels"].astype(np.int64)
+    mean = x[masks["train"]].mean(axis=0)
+    std = np.maximum(x[masks["train"]].std(axis=0), 1e-6)
+    xn = torch.from_numpy(((x - mean) / std).astype(np.float32))
+    yt = torch.from_numpy(y)
+    model = build_mlp()
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    tr_idx = np.flatnonzero(masks["train"])
+    va_idx = np.flatnonzero(masks["val"]) if masks["val"].any() else tr_idx
+    out_dir.mkdir(parents=True, exist_ok=True)
+    log = out_dir / "switcher_log.jsonl"
+    log.unlink(missing_ok=True)
+    best, step, t0 = math.inf, 0, time.perf_counter()
+    threshold = tune_threshold(x[va_idx], data["costs"][va_idx])
+    for epoch in range(cfg.epochs):
+        model.train()
+        perm = np.random.default_rng([cfg.seed, epoch]).permutation(tr_idx)
+        for b in range(0, len(perm), cfg.batch_size):
+            if cfg.max_steps is not None and step >= cfg.max_steps:
+                break
+            idx = torch.from_numpy(perm[b:b + cfg.batch_size])
+            loss = torch.nn.functional.cross_entropy(model(xn[idx]), yt[idx])
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            step += 1
+        model.eval()
+        with torch.no_grad():
+            vl = float(torch.nn.functional.cross_entropy(model(xn[va_idx]), yt[va_idx]))
+            va = float((model(xn[va_idx]).argmax(1) == yt[va_idx]).float().mean())
+        with log.open("a") as fh:
+            fh.write(json.dumps({"epoch": epoch + 1, "step": step, "val_loss": vl, "val_accuracy": va}) + "\n")
+        if vl < best:
+            best = vl
+            save_checkpoint(out_dir / "switcher.pt", ARCH_SWITCHER, _Arch(), {k: v.clone() for k, v in
+                                                                                model.state_dict().items()},
+                            {"feature_mean": mean.tolist(), "feature_std": std.tolist(), "threshold": threshold,
+                             "train_config": asdict(cfg), "epoch": epoch + 1, "params": count_params(model),
+                             "split_seed": cfg.seed, "data_meta": _meta(data_dir)})
+        if cfg.max_steps is not None and step >= cfg.max_steps:
+            break
+    return {"steps": step, "best_val_loss": best, "train_wall_s": round(time.perf_counter() - t0, 1),
+            "threshold": threshold, "weights": str(out_dir / "switcher.pt")}
+
+
+@dataclass(frozen=True)
+class _Arch:
+    hidden: tuple[int, ...] = HIDDEN
+
+
+def _meta(data_dir: Path) -> dict[str, Any]:
+    p = Path(data_dir) / "meta.json"
+    return json.loads(p.read_text()) if p.is_file() else {}
+
+
+def eval_switcher(data_dir: str | Path, weights: str | Path, figure: str | Path | None = None) -> dict[str, Any]:
+    data = load_samples(data_dir)
+    w, ckpt = load_switcher(weights)
+    masks = split_by_flight(data["seed"], int(ckpt.get("split_seed", 0)))
+    x = data["features"].astype(np.float64)
+    y = data["labels"].astype(np.int64)
+    costs = data["costs"]
+    probs = w.probs(x)
+    pred = probs.argmax(axis=1)
+    majority = int(np.bincount(y[masks["train"]], minlength=len(SWITCHER_CLASSES)).argmax())
+    result: dict[str, Any] = {}
+    for name, m in masks.items():
+        result[name] = {"size": int(m.sum()), "accuracy": round(float(np.mean(pred[m] == y[m])), 4) if m.any()
+                        else None, "loss": round(_ce(probs[m], y[m]), 4) if m.any() else None}
+    test = masks["test"]
+    result["majority_class"] = SWITCHER_CLASSES[majority].value
+    result["majority_baseline_accuracy"] = round(float(np.mean(y[test] == majority)), 4) if test.any() else None
+    th = ckpt["threshold"]
+    v = x[:, 16]
+    band = np.where(v <= th["thresholds"][0], 0, np.where(v <= th["thresholds"][1], 1, 2))
+    th_choice = np.array([[s.value for s in SWITCHER_CLASSES].index(n) for n in th["strategies"]])[band]
+    rows = np.arange(len(y))
+    mean_cost = {s.value: float(costs[test, k].mean()) for k, s in enumerate(SWITCHER_CLASSES)} if test.any() else {}
+    if test.any():
+        mean_cost.update({"threshold": float(costs[rows[test], th_choice[test]].mean()),
+                          "uds": float(costs[rows[test], pred[test]].mean()),
+                          "oracle": float(costs[test].min(axis=1).mean())})
+    result["test_mean_cost"] = {k: round(c, 3) for k, c in mean_cost.items()}
+    result["threshold"] = th
+    conf = np.zeros((len(SWITCHER_CLASSES),) * 2, np.int64)
+    np.add.at(conf, (y[test], pred[test]), 1)
+    result["confusion_test"] = conf.tolist()
+    result["classes"] = [s.value for s in SWITCHER_CLASSES]
+    if figure is not None:
+        result["figure"] = str(_confusion_png(conf, Path(figure)))
+    return result
+
+
+def _confusion_png(conf: NDArray[np.int64], path: Path) -> Path:
+    import cv2
+
+    names = [s.value for s in SWITCHER_CLASSES]
+    n, cell, left, top = len(names), 90, 130, 60
+    img = np.full((top + n * cell + 40, left + n * cell + 20, 3), 255, np.uint8)
+    row_sum = np.maximum(conf.sum(axis=1, keepdims=True), 1)
+    frac = conf / row_sum
+    for i in range(n):
+        for j in range(n):
+            shade = int(255 - 200 * frac[i, j])
+            x0, y0 = left + j * cell, top + i * cell
+            cv2.rectangle(img, (x0, y0), (x0 + cell - 2, y0 + cell - 2), (255, shade, shade), -1)
+            cv2.putText(img, f"{conf[i, j]}", (x0 + 8, y0 + 40), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 1,
+                        cv2.LINE_AA)
+        cv2.putText(img, names[i], (4, top + i * cell + 45), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+        cv2.putText(img, names[i], (left + i * cell + 2, top - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1,
+                    cv2.LINE_AA)
+    cv2.putText(img, "rows: label (cheapest), columns: switcher's argmax; test split", (4, top + n * cell + 28),
+                cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(path), img):
+        raise OSError(f"{path}: could not write the figure")
+    return path
