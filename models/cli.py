@@ -129,7 +129,12 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     from models.eval_perception import eval_perception
 
     result = eval_perception(args.data or "data/perception", args.dronet, args.covnet, figure=args.figure,
-                             workers=args.workers, progress=not args.quiet)
+                             workers=args.workers, progress=not args.quiet, compare_covnet=args.compare_covnet)
+    if args.cards:
+        from models.cards import write_cards
+
+        bench = json.loads(Path(args.bench_json).read_text()) if args.bench_json else None
+        result["cards"] = [str(p) for p in write_cards(result, Path(args.cards), bench)]
     d, c = result["dronet"], result["covnet"]
     g = d["mae_clean_visible_2_10m"]
     print(f"uds eval perception: DroNet clean visible 2-10 m MAE r {g['r_m']} m, theta {g['theta_deg']} deg, "
@@ -208,6 +213,11 @@ def add_model_commands(sub: Any, outputs: Outputs) -> None:
     e.add_argument("--covnet", default="models/weights/covnet.pt")
     e.add_argument("--figure", default=None, metavar="PNG", help="write the noise-level figure here")
     e.add_argument("--workers", type=int, default=2, help="processes that replay covnet_test flights (once)")
+    e.add_argument("--compare-covnet", default=None, metavar="PT", help="perception: also score this CovNet "
+                   "(e.g. the other loss) and report it as covnet_other")
+    e.add_argument("--cards", default=None, metavar="DIR", help="perception: write the model cards here")
+    e.add_argument("--bench-json", default=None, metavar="FILE", help="perception: `uds bench perception` JSON "
+                   "for the cards' speed and memory figures")
     e.add_argument("--quiet", action="store_true")
     outputs(e)
     e.set_defaults(func=_cmd_eval)

@@ -164,7 +164,8 @@ def _round(v: float | None, nd: int = 4) -> float | None:
 
 
 def eval_perception(data_dir: str | Path, dronet_path: str | Path, covnet_path: str | Path,
-                    figure: str | Path | None = None, workers: int = 2, progress: bool = True) -> dict[str, Any]:
+                    figure: str | Path | None = None, workers: int = 2, progress: bool = True,
+                    compare_covnet: str | Path | None = None) -> dict[str, Any]:
     import torch
 
     torch.set_num_threads(2)
@@ -174,6 +175,9 @@ def eval_perception(data_dir: str | Path, dronet_path: str | Path, covnet_path: 
     result: dict[str, Any] = {"frames": dronet["frames"], "dronet": dronet, "covnet": covnet,
                               "weights": {"dronet": str(dronet_path), "covnet": str(covnet_path)},
                               "variables": list(POSE_NAMES)}
+    if compare_covnet is not None:
+        other, _ = eval_covnet(compare_covnet, dronet_path, data, norm, workers, progress)
+        result["covnet_other"] = {"weights": str(compare_covnet), "covnet": other}
     if figure is not None:
         from models.perception_figure import noise_figure
 

@@ -155,7 +155,8 @@ def test_eval_perception_json_has_the_contract_keys(tiny: tuple[Path, Path], tmp
     data, out = tiny
     rc = main(["eval", "perception", "--data", str(data), "--dronet", str(out / "dronet.pt"), "--covnet",
                str(out / "covnet.pt"), "--workers", "1", "--quiet", "--json", "--out", str(tmp_path),
-               "--figure", str(tmp_path / "noise.png")])
+               "--figure", str(tmp_path / "noise.png"), "--cards", str(tmp_path / "cards"),
+               "--compare-covnet", str(out / "covnet_nll.pt")])
     assert rc == 0
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert res["frames"] == 24
@@ -165,6 +166,9 @@ def test_eval_perception_json_has_the_contract_keys(tiny: tuple[Path, Path], tmp
         assert set(res["covnet"][key]) == {"r", "theta", "psi", "phi"}
     assert "disturbed_to_clean_var_ratio" in res["covnet"]
     assert (tmp_path / "result.json").is_file()
+    assert "covnet_other" in res
+    for name in ("dronet.md", "covnet.md", "dronet.card.json", "covnet.card.json"):
+        assert (tmp_path / "cards" / name).stat().st_size > 200
     if res.get("figure"):
         assert Path(res["figure"]).stat().st_size > 1000
 
