@@ -90,6 +90,14 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
 def _cmd_bench(args: argparse.Namespace) -> int:
     if args.what == "race":
         return not_yet("bench race", "issue 4 and later: needs the planners and UDS")(args)
+    if args.what == "planner":
+        from app.bench_planner import print_bench as print_planner
+        from app.bench_planner import run_bench_planner
+
+        presult = run_bench_planner(seconds=args.seconds)
+        print_planner(presult)
+        emit(presult, args)
+        return 0
     if args.what == "perception":
         from models.bench_perception import print_bench, run_bench_perception
 
@@ -140,7 +148,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.set_defaults(func=_cmd_sitl)
 
     b = sub.add_parser("bench", help="benchmarks that print figures")
-    b.add_argument("what", choices=("sim", "perception", "race"))
+    b.add_argument("what", choices=("sim", "perception", "planner", "race"))
     b.add_argument("--seconds", type=float, default=3.0, help="duration of each timed section")
     b.add_argument("--flights", type=int, default=40)
     b.add_argument("--planners", default=",".join(PLANNERS))
