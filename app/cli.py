@@ -42,12 +42,9 @@ def not_yet(what: str, issue: str) -> Callable[[argparse.Namespace], int]:
     return run
 
 
-FIXED = ("min-vel", "min-acc", "min-jerk", "min-jerk-stop", "ruckig")
-
-
 def _cmd_sim(args: argparse.Namespace) -> int:
     if args.planner != "scripted":
-        if args.planner not in FIXED or args.transport != "lockstep":
+        if args.transport != "lockstep":
             print(f"uds sim --planner {args.planner} --transport {args.transport}: not yet implemented "
                   "(issue 4: the switcher; the MAVLink flight runtime is a later issue)", file=sys.stderr)
             return 2
@@ -59,7 +56,7 @@ def _cmd_sim(args: argparse.Namespace) -> int:
         perception = load_perception(args.perception_backend)
         result = run_lockstep(course, args.planner, perception,
                               RunConfig(seed=args.seed, noise=args.noise, use_filter=not args.no_filter),
-                              verbose=not args.quiet)
+                              verbose=not args.quiet, switcher_path=args.switcher)
         emit(result, args)
         return 0 if result["success"] else 1
     from sim_bridge.demo import run_demo
@@ -128,6 +125,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--transport", choices=("lockstep", "mavlink"), default="lockstep")
     s.add_argument("--perception-backend", choices=("onnx", "torch"), default="onnx")
     s.add_argument("--no-filter", action="store_true", help="plan on DroNet's raw gate estimate (no Kalman filter)")
+    s.add_argument("--switcher", default=None, help="uds/threshold: switcher checkpoint (default: the shipped one)")
     s.add_argument("--quiet", action="store_true")
     outputs(s)
     s.set_defaults(func=_cmd_sim)

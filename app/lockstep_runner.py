@@ -112,21 +112,35 @@ def approximate_gates(track: Track, seed: int) -> list[tuple[np.ndarray, float]]
     return out
 
 
-def make_selector(planner: str) -> Selector:
+def make_selector(planner: str, switcher_path: str | None = None) -> Selector:
+    """A fixed strategy, `uds` (the switcher MLP) or `threshold` (its tuned σ²_sum rule); `oracle` flies
+    min-vel between its branching decisions (see `models.planner_data.fly_oracle`)."""
+    if planner in ("uds", "threshold"):
+        from models.switcher import SwitcherSelector, ThresholdSelector, default_switcher_path, load_switcher
+
+        weights, ckpt = load_switcher(switcher_path or default_switcher_path())
+        if planner == "uds":
+            return SwitcherSelector(weights)
+        th = ckpt["threshold"]
+        return ThresholdSelector((float(th["thresholds"][0]), float(th["thresholds"][1])),
+                                 tuple(Strategy(n) for n in th["strategies"]))  # type: ignore[arg-type]
+    if planner == "oracle":
+        return FixedSelector(Strategy.MIN_VEL)
     try:
         strategy = Strategy(planner)
     except ValueError:
-        raise ValueError(f"planner {planner!r}: not a fixed strategy") from None
+        raise ValueError(f"planner {planner!r}: not a fixed strategy, uds, threshold or oracle") from None
     return FixedSelector(strategy)
 
 
 def run_lockstep(track: Track, planner: str, perception: Perception, cfg: RunConfig = RunConfig(),
-                 selector: Selector | None = None, verbose: bool = False) -> dict[str, Any]:
+                 selector: Selector | None = None, verbose: bool = False,
+                 switcher_path: str | None = None) -> dict[str, Any]:
     t_wall = time.perf_counter()
     sim = LockstepSim(LockstepConfig(track, seed=cfg.seed, noise=cfg.noise, camera_hz=TICK_HZ,
                                      time_limit_s=cfg.time_limit_s + 30.0))
     perception.reset()
-    pipe = Pipeline(perception, selector or make_selector(planner), approximate_gates(track, cfg.seed),
+    pipe = Pipeline(perception, selector or make_selector(planner, switcher_path), approximate_gates(track, cfg.seed),
                     PipelineConfig(use_filter=cfg.use_filter))
     climb(sim, track)
     seen = 0
@@ -140,7 +154,12 @@ def run_lockstep(track: Track, planner: str, perception: Perception, cfg: RunCon
                     print(f"[sim {ev.t_s:6.2f} s] {ev.kind} {ev.detail}".rstrip(), flush=True)
             seen = len(sim.vehicle.events)
 
-    shares = fly_pipeline(sim, pipe, cfg.time_limit_s, show)
+    if planner == "oracle":
+        from models.planner_data import fly_oracle  # branches the simulator: benchmarks only
+
+        shares = fly_oracle(sim, pipe, cfg.time_limit_s)
+    else:
+        shares = fly_pipeline(sim, pipe, cfg.time_limit_s, show)
     land(sim)
     total = sum(shares.values()) or 1
     result = sim.result(time.perf_counter() - t_wall, {k: round(v / total, 4) for k, v in sorted(shares.items())})

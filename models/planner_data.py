@@ -26,6 +26,8 @@ import multiprocessing as mp
 import os
 import sys
 import time
+from collections import Counter
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -74,7 +76,8 @@ def _state(sim: LockstepSim) -> VehicleState:
 
 
 def _run_ticks(sim: LockstepSim, pipe: Pipeline, out: TickOutput | None, n_ticks: int | None,
-               stop_gate: int | None, limit_s: float) -> tuple[TickOutput | None, float]:
+               stop_gate: int | None, limit_s: float,
+               on_tick: Callable[[TickOutput], None] | None = None) -> tuple[TickOutput | None, float]:
     """Tick the pipeline (and stream its setpoints) for n ticks, or until gate `stop_gate` is passed."""
     dt = 1.0 / TICK_HZ
     t0 = sim.t_s
@@ -84,6 +87,8 @@ def _run_ticks(sim: LockstepSim, pipe: Pipeline, out: TickOutput | None, n_ticks
             break
         frame = sim.latest_frame()
         out = pipe.tick(sim.t_s, None if frame is None else frame.image_rgb, _state(sim))
+        if on_tick is not None:
+            on_tick(out)
         for _ in range(SETPOINT_PER_TICK):
             sp = out.setpoint(sim.t_s)
             sim.set_position_velocity_acceleration_ned(sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2,
@@ -125,6 +130,25 @@ def rollout_costs(sim: LockstepSim, pipe: Pipeline, horizon_s: float) -> tuple[N
         outcomes.append("crash" if crashed else "arrived" if arrived else "horizon")
     pipe.perception.restore(buffer)
     return costs, outcomes
+
+
+def fly_oracle(sim: LockstepSim, pipe: Pipeline, time_limit_s: float, decision_ticks: int = DECISION_TICKS,
+               horizon_s: float = HORIZON_S) -> Counter[str]:
+    """The hindsight oracle (benchmarks only): at every decision, branch all 5 strategies and fly the cheapest."""
+    shares: Counter[str] = Counter()
+    t_end = sim.t_s + time_limit_s
+    out: TickOutput | None = None
+    sim.step(1.0 / TICK_HZ)
+
+    def count(o: TickOutput) -> None:
+        shares[o.strategy.value] += 1
+
+    while sim.vehicle.outcome is None and not pipe.done and sim.t_s < t_end:
+        if out is not None and out.reason == "track" and sim.vehicle.gates_passed < len(sim.cfg.track.gates):
+            c, _ = rollout_costs(sim, pipe, horizon_s)
+            pipe.selector = FixedSelector(SWITCHER_CLASSES[int(np.argmin(c))])
+        out, _ = _run_ticks(sim, pipe, out, decision_ticks, None, time_limit_s, count)
+    return shares
 
 
 _WORKER: dict[str, Any] = {}

@@ -59,6 +59,10 @@ class SwitcherWeights:
         return e / e.sum(axis=-1, keepdims=True)
 
 
+def default_switcher_path() -> Path:
+    return Path(__file__).parent / "weights" / "switcher.pt"
+
+
 def load_switcher(path: str | Path) -> tuple[SwitcherWeights, dict[str, Any]]:
     from models.dronet import ModelLoadError, read_checkpoint
 
