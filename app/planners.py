@@ -15,9 +15,13 @@ polynomial can match:
 | `safe`          | quintic braking     | p, v, a       | —                | stop, then hold|
 | `ruckig`        | time-optimal, jerk-limited (beyond the paper), same targets as `min-jerk` |
 
-Time allocation: one table, `TIME_ALLOCATION`. These are the initial values;
-issue 4 tunes them against the label distribution so that the paper's
-ordering appears (min-acc fastest, min-vel slowest and safest).
+Time allocation: one table, `TIME_ALLOCATION`: nominal speed through the gate and the acceleration
+that times each segment (trapezoidal, from the current speed: `segment_time`). Chosen so that the
+paper's ordering appears and the strategies trade risk for speed: `min-acc` runs at 4 m/s, beyond
+what the PX4-like controller tracks cleanly through turns (fastest, and it crashes in some); `min-jerk`
+3 m/s; `min-jerk-stop` 2.2 m/s and stops behind each gate; `min-vel` 1.2 m/s (slowest, safest).
+First values (min-acc 3.0, min-jerk 2.5 m/s) made min-acc both the fastest *and* as safe as the
+others: labels would have been one class. Measured with `uds sim` on random courses (issue 4 note).
 """
 
 from __future__ import annotations
@@ -57,8 +61,8 @@ class Allocation:
 
 TIME_ALLOCATION: dict[Strategy, Allocation] = {
     Strategy.MIN_VEL: Allocation(speed_m_s=1.2, accel_m_s2=1.5, exit_m=1.0),
-    Strategy.MIN_ACC: Allocation(speed_m_s=3.0, accel_m_s2=5.0, exit_m=1.5),
-    Strategy.MIN_JERK: Allocation(speed_m_s=2.5, accel_m_s2=4.0, exit_m=1.5),
+    Strategy.MIN_ACC: Allocation(speed_m_s=4.0, accel_m_s2=6.0, exit_m=1.5),
+    Strategy.MIN_JERK: Allocation(speed_m_s=3.0, accel_m_s2=4.5, exit_m=1.5),
     Strategy.MIN_JERK_STOP: Allocation(speed_m_s=2.2, accel_m_s2=3.5, exit_m=1.2),
     Strategy.SAFE: Allocation(speed_m_s=0.0, accel_m_s2=2.5, exit_m=0.0),
     Strategy.RUCKIG: Allocation(speed_m_s=2.5, accel_m_s2=5.0, exit_m=1.5),

@@ -1,0 +1,75 @@
+"""The per-tick pipeline and the lock-step runner, with the shipped DroNet + CovNet on rendered frames."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.cli import main
+from app.lockstep_runner import RunConfig, _state, approximate_gates, climb, run_lockstep
+from app.pipeline import FixedSelector, Pipeline, TickOutput
+from app.planners import Strategy
+from models.perception import load_perception
+from sim_bridge.lockstep import LockstepConfig, LockstepSim
+from sim_bridge.tracks import load_track
+
+WEIGHTS = Path(__file__).resolve().parents[1] / "models" / "weights"
+pytestmark = pytest.mark.skipif(not (WEIGHTS / "covnet.onnx").is_file(), reason="shipped perception weights missing")
+SIM_KEYS = {"success", "lap_time_s", "gates_passed", "gates_total", "crash", "planner_share", "sim_time_s",
+            "wall_time_s"}
+
+
+@pytest.fixture(scope="module")
+def perception():  # type: ignore[no-untyped-def]
+    return load_perception("onnx", threads=1)
+
+
+def test_min_vel_flies_the_paper_course_clean(perception) -> None:  # type: ignore[no-untyped-def]
+    r = run_lockstep(load_track("paper"), "min-vel", perception, RunConfig(noise="none", seed=1_000_000))
+    assert SIM_KEYS <= set(r)
+    assert r["success"] and r["gates_passed"] == r["gates_total"] == 7 and r["crash"] is None
+    assert abs(sum(r["planner_share"].values()) - 1.0) < 1e-3 and r["planner_share"]["min-vel"] > 0.9
+
+
+def test_setpoints_stay_continuous_across_ticks(perception) -> None:  # type: ignore[no-untyped-def]
+    """Each new plan starts where the last one commanded: p and v never jump between ticks."""
+    track = load_track("random:1000003")
+    sim = LockstepSim(LockstepConfig(track, seed=1_000_003, noise="paper", camera_hz=15.0))
+    perception.reset()
+    pipe = Pipeline(perception, FixedSelector(Strategy.MIN_JERK), approximate_gates(track, 1_000_003))
+    climb(sim, track)
+    prev: TickOutput | None = None
+    jumps = []
+    sim.step(1 / 15)
+    for _ in range(120):
+        frame = sim.latest_frame()
+        out = pipe.tick(sim.t_s, frame.image_rgb if frame else None, _state(sim))
+        if prev is not None:
+            a, b = prev.setpoint(sim.t_s), out.setpoint(sim.t_s)
+            jumps.append(max(np.abs(a.pos_ned_m - b.pos_ned_m).max(), np.abs(a.vel_ned_m_s - b.vel_ned_m_s).max()))
+        prev = out
+        sp = out.setpoint(sim.t_s)
+        sim.set_position_velocity_acceleration_ned(sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2,
+                                                   out.trajectory.yaw_rad)
+        sim.step(1 / 15)
+        if sim.vehicle.outcome is not None:
+            break
+    assert len(jumps) > 30 and max(jumps) < 1e-6
+
+
+def test_sim_cli_flies_a_random_course_and_writes_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    rc = main(["sim", "--planner", "min-jerk-stop", "--track", "random:1000004", "--noise", "paper", "--quiet",
+               "--json", "--out", str(tmp_path)])
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert rc == (0 if res["success"] else 1)
+    assert SIM_KEYS <= set(res) and res["gates_total"] >= 6
+    assert json.loads((tmp_path / "result.json").read_text())["gates_passed"] == res["gates_passed"]
+
+
+def test_missing_switcher_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["sim", "--planner", "uds", "--switcher", str(tmp_path / "none.pt"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no such weights file" in err[0]
