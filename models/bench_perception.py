@@ -93,7 +93,8 @@ def run_bench_perception(seconds: float = 3.0, threads: tuple[int, ...] = (1, 2)
                                      "naive_12_frames": _time_naive(p, images, seconds / 2)}
         entry["memory"] = _rss(backend, d, c)
         result["backends"][backend] = entry
-    best = min(((b, k, v["tick"]["median_ms"]) for b, e in result["backends"].items()
+    # "Fastest" for a real-time loop: the lowest p99 (ties: median), not the lowest median alone.
+    best = min(((b, k, (v["tick"]["p99_ms"], v["tick"]["median_ms"])) for b, e in result["backends"].items()
                 for k, v in e.items() if k.startswith("threads_")), key=lambda t: t[2])
     result["fastest"] = {"backend": best[0], "config": best[1],
                          **result["backends"][best[0]][best[1]]["tick"]}
@@ -115,4 +116,4 @@ def print_bench(result: dict[str, Any]) -> None:
             print(f"  {b:5s} memory: RSS {m['rss_mb']} MB (peak {m['peak_rss_mb']} MB), torch imported: "
                   f"{m['torch_imported']}")
     f = result["fastest"]
-    print(f"fastest: {f['backend']} {f['config']}: median {f['median_ms']} ms, p99 {f['p99_ms']} ms")
+    print(f"fastest (lowest p99): {f['backend']} {f['config']}: median {f['median_ms']} ms, p99 {f['p99_ms']} ms")

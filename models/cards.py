@@ -23,9 +23,10 @@ REPRODUCE_COVNET = [
     "cp models/weights/covnet_{loss}.pt models/weights/covnet.pt",
     "uds export onnx",
 ]
-EVAL = ["uds eval perception --json --figure models/cards/noise_levels.png --cards models/weights "
-        "--bench-json models/cards/bench_perception.json"]
-BENCH = ["uds bench perception --seconds 5 --out models/cards/bench (copied to models/cards/bench_perception.json)"]
+EVAL = ["uds bench perception --seconds 5 --out models/cards/bench",
+        "uds eval perception --json --out models/cards/eval --figure models/cards/noise_levels.png "
+        "--cards models/weights --bench-json models/cards/bench/result.json "
+        "--compare-covnet models/weights/covnet_mse.pt"]
 
 
 def _mae_row(name: str, m: dict[str, Any], frames: int | None = None) -> str:
@@ -152,6 +153,18 @@ def write_cards(result: dict[str, Any], out_dir: Path, bench: dict[str, Any] | N
           for k, v in cv["by_severity"].items()],
         "",
         "![noise levels](../cards/noise_levels.png)",
+    ]
+    ng = cv.get("no_gate")
+    if ng:
+        lines += [
+            "",
+            f"## \"No gate\" ({ng['windows']:,} windows whose newest frame shows no gate)",
+            "",
+            f"DroNet's visibility output still says *gate* on {ng['share_dronet_says_gate']} of them. CovNet's "
+            f"σ²_sum there: mean {ng['mean_var_sum']}, median {ng['median_var_sum']}; "
+            f"{ng['share_above_visible_p95']} of them lie above the 95th percentile of the visible windows "
+            f"({ng['visible_p95_var_sum']}). Either signal (P(gate) < 0.5 or σ²_sum above that percentile) "
+            f"catches {ng['share_caught_by_either']}.",
     ]
     other = result.get("covnet_other")
     if other:

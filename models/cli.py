@@ -171,7 +171,7 @@ def add_model_commands(sub: Any, outputs: Outputs) -> None:
     d.add_argument("--workers", type=int, default=2)
     d.add_argument("--flights", type=int, default=400, help="planner: flights to branch (seeds from --seed0)")
     d.add_argument("--seed0", type=int, default=900_000, help="planner: first flight seed (900,000-999,999)")
-    d.add_argument("--horizon", type=float, default=3.0, help="planner: rollout horizon in seconds")
+    d.add_argument("--horizon", type=float, default=2.0, help="planner: rollout horizon in seconds")
     d.add_argument("--flight-limit", type=float, default=60.0, help="planner: seconds of each behaviour flight")
     d.add_argument("--weights", default=None, help="planner: folder with dronet.onnx and covnet.onnx "
                    "(default: the shipped models/weights)")

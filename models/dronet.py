@@ -25,9 +25,9 @@ from typing import Any
 import torch
 from torch import nn
 
+from models.version import CHECKPOINT_FORMAT, MODEL_VERSION
+
 ARCH_DRONET = "dronet-resnet8"
-MODEL_VERSION = 1
-CHECKPOINT_FORMAT = "uds-model"
 MIN_PIXELS = 20  # regression mask: at least this many unoccluded gate pixels
 POSE_NAMES = ("r", "theta", "psi", "phi")
 

@@ -124,7 +124,7 @@ def eval_covnet(covnet_path: str | Path, dronet_path: str | Path, data_dir: Path
         load_predictions(seq_dir, sha)
     except DataError:
         label_sequences(seq_dir, dronet_path, workers=workers, progress=progress)
-    pred, _, _ = load_predictions(seq_dir, sha)
+    pred, vis_prob, _ = load_predictions(seq_dir, sha)
     win = build_windows(ss.labels, pred, norm, stride=1)
     var = predict_var(model, win.inputs)
     sq = win.sq_err.astype(np.float64)
@@ -155,6 +155,18 @@ def eval_covnet(covnet_path: str | Path, dronet_path: str | Path, data_dir: Path
                                if (sev_bin == k).any() else None}
                         for k, (name, _, _) in enumerate(SEVERITY_BINS)},
     }
+    # "No gate": CovNet's σ²_sum on windows whose newest frame shows no gate, against the visible windows.
+    nog = build_windows(ss.labels, pred, norm, stride=1, newest_seen=False)
+    if len(nog.end) and len(var_sum):
+        nog_sum = _sum_phys(predict_var(model, nog.inputs), std)
+        p95 = float(np.quantile(var_sum, 0.95))
+        out["no_gate"] = {"windows": len(nog.end), "mean_var_sum": _round(float(nog_sum.mean())),
+                          "median_var_sum": _round(float(np.median(nog_sum))),
+                          "share_above_visible_p95": _round(float(np.mean(nog_sum > p95))),
+                          "visible_p95_var_sum": _round(p95),
+                          "share_dronet_says_gate": _round(float(np.mean(vis_prob[nog.end] >= 0.5))),
+                          "share_caught_by_either": _round(float(np.mean((vis_prob[nog.end] < 0.5)
+                                                                         | (nog_sum > p95))))}
     extra = {"win": win, "var": var, "pred": pred, "labels": ss.labels, "std": std}
     return out, extra
 

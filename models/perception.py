@@ -124,7 +124,7 @@ class TorchBackend:
 
 
 def _onnx_meta(session: Any, path: Path, arch: str) -> dict[str, str]:
-    from models.dronet import MODEL_VERSION
+    from models.version import MODEL_VERSION
 
     props = dict(session.get_modelmeta().custom_metadata_map)
     if props.get("uds_arch") != arch:

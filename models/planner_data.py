@@ -48,7 +48,7 @@ from sim_bridge.tracks import random_track
 PLANNER_SEED0 = 900_000
 PLANNER_SEED_END = 1_000_000
 DECISION_TICKS = 10  # a snapshot every 10 ticks (0.67 s) while tracking
-HORIZON_S = 3.0
+HORIZON_S = 2.0
 FLIGHT_LIMIT_S = 60.0
 DATA_VERSION = 1
 
@@ -205,9 +205,36 @@ def _init_job(weights_dir: str | None, cfg: PlannerDataConfig) -> None:
     _WORKER["cfg"] = cfg
 
 
+def _write(out_dir: Path, cfg: PlannerDataConfig, parts: dict[int, dict[str, NDArray[Any]]], wall: float,
+           complete: bool) -> dict[str, Any]:
+    seeds = sorted(parts)
+    keys = ("seed", "t_s", "features", "costs", "outcomes", "preset")
+    data = {k: np.concatenate([parts[s][k] for s in seeds]) for k in keys}
+    labels = np.argmin(data["costs"], axis=1).astype(np.int8)
+    counts = np.bincount(labels, minlength=len(SWITCHER_CLASSES))
+    names = [s.value for s in SWITCHER_CLASSES]
+    meta = {"version": DATA_VERSION, "config": asdict(cfg), "complete": complete, "samples": int(len(labels)),
+            "flights": len(seeds), "flight_seeds": [int(s) for s in seeds], "classes": names,
+            "class_counts": {n: int(c) for n, c in zip(names, counts, strict=True)},
+            "class_share": {n: round(float(c) / max(1, len(labels)), 4) for n, c in zip(names, counts, strict=True)},
+            "crash_share_per_class": {n: round(float(np.mean(data["outcomes"][:, k] == 0)), 4) if len(labels) else None
+                                      for k, n in enumerate(names)},
+            "class_share_per_preset": {PRESETS[p]: {n: round(float(np.mean(labels[data["preset"] == p] == k)), 4)
+                                                    for k, n in enumerate(names)}
+                                       for p in range(len(PRESETS)) if np.any(data["preset"] == p)},
+            "wall_time_s": round(wall, 1), "samples_per_min": round(60.0 * len(labels) / max(wall, 1e-9), 1),
+            "crash_penalty": CRASH_PENALTY, "horizon_s": cfg.horizon_s}
+    tmp = out_dir / "samples.tmp.npz"
+    np.savez(tmp, labels=labels, **data)
+    os.replace(tmp, out_dir / "samples.npz")
+    (out_dir / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
+    return meta
+
+
 def generate_planner_data(cfg: PlannerDataConfig, out_dir: Path, weights_dir: str | None = None,
-                          progress: bool = True) -> dict[str, Any]:
-    """Write out_dir/samples.npz and meta.json (class distribution, throughput)."""
+                          progress: bool = True, flush_every: int = 20) -> dict[str, Any]:
+    """Write out_dir/samples.npz and meta.json (class distribution, throughput); flushed every few flights,
+    so a stopped run keeps what it made (meta `complete: false`, `flight_seeds` lists the flights in it)."""
     from tqdm import tqdm
 
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -224,23 +251,7 @@ def generate_planner_data(cfg: PlannerDataConfig, out_dir: Path, weights_dir: st
             n += len(rows["seed"])
             bar.update(1)
             bar.set_postfix(samples=n)
+            if len(parts) % flush_every == 0 and len(parts) < len(seeds):
+                _write(out_dir, cfg, parts, time.perf_counter() - t0, complete=False)
     bar.close()
-    keys = ("seed", "t_s", "features", "costs", "outcomes", "preset")
-    data = {k: np.concatenate([parts[s][k] for s in seeds]) for k in keys}
-    labels = np.argmin(data["costs"], axis=1).astype(np.int8)
-    wall = time.perf_counter() - t0
-    counts = np.bincount(labels, minlength=len(SWITCHER_CLASSES))
-    meta = {"version": DATA_VERSION, "config": asdict(cfg), "samples": int(len(labels)), "flights": len(seeds),
-            "classes": [s.value for s in SWITCHER_CLASSES],
-            "class_counts": {s.value: int(c) for s, c in zip(SWITCHER_CLASSES, counts, strict=True)},
-            "class_share": {s.value: round(float(c) / max(1, len(labels)), 4)
-                            for s, c in zip(SWITCHER_CLASSES, counts, strict=True)},
-            "crash_share_per_class": {s.value: round(float(np.mean(data["outcomes"][:, k] == 0)), 4)
-                                      if len(labels) else None for k, s in enumerate(SWITCHER_CLASSES)},
-            "wall_time_s": round(wall, 1), "samples_per_min": round(60.0 * len(labels) / wall, 1),
-            "crash_penalty": CRASH_PENALTY, "horizon_s": cfg.horizon_s}
-    tmp = out_dir / "samples.tmp.npz"
-    np.savez(tmp, labels=labels, **data)
-    os.replace(tmp, out_dir / "samples.npz")
-    (out_dir / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
-    return meta
+    return _write(out_dir, cfg, parts, time.perf_counter() - t0, complete=True)

@@ -57,14 +57,16 @@ class Windows:
 
 
 def build_windows(labels: dict[str, NDArray[Any]], pred: NDArray[np.float32], norm: PoseNorm,
-                  stride: int = 1) -> Windows:
+                  stride: int = 1, newest_seen: bool = True) -> Windows:
+    """Windows of 12 consecutive frames of one flight; `newest_seen`: keep those whose newest frame shows the
+    gate (training and calibration), else those whose newest frame does not (the "no gate" measurement)."""
     seed, idx = labels["seed"], labels["index"]
     n = len(seed)
     ends = np.arange(SEQ_LEN - 1, n, stride, dtype=np.int64)
     starts = ends - (SEQ_LEN - 1)
     same = (seed[starts] == seed[ends]) & (idx[ends] - idx[starts] == SEQ_LEN - 1)  # one flight, contiguous
     reg, _ = masks(labels)
-    ends = ends[same & reg[ends]]
+    ends = ends[same & (reg[ends] if newest_seen else (labels["vis"][ends] == 3))]
     mean, std = np.asarray(norm.mean, np.float32), np.asarray(norm.std, np.float32)
     pn = (pred - mean) / std
     e = pred - labels["pose"]

@@ -40,6 +40,15 @@ class SwitcherTrainConfig:
 
 
 def load_samples(data_dir: str | Path) -> dict[str, NDArray[Any]]:
+    """One `uds data planner` folder, or several joined by commas (runs over disjoint seed ranges)."""
+    dirs = [d for d in str(data_dir).split(",") if d]
+    if len(dirs) > 1:
+        sets = [load_samples(d) for d in dirs]
+        keys = set.intersection(*(set(x) for x in sets))
+        out = {k: np.concatenate([x[k] for x in sets]) for k in keys}
+        if len(np.unique(out["seed"])) != sum(len(np.unique(x["seed"])) for x in sets):
+            raise DataError(f"{data_dir}: the folders share flight seeds")
+        return out
     p = Path(data_dir) / "samples.npz"
     if not p.is_file():
         raise DataError(f"{p}: missing; make it with `uds data planner`")
@@ -144,9 +153,15 @@ class _Arch:
     hidden: tuple[int, ...] = HIDDEN
 
 
-def _meta(data_dir: Path) -> dict[str, Any]:
-    p = Path(data_dir) / "meta.json"
-    return json.loads(p.read_text()) if p.is_file() else {}
+def _meta(data_dir: Path) -> list[dict[str, Any]]:
+    metas = []
+    for d in str(data_dir).split(","):
+        p = Path(d) / "meta.json"
+        if p.is_file():
+            m = json.loads(p.read_text())
+            m.pop("flight_seeds", None)
+            metas.append(m)
+    return metas
 
 
 def eval_switcher(data_dir: str | Path, weights: str | Path, figure: str | Path | None = None) -> dict[str, Any]:
