@@ -86,7 +86,20 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
 
 def _cmd_bench(args: argparse.Namespace) -> int:
     if args.what == "race":
-        return not_yet("bench race", "issue 4 and later: needs the planners and UDS")(args)
+        from app.bench_race import run_bench_race, table_md, write_outputs
+
+        planners = [p for p in args.planners.split(",") if p]
+        for p in planners:
+            if p not in PLANNERS:
+                raise UserError(f"unknown planner {p!r}; valid: {', '.join(PLANNERS)}")
+        rresult = run_bench_race(args.flights, planners, seed0=args.seed0, noise=args.noise, jobs=args.jobs,
+                                 use_filter=not args.no_filter, progress=not args.quiet)
+        print(table_md(rresult), end="", flush=True)
+        if args.out:
+            write_outputs(rresult, Path(args.out))
+        if args.json:
+            print(json.dumps({k: v for k, v in rresult.items() if k != "runs"}))
+        return 0
     if args.what == "planner":
         from app.bench_planner import print_bench as print_planner
         from app.bench_planner import run_bench_planner
@@ -152,6 +165,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--planners", default=",".join(PLANNERS))
     b.add_argument("--seed0", type=int, default=1_000_000)
     b.add_argument("--jobs", type=int, default=2)
+    b.add_argument("--noise", choices=NOISE, default="paper", help="race: disturbance preset")
+    b.add_argument("--no-filter", action="store_true", help="race: plan on raw DroNet measurements")
+    b.add_argument("--quiet", action="store_true")
     outputs(b)
     b.set_defaults(func=_cmd_bench)
 

@@ -9,7 +9,8 @@ with the learned perception in the loop.
 Every `DECISION_TICKS` ticks while the pipeline is tracking a gate, the whole state is snapshotted (vehicle,
 camera schedule position, pipeline, CovNet's ring buffer) and each of the 5 strategies is rolled forward from
 the same snapshot, with the same noise and the same perception, until the referee counts the target gate
-passed, the flight ends (crash or miss), or `HORIZON_S` runs out. Its cost is the paper's
+passed, the flight ends (crash or miss), or `HORIZON_S` runs out; after a pass it rolls `EXIT_S` more, so a
+pass too fast to make the next turn is charged with the crash that follows. Its cost is the paper's
 
     L = √(Δx² + Δy² + Δz² + (|Δψ| − π/2)²) · T_arrival  (+ CRASH_PENALTY on a crash or miss)
 
@@ -49,6 +50,7 @@ PLANNER_SEED0 = 900_000
 PLANNER_SEED_END = 1_000_000
 DECISION_TICKS = 10  # a snapshot every 10 ticks (0.67 s) while tracking
 HORIZON_S = 2.0
+EXIT_S = 1.0  # after the target gate, keep rolling this long: a crash there is charged to the decision
 FLIGHT_LIMIT_S = 60.0
 DATA_VERSION = 1
 
@@ -109,7 +111,8 @@ def _snapshot(sim: LockstepSim, pipe: Pipeline) -> tuple[LockstepSim, Pipeline, 
     return sim_c, pipe_c, pipe.perception.snapshot()
 
 
-def rollout_costs(sim: LockstepSim, pipe: Pipeline, horizon_s: float) -> tuple[NDArray[np.float64], list[str]]:
+def rollout_costs(sim: LockstepSim, pipe: Pipeline, horizon_s: float,
+                  exit_s: float = EXIT_S) -> tuple[NDArray[np.float64], list[str]]:
     """Cost of each switcher class from this state; the state itself is left untouched."""
     gate_index = sim.vehicle.gates_passed
     gate = sim.cfg.track.gates[gate_index]
@@ -120,12 +123,15 @@ def rollout_costs(sim: LockstepSim, pipe: Pipeline, horizon_s: float) -> tuple[N
         s, p, _ = _snapshot(sim, pipe)
         p.perception.restore(buffer)
         p.selector = FixedSelector(strategy)
-        _, elapsed = _run_ticks(s, p, None, None, gate_index, horizon_s)
+        out, elapsed = _run_ticks(s, p, None, None, gate_index, horizon_s)
         st = s.vehicle.state
         yaw = rot_to_euler(quat_to_rot(st.quat_wxyz))[2]
-        crashed = s.vehicle.outcome not in (None, "success")
         arrived = s.vehicle.gates_passed > gate_index
         dpos = np.zeros(3) if arrived else gate.pos - st.pos_ned_m
+        if arrived and s.vehicle.outcome is None and exit_s > 0.0:
+            # The exit counts too: a pass too fast to make the next turn ends in a crash just after the gate.
+            _run_ticks(s, p, out, int(round(exit_s * TICK_HZ)), None, exit_s)
+        crashed = s.vehicle.outcome not in (None, "success")
         costs[k] = cost(dpos, float(wrap_pi(gate.yaw_rad - yaw)), max(elapsed, 1.0 / TICK_HZ), crashed)
         outcomes.append("crash" if crashed else "arrived" if arrived else "horizon")
     pipe.perception.restore(buffer)

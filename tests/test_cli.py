@@ -63,7 +63,7 @@ def test_camera_port_in_use_is_one_line() -> None:
     assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
 
 
-@pytest.mark.parametrize("args", [["sim", "--planner", "uds", "--transport", "mavlink"], ["bench", "race"],
+@pytest.mark.parametrize("args", [["sim", "--planner", "uds", "--transport", "mavlink"],
                                   ["dry-run", "x.mp4"], ["fly", "--config", "x.toml"]])
 def test_later_issues_are_honest_stubs(args: list[str], capsys: pytest.CaptureFixture[str]) -> None:
     assert main(args) != 0
