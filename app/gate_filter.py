@@ -40,6 +40,7 @@ class FilterConfig:
     initial_var_m2: float = 4.0        # prior from the track's approximate gate position (σ 2 m)
     gate_chi2: float = CHI2_3DOF_99
     min_var: float = 1e-6              # floor on CovNet's variances, so R stays positive definite
+    reacquire_after: int = 4           # this many rejections in a row: the estimate is wrong, restart from z
 
 
 def measurement(pose: tuple[float, float, float, float], variances: tuple[float, float, float, float],
@@ -79,6 +80,8 @@ class GateEstimator:
         self.yaw_rad = 0.0
         self.var_yaw = math.inf
         self.rejected = 0
+        self.reacquired = 0
+        self._in_a_row = 0
         self.initialised = False
 
     def reset(self, prior_pos_ned_m: FloatArray | None = None, prior_yaw_rad: float | None = None) -> None:
@@ -89,6 +92,7 @@ class GateEstimator:
         self.yaw_rad = 0.0 if prior_yaw_rad is None else float(prior_yaw_rad)
         self.var_yaw = math.pi**2 if prior_yaw_rad is not None else math.inf
         self.rejected = 0
+        self._in_a_row = 0
 
     def predict(self, dt_s: float) -> None:
         self.kf.Q = np.eye(3) * self.config.process_noise_m2_s * dt_s
@@ -98,22 +102,33 @@ class GateEstimator:
     def update(self, m: GateMeasurement) -> bool:
         """Fuse one measurement; returns False when it was rejected as an outlier."""
         if not self.initialised:
-            self.kf.x = m.pos_ned_m.copy()
-            self.kf.P = m.cov_ned_m2.copy()
-            self.yaw_rad, self.var_yaw = m.yaw_rad, m.var_yaw_rad2
-            self.initialised = True
-            return True
+            return self._start_from(m)
         y = m.pos_ned_m - self.kf.x
         s = self.kf.P + m.cov_ned_m2
         if float(y @ np.linalg.solve(s, y)) > self.config.gate_chi2:
             self.rejected += 1
-            return False
+            self._in_a_row += 1
+            if self._in_a_row < self.config.reacquire_after:
+                return False
+            # Consistent measurements keep disagreeing: an overconfident estimate (e.g. from blurred frames)
+            # would otherwise reject the truth for ever. Start over from the newest measurement.
+            self.reacquired += 1
+            return self._start_from(m)
+        self._in_a_row = 0
         self.kf.update(m.pos_ned_m, R=m.cov_ned_m2)
         # Scalar yaw filter on the wrapped innovation.
         innov = float(wrap_pi(m.yaw_rad - self.yaw_rad))
         gain = self.var_yaw / (self.var_yaw + m.var_yaw_rad2) if math.isfinite(self.var_yaw) else 1.0
         self.yaw_rad = float(wrap_pi(self.yaw_rad + gain * innov))
         self.var_yaw = (1.0 - gain) * self.var_yaw if math.isfinite(self.var_yaw) else m.var_yaw_rad2
+        return True
+
+    def _start_from(self, m: GateMeasurement) -> bool:
+        self.kf.x = m.pos_ned_m.copy()
+        self.kf.P = m.cov_ned_m2.copy()
+        self.yaw_rad, self.var_yaw = m.yaw_rad, m.var_yaw_rad2
+        self.initialised = True
+        self._in_a_row = 0
         return True
 
     @property

@@ -28,7 +28,8 @@ def _cmd_data(args: argparse.Namespace) -> int:
         from models.planner_data import PlannerDataConfig, generate_planner_data
 
         pcfg = PlannerDataConfig(flights=args.flights, seed0=args.seed0, workers=args.workers,
-                                 horizon_s=args.horizon, flight_limit_s=args.flight_limit)
+                                 horizon_s=args.horizon, flight_limit_s=args.flight_limit,
+                                 realizations=args.realizations)
         meta = generate_planner_data(pcfg, Path(args.out or "data/planner"), weights_dir=args.weights,
                                      progress=not args.quiet)
         print(f"uds data planner: {meta['samples']} samples from {meta['flights']} flights in {meta['wall_time_s']} s "
@@ -173,6 +174,8 @@ def add_model_commands(sub: Any, outputs: Outputs) -> None:
     d.add_argument("--seed0", type=int, default=900_000, help="planner: first flight seed (900,000-999,999)")
     d.add_argument("--horizon", type=float, default=2.0, help="planner: rollout horizon in seconds")
     d.add_argument("--flight-limit", type=float, default=60.0, help="planner: seconds of each behaviour flight")
+    d.add_argument("--realizations", type=int, default=1, help="planner: sensor-noise draws per strategy and "
+                   "snapshot; > 1 labels by the mean cost")
     d.add_argument("--weights", default=None, help="planner: folder with dronet.onnx and covnet.onnx "
                    "(default: the shipped models/weights)")
     d.add_argument("--quiet", action="store_true", help="no progress bar")

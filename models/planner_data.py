@@ -2,8 +2,9 @@
 
 One flight per seed (planner seeds 900,000–999,999: disjoint from every perception seed and below the
 benchmark's): course `random_track(seed)`, disturbance preset none / paper / heavy with probability 1/3 each,
-the organisers' approximate gates as the prior. A behaviour policy flies the course: every decision window it
-draws one of the 5 switcher classes at random (so the snapshots cover the states every strategy leads to),
+the organisers' approximate gates as the prior. A behaviour policy flies the course: it draws one of the 5
+switcher classes at random and keeps it for 1–6 decision windows (so the snapshots cover the states every
+strategy leads to, sustained fast flight included),
 with the learned perception in the loop.
 
 Every `DECISION_TICKS` ticks while the pipeline is tracking a gate, the whole state is snapshotted (vehicle,
@@ -64,6 +65,7 @@ class PlannerDataConfig:
     horizon_s: float = HORIZON_S
     use_filter: bool = True
     flight_limit_s: float = FLIGHT_LIMIT_S
+    realizations: int = 1  # sensor-noise draws per strategy; > 1 labels by the mean cost (risk-aware)
 
     def __post_init__(self) -> None:
         if self.flights < 1 or self.workers < 1:
@@ -111,29 +113,37 @@ def _snapshot(sim: LockstepSim, pipe: Pipeline) -> tuple[LockstepSim, Pipeline, 
     return sim_c, pipe_c, pipe.perception.snapshot()
 
 
-def rollout_costs(sim: LockstepSim, pipe: Pipeline, horizon_s: float,
-                  exit_s: float = EXIT_S) -> tuple[NDArray[np.float64], list[str]]:
-    """Cost of each switcher class from this state; the state itself is left untouched."""
+def rollout_costs(sim: LockstepSim, pipe: Pipeline, horizon_s: float, exit_s: float = EXIT_S,
+                  realizations: int = 1) -> tuple[NDArray[np.float64], list[str]]:
+    """Cost of each switcher class from this state (mean over `realizations` sensor-noise draws, the first
+    being the flight's own); the state itself is left untouched. Every strategy sees the same draws."""
     gate_index = sim.vehicle.gates_passed
     gate = sim.cfg.track.gates[gate_index]
     buffer = pipe.perception.snapshot()
     costs = np.zeros(len(SWITCHER_CLASSES))
     outcomes: list[str] = []
     for k, strategy in enumerate(SWITCHER_CLASSES):
-        s, p, _ = _snapshot(sim, pipe)
-        p.perception.restore(buffer)
-        p.selector = FixedSelector(strategy)
-        out, elapsed = _run_ticks(s, p, None, None, gate_index, horizon_s)
-        st = s.vehicle.state
-        yaw = rot_to_euler(quat_to_rot(st.quat_wxyz))[2]
-        arrived = s.vehicle.gates_passed > gate_index
-        dpos = np.zeros(3) if arrived else gate.pos - st.pos_ned_m
-        if arrived and s.vehicle.outcome is None and exit_s > 0.0:
-            # The exit counts too: a pass too fast to make the next turn ends in a crash just after the gate.
-            _run_ticks(s, p, out, int(round(exit_s * TICK_HZ)), None, exit_s)
-        crashed = s.vehicle.outcome not in (None, "success")
-        costs[k] = cost(dpos, float(wrap_pi(gate.yaw_rad - yaw)), max(elapsed, 1.0 / TICK_HZ), crashed)
-        outcomes.append("crash" if crashed else "arrived" if arrived else "horizon")
+        total, crashes, arrivals = 0.0, 0, 0
+        for r in range(realizations):
+            s, p, _ = _snapshot(sim, pipe)
+            if r > 0 and s.camera is not None:
+                s.camera.seed = int(s.camera.seed) * 64 + r  # another sensor-noise draw, same episodes
+            p.perception.restore(buffer)
+            p.selector = FixedSelector(strategy)
+            out, elapsed = _run_ticks(s, p, None, None, gate_index, horizon_s)
+            st = s.vehicle.state
+            yaw = rot_to_euler(quat_to_rot(st.quat_wxyz))[2]
+            arrived = s.vehicle.gates_passed > gate_index
+            dpos = np.zeros(3) if arrived else gate.pos - st.pos_ned_m
+            if arrived and s.vehicle.outcome is None and exit_s > 0.0:
+                # The exit counts too: a pass too fast to make the next turn ends in a crash just after the gate.
+                _run_ticks(s, p, out, int(round(exit_s * TICK_HZ)), None, exit_s)
+            crashed = s.vehicle.outcome not in (None, "success")
+            total += cost(dpos, float(wrap_pi(gate.yaw_rad - yaw)), max(elapsed, 1.0 / TICK_HZ), crashed)
+            crashes += crashed
+            arrivals += arrived
+        costs[k] = total / realizations
+        outcomes.append("crash" if crashes else "arrived" if arrivals == realizations else "horizon")
     pipe.perception.restore(buffer)
     return costs, outcomes
 
@@ -184,15 +194,19 @@ def flight_samples(seed: int, perception: Perception, cfg: PlannerDataConfig) ->
     feats, costs, outcomes, ts = [], [], [], []
     out: TickOutput | None = None
     behaviour_p = np.array([0.22, 0.22, 0.22, 0.22, 0.12])
+    hold = 0
     t_end = sim.t_s + cfg.flight_limit_s
     while sim.vehicle.outcome is None and not pipe.done and sim.t_s < t_end:
         if out is not None and out.reason == "track" and sim.vehicle.gates_passed < len(track.gates):
-            c, o = rollout_costs(sim, pipe, cfg.horizon_s)
+            c, o = rollout_costs(sim, pipe, cfg.horizon_s, realizations=cfg.realizations)
             feats.append(out.features.astype(np.float32))
             costs.append(c)
             outcomes.append([("crash", "arrived", "horizon").index(x) for x in o])
             ts.append(sim.t_s)
-        pipe.selector = FixedSelector(SWITCHER_CLASSES[int(rng.choice(len(SWITCHER_CLASSES), p=behaviour_p))])
+        if hold <= 0:  # sticky: a strategy is kept 1–6 windows, so sustained fast flight is sampled too
+            pipe.selector = FixedSelector(SWITCHER_CLASSES[int(rng.choice(len(SWITCHER_CLASSES), p=behaviour_p))])
+            hold = int(rng.integers(1, 7))
+        hold -= 1
         out, _ = _run_ticks(sim, pipe, out, cfg.decision_ticks, None, cfg.flight_limit_s)
     n = len(feats)
     return {"seed": np.full(n, seed, np.int32), "t_s": np.asarray(ts, np.float32).reshape(n),

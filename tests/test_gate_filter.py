@@ -69,3 +69,8 @@ def test_filter_converges_and_rejects_outliers() -> None:
     far = frames.gate_pose_body(drone, rot, gate + np.array([0.0, 6.0, 0.0]), 0.1)
     assert not est.update(measurement(far, (0.01, 1e-4, 1e-4, 1e-3), drone, rot))
     assert est.rejected == before + 1
+    # The same disagreement again and again is not an outlier: the filter restarts from the measurements.
+    for _ in range(3):
+        est.update(measurement(far, (0.01, 1e-4, 1e-4, 1e-3), drone, rot))
+    assert est.reacquired == 1
+    assert np.linalg.norm(est.pos_ned_m - (gate + np.array([0.0, 6.0, 0.0]))) < 0.2
