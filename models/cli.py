@@ -123,6 +123,11 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         from models.train_switcher import eval_switcher
 
         sres = eval_switcher(args.data or "data/planner", args.switcher, figure=args.figure)
+        if args.card:
+            from models.train_switcher import write_switcher_card
+
+            sres["card"] = [str(p) for p in write_switcher_card(sres, args.switcher, args.data or "data/planner",
+                                                                 Path(args.card))]
         print(f"uds eval switcher: test accuracy {sres['test']['accuracy']} (majority baseline "
               f"{sres['majority_baseline_accuracy']}); test mean cost {sres['test_mean_cost']}", flush=True)
         emit(sres, args)
@@ -219,6 +224,7 @@ def add_model_commands(sub: Any, outputs: Outputs) -> None:
     e.add_argument("--compare-covnet", default=None, metavar="PT", help="perception: also score this CovNet "
                    "(e.g. the other loss) and report it as covnet_other")
     e.add_argument("--cards", default=None, metavar="DIR", help="perception: write the model cards here")
+    e.add_argument("--card", default=None, metavar="DIR", help="switcher: write switcher.md + .card.json here")
     e.add_argument("--bench-json", default=None, metavar="FILE", help="perception: `uds bench perception` JSON "
                    "for the cards' speed and memory figures")
     e.add_argument("--quiet", action="store_true")

@@ -226,3 +226,44 @@ def _confusion_png(conf: NDArray[np.int64], path: Path) -> Path:
     if not cv2.imwrite(str(path), img):
         raise OSError(f"{path}: could not write the figure")
     return path
+
+
+def write_switcher_card(result: dict[str, Any], weights: str | Path, data_dir: str | Path, out_dir: Path) -> list[Path]:
+    """switcher.card.json + switcher.md from `eval_switcher`'s result and the checkpoint's metadata."""
+    from models.covnet_data import file_sha256
+    from models.dronet import read_checkpoint
+
+    ckpt = read_checkpoint(weights, ARCH_SWITCHER)
+    metas = ckpt.get("data_meta") or []
+    card = {"model": "switcher", "file": str(weights), "sha256": file_sha256(weights), "arch": ARCH_SWITCHER,
+            "hidden": list(HIDDEN), "params": ckpt.get("params"), "train_config": ckpt.get("train_config"),
+            "kept_epoch": ckpt.get("epoch"), "data": metas, "eval": result,
+            "reproduce": [f"uds data planner --flights {m['config']['flights']} --seed0 {m['config']['seed0']} "
+                          f"--workers 2 --out {data_dir}" for m in metas]
+            + [f"uds train switcher --data {data_dir} --out models/weights --seed {ckpt.get('split_seed', 0)}",
+               f"uds eval switcher --data {data_dir} --json --figure models/cards/switcher_confusion.png "
+               "--card models/weights"]}
+    out_dir.mkdir(parents=True, exist_ok=True)
+    pj = out_dir / "switcher.card.json"
+    pj.write_text(json.dumps(card, indent=2, default=str) + "\n")
+    shares = metas[0].get("class_share") if metas else None
+    lines = ["# UDS switcher (MLP 17 → 64 → 64 → 5) — `models/weights/switcher.pt`", "",
+             "Written by `uds eval switcher --card`; `switcher.card.json` holds every figure below.", "",
+             "## Reproduce", "", "```sh", *card["reproduce"], "```", "",
+             f"Data: {sum(m.get('samples', 0) for m in metas):,} samples from "
+             f"{sum(m.get('flights', 0) for m in metas)} flights; class share {shares}.", "",
+             "## The paper's table (split by flight)", "", "| split | size | accuracy | loss |",
+             "| --- | --- | --- | --- |"]
+    for split in ("train", "val", "test"):
+        r = result[split]
+        lines.append(f"| {split} | {r['size']:,} | {r['accuracy']} | {r['loss']} |")
+    lines += ["", f"Majority-class baseline (`{result['majority_class']}` always) on test: "
+              f"{result['majority_baseline_accuracy']}.", "",
+              "Mean realised cost on test (the paper's L + crash penalty; lower is better):", "",
+              "| method | mean cost |", "| --- | --- |",
+              *[f"| {k} | {v} |" for k, v in result["test_mean_cost"].items()], "",
+              f"Threshold baseline (tuned on validation): {result['threshold']}.", "",
+              "![confusion](../cards/switcher_confusion.png)"]
+    pm = out_dir / "switcher.md"
+    pm.write_text("\n".join(lines) + "\n")
+    return [pj, pm]

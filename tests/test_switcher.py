@@ -71,10 +71,11 @@ def test_label_generation_and_training_smoke(tmp_path: Path, capsys: pytest.Capt
                  "--quiet"]) == 0
     capsys.readouterr()
     assert main(["eval", "switcher", "--data", str(data), "--switcher", str(tmp_path / "w" / "switcher.pt"),
-                 "--json", "--figure", str(tmp_path / "c.png")]) == 0
+                 "--json", "--figure", str(tmp_path / "c.png"), "--card", str(tmp_path / "card")]) == 0
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert {"train", "val", "test", "majority_baseline_accuracy"} <= set(res)
     assert res["classes"] == [s.value for s in SWITCHER_CLASSES]
+    assert (tmp_path / "card" / "switcher.md").stat().st_size > 200
 
 
 def test_missing_planner_data_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
