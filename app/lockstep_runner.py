@@ -75,19 +75,27 @@ def fly_pipeline(sim: LockstepSim, pipe: Pipeline, time_limit_s: float,
     t_end = sim.t_s + time_limit_s
     sim.step(dt_tick)
     while sim.vehicle.outcome is None and not pipe.done and sim.t_s < t_end:
-        frame = sim.latest_frame()
-        out = pipe.tick(sim.t_s, None if frame is None else frame.image_rgb, _state(sim))
+        out = step_tick(sim, pipe)
         shares[out.strategy.value] += 1
         if on_tick is not None:
             on_tick(out)
-        for _ in range(SETPOINT_PER_TICK):
-            sp = out.setpoint(sim.t_s)
-            sim.set_position_velocity_acceleration_ned(sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2,
-                                                       out.trajectory.yaw_rad)
-            sim.step(dt_tick / SETPOINT_PER_TICK)
-            if sim.vehicle.outcome is not None:
-                break
     return shares
+
+
+def step_tick(sim: LockstepSim, pipe: Pipeline, stop_gate: int | None = None) -> TickOutput:
+    """One 15 Hz tick: the pipeline on the newest frame, then its trajectory streamed at 60 Hz for one tick
+    (stopping early when the flight ends or the referee counts gate `stop_gate` passed)."""
+    dt_tick = 1.0 / TICK_HZ
+    frame = sim.latest_frame()
+    out = pipe.tick(sim.t_s, None if frame is None else frame.image_rgb, _state(sim))
+    for _ in range(SETPOINT_PER_TICK):
+        sp = out.setpoint(sim.t_s)
+        sim.set_position_velocity_acceleration_ned(sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2,
+                                                   out.trajectory.yaw_rad)
+        sim.step(dt_tick / SETPOINT_PER_TICK)
+        if sim.vehicle.outcome is not None or (stop_gate is not None and sim.vehicle.gates_passed > stop_gate):
+            break
+    return out
 
 
 def land(sim: LockstepSim) -> None:

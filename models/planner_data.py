@@ -39,8 +39,8 @@ from numpy.typing import NDArray
 
 from app.features import CRASH_PENALTY, N_FEATURES, cost
 from app.frames import quat_to_rot, rot_to_euler, wrap_pi
-from app.lockstep_runner import SETPOINT_PER_TICK, TICK_HZ, approximate_gates, climb
-from app.pipeline import FixedSelector, Pipeline, PipelineConfig, TickOutput, VehicleState
+from app.lockstep_runner import TICK_HZ, approximate_gates, climb, step_tick
+from app.pipeline import FixedSelector, Pipeline, PipelineConfig, TickOutput
 from app.planners import SWITCHER_CLASSES, Strategy
 from models.perception import Perception
 from sim_bridge.disturbances import PRESETS
@@ -74,32 +74,18 @@ class PlannerDataConfig:
             raise ValueError(f"planner seeds must lie in [{PLANNER_SEED0}, {PLANNER_SEED_END})")
 
 
-def _state(sim: LockstepSim) -> VehicleState:
-    st = sim.vehicle.state
-    return VehicleState(st.pos_ned_m.copy(), st.vel_ned_m_s.copy(), st.quat_wxyz.copy(), st.omega_body_rad_s.copy())
-
-
 def _run_ticks(sim: LockstepSim, pipe: Pipeline, out: TickOutput | None, n_ticks: int | None,
                stop_gate: int | None, limit_s: float,
                on_tick: Callable[[TickOutput], None] | None = None) -> tuple[TickOutput | None, float]:
     """Tick the pipeline (and stream its setpoints) for n ticks, or until gate `stop_gate` is passed."""
-    dt = 1.0 / TICK_HZ
     t0 = sim.t_s
     k = 0
     while sim.vehicle.outcome is None and sim.t_s - t0 < limit_s and (n_ticks is None or k < n_ticks):
         if stop_gate is not None and sim.vehicle.gates_passed > stop_gate:
             break
-        frame = sim.latest_frame()
-        out = pipe.tick(sim.t_s, None if frame is None else frame.image_rgb, _state(sim))
+        out = step_tick(sim, pipe, stop_gate)
         if on_tick is not None:
             on_tick(out)
-        for _ in range(SETPOINT_PER_TICK):
-            sp = out.setpoint(sim.t_s)
-            sim.set_position_velocity_acceleration_ned(sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2,
-                                                       out.trajectory.yaw_rad)
-            sim.step(dt / SETPOINT_PER_TICK)
-            if sim.vehicle.outcome is not None or (stop_gate is not None and sim.vehicle.gates_passed > stop_gate):
-                break
         k += 1
     return out, sim.t_s - t0
 
