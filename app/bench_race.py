@@ -39,25 +39,25 @@ def _init(backend: str) -> None:
     _WORKER["perception"] = load_perception(backend, threads=1)
 
 
-def _job(args: tuple[int, str, str, bool]) -> dict[str, Any]:
+def _job(args: tuple[int, str, str, bool, str | None]) -> dict[str, Any]:
     from app.lockstep_runner import RunConfig, run_lockstep
     from sim_bridge.tracks import load_track
 
-    seed, planner, noise, use_filter = args
+    seed, planner, noise, use_filter, switcher = args
     r = run_lockstep(load_track(f"random:{seed}"), planner, _WORKER["perception"],
-                     RunConfig(seed=seed, noise=noise, use_filter=use_filter))
+                     RunConfig(seed=seed, noise=noise, use_filter=use_filter), switcher_path=switcher)
     return {**r, "seed": seed, "planner": planner}
 
 
 def run_bench_race(flights: int, planners: list[str], seed0: int = 1_000_000, noise: str = "paper",
                    jobs: int = 2, use_filter: bool = True, backend: str = "onnx",
-                   progress: bool = True) -> dict[str, Any]:
+                   progress: bool = True, switcher: str | None = None) -> dict[str, Any]:
     from tqdm import tqdm
 
     if seed0 < 1_000_000:
         raise ValueError("benchmark seeds start at 1,000,000 (training data uses the seeds below)")
     t0 = time.perf_counter()
-    work = [(seed0 + k, p, noise, use_filter) for k in range(flights) for p in planners]
+    work = [(seed0 + k, p, noise, use_filter, switcher) for k in range(flights) for p in planners]
     runs: list[dict[str, Any]] = []
     ctx = mp.get_context("spawn")
     with ctx.Pool(jobs, initializer=_init, initargs=(backend,)) as pool:
@@ -87,7 +87,7 @@ def run_bench_race(flights: int, planners: list[str], seed0: int = 1_000_000, no
                       "crashes": dict(Counter(r["crash"] for r in rs if r["crash"])),
                       "planner_share": {k: round(v, 4) for k, v in sorted(share.items())},
                       "gates_passed_mean": round(sum(r["gates_passed"] for r in rs) / max(1, len(rs)), 2)}
-    return {"flights": flights, "noise": noise, "seed0": seed0, "filter": use_filter,
+    return {"flights": flights, "noise": noise, "seed0": seed0, "filter": use_filter, "switcher": switcher,
             "wall_time_s": round(time.perf_counter() - t0, 1), "methods": methods,
             "runs": [{k: r[k] for k in ("planner", "seed", "success", "lap_time_s", "gates_passed", "crash")}
                      for r in runs]}

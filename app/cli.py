@@ -93,7 +93,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             if p not in PLANNERS:
                 raise UserError(f"unknown planner {p!r}; valid: {', '.join(PLANNERS)}")
         rresult = run_bench_race(args.flights, planners, seed0=args.seed0, noise=args.noise, jobs=args.jobs,
-                                 use_filter=not args.no_filter, progress=not args.quiet)
+                                 use_filter=not args.no_filter, progress=not args.quiet,
+                                 switcher=args.switcher)
         print(table_md(rresult), end="", flush=True)
         if args.out:
             write_outputs(rresult, Path(args.out))
@@ -167,6 +168,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--jobs", type=int, default=2)
     b.add_argument("--noise", choices=NOISE, default="paper", help="race: disturbance preset")
     b.add_argument("--no-filter", action="store_true", help="race: plan on raw DroNet measurements")
+    b.add_argument("--switcher", default=None, help="race: switcher checkpoint for uds/threshold (default: shipped)")
     b.add_argument("--quiet", action="store_true")
     outputs(b)
     b.set_defaults(func=_cmd_bench)

@@ -63,7 +63,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
         from models.train_switcher import SwitcherTrainConfig, train_switcher
 
         res = train_switcher(Path(args.data or "data/planner"), Path(args.out), SwitcherTrainConfig(
-            epochs=args.epochs or 60, seed=args.seed, max_steps=args.max_steps), progress=not args.quiet)
+            epochs=args.epochs or 60, seed=args.seed, max_steps=args.max_steps, objective=args.objective),
+            progress=not args.quiet)
         print(f"uds train switcher: best val loss {res['best_val_loss']:.4f} -> {res['weights']}", flush=True)
         if args.json:
             print(json.dumps(res))
@@ -205,6 +206,8 @@ def add_model_commands(sub: Any, outputs: Outputs) -> None:
     t.add_argument("--resume", action="store_true", help="dronet: continue from OUT/dronet_last.pt")
     t.add_argument("--loss", choices=("nll", "mse"), default="nll",
                    help="covnet: Gaussian NLL on the error, or the paper's MSE on the squared error (Eq. 7)")
+    t.add_argument("--objective", choices=("ce", "cost"), default="ce",
+                   help="switcher: cross-entropy on the cheapest class (paper) or the expected realised cost")
     t.add_argument("--dronet", default=None, help="covnet: DroNet checkpoint that labels the sequences")
     t.add_argument("--quiet", action="store_true")
     t.add_argument("--json", action="store_true")

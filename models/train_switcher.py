@@ -2,7 +2,10 @@
 
 Split: the flights (seeds) are shuffled with the training seed and cut 80 / 10 / 10 into train / val / test,
 so no test sample shares a flight with a training sample. Training: AdamW lr 1e-3, weight decay 1e-4,
-batch 256, cross-entropy, the checkpoint with the lowest validation loss is kept. The threshold baseline is
+batch 256, the checkpoint with the lowest validation loss is kept. Objective `ce` (the paper): cross-entropy
+on the cheapest class. Objective `cost` (beyond the paper): the expected realised cost under the predicted
+class distribution, so that a strategy that is cheapest in most snapshots but crashes in a few is charged
+for the crashes. The threshold baseline is
 tuned on the validation split only: the σ²_sum cut points (validation quantiles) and the three strategies
 minimising the mean realised cost. Evaluation reports the paper's Table (size, accuracy, loss per split), the
 majority-class baseline (the training split's most common label), the mean realised cost per method on test
@@ -37,6 +40,11 @@ class SwitcherTrainConfig:
     lr: float = 1e-3
     weight_decay: float = 1e-4
     max_steps: int | None = None
+    objective: str = "ce"  # "ce": cross-entropy on the argmin label (paper); "cost": expected realised cost
+
+    def __post_init__(self) -> None:
+        if self.objective not in ("ce", "cost"):
+            raise ValueError(f"switcher objective must be ce or cost, got {self.objective!r}")
 
 
 def load_samples(data_dir: str | Path) -> dict[str, NDArray[Any]]:
@@ -69,6 +77,19 @@ def split_by_flight(seeds: NDArray[np.int32], seed: int) -> dict[str, NDArray[np
     n_val = max(1, int(round(SPLIT_SHARE[1] * len(order)))) if len(order) > 2 else 0
     parts = {"train": order[:n_train], "val": order[n_train:n_train + n_val], "test": order[n_train + n_val:]}
     return {k: np.isin(seeds, v) for k, v in parts.items()}
+
+
+COST_SCALE = 100.0  # realised costs are ~1–30, a crash adds 1000: scaled for the optimiser only
+
+
+def _loss(logits: Any, labels: Any, costs_scaled: Any, objective: str) -> Any:
+    """ce: cross-entropy on the cheapest class (paper); cost: E_p[cost] = Σ_k softmax(z)_k c_k, which weighs
+    a class by what choosing it costs (a rare crash counts 1000×, an argmin label counts it once)."""
+    import torch
+
+    if objective == "ce":
+        return torch.nn.functional.cross_entropy(logits, labels)
+    return (torch.softmax(logits, dim=1) * costs_scaled).sum(dim=1).mean()
 
 
 def _ce(probs: NDArray[np.float64], labels: NDArray[np.int64]) -> float:
@@ -108,6 +129,8 @@ def train_switcher(data_dir: Path, out_dir: Path, cfg: SwitcherTrainConfig = Swi
     std = np.maximum(x[masks["train"]].std(axis=0), 1e-6)
     xn = torch.from_numpy(((x - mean) / std).astype(np.float32))
     yt = torch.from_numpy(y)
+    costs = data["costs"]
+    ct = torch.from_numpy((costs / COST_SCALE).astype(np.float32))
     model = build_mlp()
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     tr_idx = np.flatnonzero(masks["train"])
@@ -124,22 +147,26 @@ def train_switcher(data_dir: Path, out_dir: Path, cfg: SwitcherTrainConfig = Swi
             if cfg.max_steps is not None and step >= cfg.max_steps:
                 break
             idx = torch.from_numpy(perm[b:b + cfg.batch_size])
-            loss = torch.nn.functional.cross_entropy(model(xn[idx]), yt[idx])
+            loss = _loss(model(xn[idx]), yt[idx], ct[idx], cfg.objective)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
             step += 1
         model.eval()
         with torch.no_grad():
-            vl = float(torch.nn.functional.cross_entropy(model(xn[va_idx]), yt[va_idx]))
-            va = float((model(xn[va_idx]).argmax(1) == yt[va_idx]).float().mean())
+            logits = model(xn[va_idx])
+            vl = float(_loss(logits, yt[va_idx], ct[va_idx], cfg.objective))
+            va = float((logits.argmax(1) == yt[va_idx]).float().mean())
+            vcost = float(costs[va_idx, logits.argmax(1).numpy()].mean())
         with log.open("a") as fh:
-            fh.write(json.dumps({"epoch": epoch + 1, "step": step, "val_loss": vl, "val_accuracy": va}) + "\n")
+            fh.write(json.dumps({"epoch": epoch + 1, "step": step, "val_loss": vl, "val_accuracy": va,
+                                 "val_mean_cost": vcost}) + "\n")
         if vl < best:
             best = vl
             save_checkpoint(out_dir / "switcher.pt", ARCH_SWITCHER, _Arch(), {k: v.clone() for k, v in
                                                                                 model.state_dict().items()},
                             {"feature_mean": mean.tolist(), "feature_std": std.tolist(), "threshold": threshold,
+                             "objective": cfg.objective,
                              "train_config": asdict(cfg), "epoch": epoch + 1, "params": count_params(model),
                              "split_seed": cfg.seed, "data_meta": _meta(data_dir)})
         if cfg.max_steps is not None and step >= cfg.max_steps:
@@ -252,6 +279,11 @@ def write_switcher_card(result: dict[str, Any], weights: str | Path, data_dir: s
              "## Reproduce", "", "```sh", *card["reproduce"], "```", "",
              f"Data: {sum(m.get('samples', 0) for m in metas):,} samples from "
              f"{sum(m.get('flights', 0) for m in metas)} flights; class share {shares}.", "",
+             f"Objective: `{ckpt.get('objective', 'ce')}` (`ce` = the paper's cross-entropy on the cheapest class; "
+             "`cost` = expected realised cost, `--objective cost`). Kept epoch "
+             f"{ckpt.get('epoch')} (lowest validation loss); {ckpt.get('params')} parameters.", "",
+             "**Read with care**: one class holds most labels, so an accuracy close to the majority baseline means "
+             "the switcher learned little beyond it; the mean realised cost below is the figure that matters.", "",
              "## The paper's table (split by flight)", "", "| split | size | accuracy | loss |",
              "| --- | --- | --- | --- |"]
     for split in ("train", "val", "test"):

@@ -73,3 +73,12 @@ def test_missing_switcher_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixt
     assert main(["sim", "--planner", "uds", "--switcher", str(tmp_path / "none.pt"), "--quiet"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no such weights file" in err[0]
+
+
+@pytest.mark.skipif(not (WEIGHTS / "switcher.pt").is_file(), reason="shipped switcher missing")
+@pytest.mark.parametrize("planner", ["uds", "threshold"])
+def test_learned_and_threshold_selectors_fly(planner: str, perception) -> None:  # type: ignore[no-untyped-def]
+    r = run_lockstep(load_track("paper"), planner, perception, RunConfig(noise="none", seed=1_000_000))
+    assert SIM_KEYS <= set(r) and r["gates_passed"] >= 1
+    classes = {"min-vel", "min-acc", "min-jerk", "min-jerk-stop", "safe"}
+    assert set(r["planner_share"]) <= classes and abs(sum(r["planner_share"].values()) - 1.0) < 1e-3
