@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: sim test lint bench clean
+.PHONY: sim demo test lint bench clean
 
 $(STAMP): pyproject.toml
 	test -d $(VENV) || $(PY) -m venv $(VENV)
@@ -13,8 +13,13 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install -q -e '.[dev]'
 	touch $(STAMP)
 
+# A race flown by UDS: learned perception + switcher on the lock-step simulator, `paper` course and noise.
 sim: $(STAMP)
-	$(BIN)/uds sim --transport mavlink --track paper --json
+	$(BIN)/uds sim --planner uds --transport lockstep --track paper --noise paper --json
+
+# The simulator's MAVSDK demo: the fake PX4 flown over real UDP by a scripted pilot that knows the gates.
+demo: $(STAMP)
+	$(BIN)/uds sim --planner scripted --transport mavlink --track paper --json
 
 test: $(STAMP)
 	$(BIN)/python -m pytest
