@@ -36,7 +36,7 @@ from typing import Protocol
 import numpy as np
 
 from app.features import WARMUP_VARIANCE, features
-from app.frames import FloatArray, quat_to_rot, rot_to_euler, wrap_pi
+from app.frames import FloatArray, quat_to_rot
 from app.gate_filter import FilterConfig, GateEstimator, GateMeasurement, measurement
 from app.planners import KinematicState, Strategy, Trajectory, plan
 from models.perception import Perception, PerceptionEstimate
@@ -228,6 +228,3 @@ class Pipeline:
                                reason)
         return self._out
 
-
-def yaw_of(quat_wxyz: FloatArray) -> float:
-    return float(wrap_pi(rot_to_euler(quat_to_rot(np.asarray(quat_wxyz, float)))[2]))

@@ -14,12 +14,6 @@ from typing import Any
 Outputs = Callable[[argparse.ArgumentParser], None]
 
 
-def _stub(what: str, issue: str) -> Callable[[argparse.Namespace], int]:
-    from app.cli import not_yet  # app.cli is loaded already: it is what calls add_model_commands
-
-    return not_yet(what, issue)
-
-
 # ------------------------------------------------------------------------ handlers
 
 
