@@ -38,10 +38,15 @@ PAPER_MAX = np.array([4.0, 4.0, 0.04, 2.5, 4.0, 3.0])
 SEVERITY_BINS = (("clean", 0.0, 0.0), ("mild", 0.0, 0.5), ("moderate", 0.5, 1.0), ("severe", 1.0, math.inf))
 
 
-def severity(levels: NDArray[np.float32]) -> NDArray[np.float64]:
+def _relative_levels(levels: NDArray[np.float32]) -> NDArray[np.float64]:
+    """|levels| / the `paper` preset's maxima; the always-on sensor noise is not an episode."""
     lv = np.abs(np.asarray(levels, np.float64)).copy()
-    lv[:, 5] = np.maximum(0.0, lv[:, 5] - BASELINE_NOISE_MAX)  # the always-on sensor noise is not an episode
-    s = (lv / PAPER_MAX).max(axis=1)
+    lv[:, 5] = np.maximum(0.0, lv[:, 5] - BASELINE_NOISE_MAX)
+    return lv / PAPER_MAX
+
+
+def severity(levels: NDArray[np.float32]) -> NDArray[np.float64]:
+    s = _relative_levels(levels).max(axis=1)
     s[clean_mask(levels)] = 0.0
     return s
 
@@ -54,9 +59,7 @@ def severity_bin(sev: NDArray[np.float64]) -> NDArray[np.int64]:
 
 
 def dominant_kind(levels: NDArray[np.float32]) -> NDArray[np.int64]:
-    lv = np.abs(np.asarray(levels, np.float64)).copy()
-    lv[:, 5] = np.maximum(0.0, lv[:, 5] - BASELINE_NOISE_MAX)
-    return np.argmax(lv / PAPER_MAX, axis=1)
+    return np.argmax(_relative_levels(levels), axis=1)
 
 
 def _band_names() -> list[str]:
