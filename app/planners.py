@@ -16,12 +16,21 @@ polynomial can match:
 | `ruckig`        | time-optimal, jerk-limited (beyond the paper), same targets as `min-jerk` |
 
 Time allocation: one table, `TIME_ALLOCATION`: nominal speed through the gate and the acceleration
-that times each segment (trapezoidal, from the current speed: `segment_time`). Chosen so that the
-paper's ordering appears and the strategies trade risk for speed: `min-acc` runs at 4 m/s, beyond
-what the PX4-like controller tracks cleanly through turns (fastest, and it crashes in some); `min-jerk`
-3 m/s; `min-jerk-stop` 2.2 m/s and stops behind each gate; `min-vel` 1.2 m/s (slowest, safest).
-First values (min-acc 3.0, min-jerk 2.5 m/s) made min-acc both the fastest *and* as safe as the
-others: labels would have been one class. Measured with `uds sim` on random courses (issue 4 note).
+that times each segment (trapezoidal, from the current speed: `segment_time`); the pass speed is capped at
+what that acceleration reaches on the way (`pass_speed`). The strategies are made Pareto-different, so
+each is the cheapest somewhere and a switcher has something to learn:
+
+| strategy        | speed | accel | fastest when                                   | as a fixed strategy |
+|-----------------|-------|-------|------------------------------------------------|---------------------|
+| `min-acc`       | 4.5   | 1.5   | already fast, gate far: top speed, slow to build| fastest lap         |
+| `min-jerk`      | 3.5   | 4.0   | slow start, medium range                       | second              |
+| `min-jerk-stop` | 3.0   | 8.0   | from (near) rest, short range; stops after gate| slower (stops)      |
+| `min-vel`       | 2.5   | 12.0  | a short hop from a hover (velocity step)       | slowest             |
+
+History (issue 4): v1 (min-acc 3.0, min-jerk 2.5 m/s) made min-acc the fastest and as safe as the others;
+v2 (min-vel 1.2/1.5, min-acc 4.0/6.0, min-jerk 3.0/4.5, stop 2.2/3.5) had min-acc highest in *both*
+speed and acceleration: fastest from every state, 94 % of the labels. v3 (this table) with the
+`pass_speed` cap: min-acc 75 % of a 12-flight pilot, and its share drops under heavy noise.
 """
 
 from __future__ import annotations
@@ -60,10 +69,10 @@ class Allocation:
 
 
 TIME_ALLOCATION: dict[Strategy, Allocation] = {
-    Strategy.MIN_VEL: Allocation(speed_m_s=1.2, accel_m_s2=1.5, exit_m=1.0),
-    Strategy.MIN_ACC: Allocation(speed_m_s=4.0, accel_m_s2=6.0, exit_m=1.5),
-    Strategy.MIN_JERK: Allocation(speed_m_s=3.0, accel_m_s2=4.5, exit_m=1.5),
-    Strategy.MIN_JERK_STOP: Allocation(speed_m_s=2.2, accel_m_s2=3.5, exit_m=1.2),
+    Strategy.MIN_VEL: Allocation(speed_m_s=2.5, accel_m_s2=12.0, exit_m=1.0),
+    Strategy.MIN_ACC: Allocation(speed_m_s=4.5, accel_m_s2=1.5, exit_m=1.5),
+    Strategy.MIN_JERK: Allocation(speed_m_s=3.5, accel_m_s2=4.0, exit_m=1.5),
+    Strategy.MIN_JERK_STOP: Allocation(speed_m_s=3.0, accel_m_s2=8.0, exit_m=1.2),
     Strategy.SAFE: Allocation(speed_m_s=0.0, accel_m_s2=2.5, exit_m=0.0),
     Strategy.RUCKIG: Allocation(speed_m_s=2.5, accel_m_s2=5.0, exit_m=1.5),
 }
@@ -135,7 +144,7 @@ def segment_time(distance_m: float, speed_m_s: float, accel_m_s2: float, v0_m_s:
     max(d/v, 2√(d/a))-like; starting at speed it does not brake in the middle of the segment (Zeno replanning).
     """
     d = max(distance_m, 0.0)
-    if speed_m_s <= 0.0:
+    if speed_m_s <= 1e-3:  # (also a gate at the drone: pass_speed → 0)
         return max(MIN_SEGMENT_S, 2.0 * math.sqrt(d / accel_m_s2))
     v0 = min(max(v0_m_s, 0.0), 2.0 * speed_m_s)
     d_ramp = abs(speed_m_s**2 - v0**2) / (2.0 * accel_m_s2)
@@ -146,6 +155,19 @@ def segment_time(distance_m: float, speed_m_s: float, accel_m_s2: float, v0_m_s:
         v_end = math.sqrt(max(v0**2 + sign * 2.0 * accel_m_s2 * d, 0.0))
         t = 2.0 * d / max(v0 + v_end, 1e-6)
     return max(MIN_SEGMENT_S, t)
+
+
+def pass_speed(alloc: Allocation, distance_m: float, v_along_m_s: float) -> float:
+    """Speed through the gate: the nominal speed, or what the allocation's acceleration reaches on the way,
+    v = √(v0² + 2·a·d), whichever is lower (v0 = current speed toward the gate, ≥ 0).
+
+    Without this bound every polynomial ends at the nominal speed however short the segment, so the
+    acceleration in the table is no limit at all and the strategy with the highest speed is fastest
+    everywhere (issue 4: one label class). With it, a high-speed / low-acceleration strategy is fastest
+    when already moving and far from the gate, a high-acceleration one from a slow start.
+    """
+    v0 = max(v_along_m_s, 0.0)
+    return min(alloc.speed_m_s, math.sqrt(v0 * v0 + 2.0 * alloc.accel_m_s2 * max(distance_m, 0.0)))
 
 
 def gate_yaw_target(pos_ned_m: FloatArray, gate_pos_ned_m: FloatArray, gate_yaw_rad: float,
@@ -167,12 +189,13 @@ def plan(strategy: Strategy, start: KinematicState, gate_pos_ned_m: FloatArray, 
     normal = np.array([math.cos(gate_yaw_rad), math.sin(gate_yaw_rad), 0.0])
     centre = np.asarray(gate_pos_ned_m, dtype=float)
     exit_pt = centre + alloc.exit_m * normal
-    v_pass = alloc.speed_m_s * normal
     to_gate = centre - p0
     dist = float(np.linalg.norm(to_gate))
     v_along = float(v0 @ to_gate) / dist if dist > 1e-9 else 0.0
-    t1 = segment_time(dist, alloc.speed_m_s, alloc.accel_m_s2, v_along)
-    t2 = segment_time(alloc.exit_m, alloc.speed_m_s, alloc.accel_m_s2, alloc.speed_m_s)
+    speed = pass_speed(alloc, dist, v_along)
+    v_pass = speed * normal
+    t1 = segment_time(dist, speed, alloc.accel_m_s2, v_along)
+    t2 = segment_time(alloc.exit_m, speed, alloc.accel_m_s2, speed)
     zero = np.zeros(3)
     if strategy is Strategy.MIN_VEL:
         segs = (Segment(poly.linear(p0, centre, t1), t1), Segment(poly.linear(centre, exit_pt, t2), t2))
@@ -184,7 +207,7 @@ def plan(strategy: Strategy, start: KinematicState, gate_pos_ned_m: FloatArray, 
                 Segment(poly.quintic(centre, v_pass, zero, exit_pt, v_pass, zero, t2), t2))
     elif strategy is Strategy.MIN_JERK_STOP:
         # The stop segment needs time to brake from v_pass: 2·exit/speed (mean speed v/2).
-        t2 = max(t2, 2.0 * alloc.exit_m / max(alloc.speed_m_s, 1e-6))
+        t2 = max(t2, 2.0 * alloc.exit_m / max(speed, 1e-6))
         segs = (Segment(poly.quintic(p0, v0, a0, centre, v_pass, zero, t1), t1),
                 Segment(poly.quintic(centre, v_pass, zero, exit_pt, zero, zero, t2), t2))
     elif strategy is Strategy.RUCKIG:

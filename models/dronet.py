@@ -25,15 +25,11 @@ from typing import Any
 import torch
 from torch import nn
 
-from models.version import CHECKPOINT_FORMAT, MODEL_VERSION
+from models.version import CHECKPOINT_FORMAT, MODEL_VERSION, ModelLoadError  # noqa: F401 - re-exported
 
 ARCH_DRONET = "dronet-resnet8"
 MIN_PIXELS = 20  # regression mask: at least this many unoccluded gate pixels
 POSE_NAMES = ("r", "theta", "psi", "phi")
-
-
-class ModelLoadError(ValueError):
-    """A checkpoint that is missing, corrupt, of another architecture or version: one line for the CLI."""
 
 
 @dataclass(frozen=True)

@@ -51,7 +51,7 @@ PLANNER_SEED0 = 900_000
 PLANNER_SEED_END = 1_000_000
 DECISION_TICKS = 10  # a snapshot every 10 ticks (0.67 s) while tracking
 HORIZON_S = 2.0
-EXIT_S = 1.0  # after the target gate, keep rolling this long: a crash there is charged to the decision
+EXIT_S = 0.6  # after the target gate, keep rolling this long: a crash there is charged to the decision
 FLIGHT_LIMIT_S = 60.0
 DATA_VERSION = 1
 
@@ -185,6 +185,11 @@ def flight_samples(seed: int, perception: Perception, cfg: PlannerDataConfig) ->
     while sim.vehicle.outcome is None and not pipe.done and sim.t_s < t_end:
         if out is not None and out.reason == "track" and sim.vehicle.gates_passed < len(track.gates):
             c, o = rollout_costs(sim, pipe, cfg.horizon_s, realizations=cfg.realizations)
+        else:
+            c = None
+        # A snapshot one tick before the commit distance flies the committed trajectory whatever the class:
+        # all 5 costs tie and the label says nothing, so it is dropped.
+        if c is not None and float(np.ptp(c)) > 1e-9 * max(1.0, float(np.max(np.abs(c)))):
             feats.append(out.features.astype(np.float32))
             costs.append(c)
             outcomes.append([("crash", "arrived", "horizon").index(x) for x in o])

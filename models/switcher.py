@@ -11,6 +11,9 @@ is plain numpy (~10 µs, DESIGN §9) and the strategy is the argmax, as in the p
 
 from __future__ import annotations
 
+import hashlib
+import json
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -21,6 +24,7 @@ from numpy.typing import NDArray
 from app.features import N_FEATURES
 from app.planners import SWITCHER_CLASSES, Strategy
 from models.perception import PerceptionEstimate
+from models.version import CHECKPOINT_FORMAT, MODEL_VERSION, ModelLoadError
 
 ARCH_SWITCHER = "switcher-mlp"
 HIDDEN = (64, 64)
@@ -60,11 +64,60 @@ class SwitcherWeights:
 
 
 def default_switcher_path() -> Path:
-    return Path(__file__).parent / "weights" / "switcher.pt"
+    """The shipped switcher, torch-free copy (`switcher.pt` holds the same weights)."""
+    return Path(__file__).parent / "weights" / "switcher.npz"
+
+
+def export_switcher_npz(pt_path: str | Path, npz_path: str | Path) -> Path:
+    """The same weights and metadata as plain numpy arrays + JSON: the flight computer loads these without
+    torch (the onnxruntime perception path imports no torch either)."""
+    w, ckpt = load_switcher(pt_path)
+    meta = {k: v for k, v in ckpt.items() if k not in ("state_dict", "config")}
+    meta["source_sha256"] = _sha256(Path(pt_path))
+    arrays = {"feature_mean": w.mean, "feature_std": w.std,
+              "meta_json": np.frombuffer(json.dumps(meta, default=str).encode(), np.uint8)}
+    for k, (wk, bk) in enumerate(w.layers):
+        arrays[f"w{k}"], arrays[f"b{k}"] = wk, bk
+    out = Path(npz_path)
+    with out.open("wb") as fh:  # a file handle: np.savez would append ".npz" to another suffix
+        np.savez(fh, **arrays)
+    return out
+
+
+def _sha256(p: Path) -> str:
+    return hashlib.sha256(p.read_bytes()).hexdigest()
+
+
+def _load_npz(path: Path) -> tuple[SwitcherWeights, dict[str, Any]]:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(bytes(z["meta_json"]).decode())
+            n = sum(1 for k in z.files if k.startswith("w"))
+            layers = tuple((z[f"w{k}"].astype(np.float64), z[f"b{k}"].astype(np.float64)) for k in range(n))
+            w = SwitcherWeights(z["feature_mean"].astype(np.float64), z["feature_std"].astype(np.float64), layers)
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+        raise ModelLoadError(f"{path}: corrupt or not a switcher .npz ({type(exc).__name__})") from None
+    if meta.get("format") != CHECKPOINT_FORMAT or meta.get("arch") != ARCH_SWITCHER:
+        raise ModelLoadError(f"{path}: not a UDS switcher file")
+    if meta.get("version") != MODEL_VERSION:
+        raise ModelLoadError(f"{path}: model version {meta.get('version')!r}, expected {MODEL_VERSION}")
+    _check_shapes(path, layers)
+    return w, meta
+
+
+def _check_shapes(path: str | Path, layers: tuple[tuple[NDArray[np.float64], NDArray[np.float64]], ...]) -> None:
+    if not layers or layers[0][0].shape[1] != N_FEATURES or layers[-1][0].shape[0] != len(SWITCHER_CLASSES):
+        raise ModelLoadError(f"{path}: weights do not match {ARCH_SWITCHER} (layer shapes)")
 
 
 def load_switcher(path: str | Path) -> tuple[SwitcherWeights, dict[str, Any]]:
-    from models.dronet import ModelLoadError, read_checkpoint
+    """`switcher.pt` (torch checkpoint) or `switcher.npz` (the same, torch-free); ModelLoadError otherwise."""
+    p = Path(path)
+    if not p.is_file():
+        raise ModelLoadError(f"{p}: no such weights file")
+    if p.suffix == ".npz":
+        return _load_npz(p)
+    from models.dronet import read_checkpoint
 
     ckpt = read_checkpoint(path, ARCH_SWITCHER)
     try:
@@ -73,10 +126,9 @@ def load_switcher(path: str | Path) -> tuple[SwitcherWeights, dict[str, Any]]:
         layers = tuple((sd[f"{n}.weight"].double().numpy(), sd[f"{n}.bias"].double().numpy()) for n in names)
         w = SwitcherWeights(np.asarray(ckpt["feature_mean"], np.float64), np.asarray(ckpt["feature_std"], np.float64),
                             layers)
-        if layers[0][0].shape[1] != N_FEATURES or layers[-1][0].shape[0] != len(SWITCHER_CLASSES):
-            raise ValueError("layer shapes")
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise ModelLoadError(f"{path}: weights do not match {ARCH_SWITCHER} ({exc})") from None
+    _check_shapes(path, layers)
     return w, ckpt
 
 

@@ -171,6 +171,9 @@ def train_switcher(data_dir: Path, out_dir: Path, cfg: SwitcherTrainConfig = Swi
                              "split_seed": cfg.seed, "data_meta": _meta(data_dir)})
         if cfg.max_steps is not None and step >= cfg.max_steps:
             break
+    from models.switcher import export_switcher_npz
+
+    export_switcher_npz(out_dir / "switcher.pt", out_dir / "switcher.npz")  # the torch-free copy for the drone
     return {"steps": step, "best_val_loss": best, "train_wall_s": round(time.perf_counter() - t0, 1),
             "threshold": threshold, "weights": str(out_dir / "switcher.pt")}
 
@@ -220,6 +223,9 @@ def eval_switcher(data_dir: str | Path, weights: str | Path, figure: str | Path 
                           "oracle": float(costs[test].min(axis=1).mean())})
     result["test_mean_cost"] = {k: round(c, 3) for k, c in mean_cost.items()}
     result["threshold"] = th
+    if test.any():
+        result["permutation_importance_test"] = permutation_importance(w, x[test], y[test], costs[test])
+        result["prediction_share_by_var_sum_test"] = _share_by_var(x[test, 16], pred[test], y[test])
     conf = np.zeros((len(SWITCHER_CLASSES),) * 2, np.int64)
     np.add.at(conf, (y[test], pred[test]), 1)
     result["confusion_test"] = conf.tolist()
@@ -227,6 +233,41 @@ def eval_switcher(data_dir: str | Path, weights: str | Path, figure: str | Path 
     if figure is not None:
         result["figure"] = str(_confusion_png(conf, Path(figure)))
     return result
+
+
+FEATURE_GROUPS: dict[str, tuple[int, ...]] = {"dpos": (0, 1, 2), "drot": (3, 4, 5), "velocity": (6, 7, 8),
+                                              "body_rates": (9, 10, 11), "variances": (12, 13, 14, 15, 16)}
+
+
+def permutation_importance(w: Any, x: NDArray[np.float64], y: NDArray[np.int64], costs: NDArray[np.float64],
+                           seed: int = 0) -> dict[str, dict[str, float]]:
+    """Accuracy and mean realised cost with one feature group shuffled across rows (fixed seed): how much the
+    switcher's choices depend on that group — for `variances`, whether it uses the uncertainty at all."""
+    rows = np.arange(len(y))
+    base = w.probs(x).argmax(axis=1)
+    out: dict[str, dict[str, float]] = {"none": {"accuracy": round(float(np.mean(base == y)), 4),
+                                                 "mean_cost": round(float(costs[rows, base].mean()), 3)}}
+    rng = np.random.default_rng(seed)
+    for name, cols in FEATURE_GROUPS.items():
+        xs = x.copy()
+        xs[:, list(cols)] = xs[rng.permutation(len(xs))][:, list(cols)]
+        pred = w.probs(xs).argmax(axis=1)
+        out[name] = {"accuracy": round(float(np.mean(pred == y)), 4),
+                     "mean_cost": round(float(costs[rows, pred].mean()), 3),
+                     "choices_changed": round(float(np.mean(pred != base)), 4)}
+    return out
+
+
+def _share_by_var(var_sum: NDArray[np.float64], pred: NDArray[np.int64], y: NDArray[np.int64]) -> dict[str, Any]:
+    """The switcher's and the labels' class shares in the lowest and highest σ²_sum quartile (paper Table IV's
+    question: does it pick other planners when the covariance is high?)."""
+    lo, hi = np.quantile(var_sum, [0.25, 0.75])
+    names = [s.value for s in SWITCHER_CLASSES]
+    out: dict[str, Any] = {"var_sum_q25": round(float(lo), 4), "var_sum_q75": round(float(hi), 4)}
+    for band, m in (("low_quartile", var_sum <= lo), ("high_quartile", var_sum >= hi)):
+        out[band] = {"switcher": {n: round(float(np.mean(pred[m] == k)), 4) for k, n in enumerate(names)},
+                     "labels": {n: round(float(np.mean(y[m] == k)), 4) for k, n in enumerate(names)}}
+    return out
 
 
 def _confusion_png(conf: NDArray[np.int64], path: Path) -> Path:
@@ -282,8 +323,9 @@ def write_switcher_card(result: dict[str, Any], weights: str | Path, data_dir: s
              f"Objective: `{ckpt.get('objective', 'ce')}` (`ce` = the paper's cross-entropy on the cheapest class; "
              "`cost` = expected realised cost, `--objective cost`). Kept epoch "
              f"{ckpt.get('epoch')} (lowest validation loss); {ckpt.get('params')} parameters.", "",
-             "**Read with care**: one class holds most labels, so an accuracy close to the majority baseline means "
-             "the switcher learned little beyond it; the mean realised cost below is the figure that matters.", "",
+             *(["**Read with care**: one class holds most labels, so an accuracy close to the majority baseline "
+                "means the switcher learned little beyond it; the mean realised cost is the figure that matters.", ""]
+               if shares and max(shares.values()) > 0.8 else []),
              "## The paper's table (split by flight)", "", "| split | size | accuracy | loss |",
              "| --- | --- | --- | --- |"]
     for split in ("train", "val", "test"):
@@ -295,7 +337,27 @@ def write_switcher_card(result: dict[str, Any], weights: str | Path, data_dir: s
               "| method | mean cost |", "| --- | --- |",
               *[f"| {k} | {v} |" for k, v in result["test_mean_cost"].items()], "",
               f"Threshold baseline (tuned on validation): {result['threshold']}.", "",
+              *_importance_lines(result),
               "![confusion](../cards/switcher_confusion.png)"]
     pm = out_dir / "switcher.md"
     pm.write_text("\n".join(lines) + "\n")
     return [pj, pm]
+
+
+def _importance_lines(result: dict[str, Any]) -> list[str]:
+    imp = result.get("permutation_importance_test")
+    if not imp:
+        return []
+    lines = ["Permutation importance on test (one feature group shuffled across samples, seed 0):", "",
+             "| shuffled | accuracy | mean cost | choices changed |", "| --- | --- | --- | --- |"]
+    lines += [f"| {k} | {v['accuracy']} | {v['mean_cost']} | {v.get('choices_changed', 0.0)} |" for k, v in imp.items()]
+    share = result.get("prediction_share_by_var_sum_test")
+    if share:
+        lines += ["", f"Class share of the switcher's choices (and of the labels) on test, lowest σ²_sum quartile "
+                  f"(≤ {share['var_sum_q25']}) vs highest (≥ {share['var_sum_q75']}):", "",
+                  "| class | low σ²: switcher | low σ²: labels | high σ²: switcher | high σ²: labels |",
+                  "| --- | --- | --- | --- | --- |"]
+        for n in share["low_quartile"]["switcher"]:
+            lines.append(f"| {n} | {share['low_quartile']['switcher'][n]} | {share['low_quartile']['labels'][n]} | "
+                         f"{share['high_quartile']['switcher'][n]} | {share['high_quartile']['labels'][n]} |")
+    return lines + [""]

@@ -75,7 +75,7 @@ def test_missing_switcher_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixt
     assert len(err) == 1 and "no such weights file" in err[0]
 
 
-@pytest.mark.skipif(not (WEIGHTS / "switcher.pt").is_file(), reason="shipped switcher missing")
+@pytest.mark.skipif(not (WEIGHTS / "switcher.npz").is_file(), reason="shipped switcher missing")
 @pytest.mark.parametrize("planner", ["uds", "threshold"])
 def test_learned_and_threshold_selectors_fly(planner: str, perception) -> None:  # type: ignore[no-untyped-def]
     r = run_lockstep(load_track("paper"), planner, perception, RunConfig(noise="none", seed=1_000_000))

@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from app.planners import TIME_ALLOCATION, KinematicState, Strategy, plan
+from app.planners import TIME_ALLOCATION, KinematicState, Strategy, pass_speed, plan
 
 pos = arrays(np.float64, 3, elements=st.floats(-10, 10))
 vel = arrays(np.float64, 3, elements=st.floats(-3, 3))
@@ -42,7 +42,10 @@ def test_start_and_gate_boundary_conditions(strategy, p, v, a, g, gyaw) -> None:
     at_gate = traj.sample(t_gate)
     assert np.allclose(at_gate.pos_ned_m, g, atol=1e-9)
     if ORDER[strategy] >= 1:
-        speed = TIME_ALLOCATION[strategy].speed_m_s
+        to_gate = g - p
+        dist = float(np.linalg.norm(to_gate))
+        speed = pass_speed(TIME_ALLOCATION[strategy], dist, float(v @ to_gate) / dist if dist > 1e-9 else 0.0)
+        assert speed <= TIME_ALLOCATION[strategy].speed_m_s + 1e-12
         assert np.allclose(at_gate.vel_ned_m_s, speed * np.array([math.cos(gyaw), math.sin(gyaw), 0]), atol=1e-9)
 
 

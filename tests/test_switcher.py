@@ -4,6 +4,8 @@ label-generation + training smoke run through the CLI (with the shipped percepti
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -13,8 +15,9 @@ import torch
 from app.cli import main
 from app.planners import SWITCHER_CLASSES
 from models.dronet import save_checkpoint
-from models.switcher import ARCH_SWITCHER, build_mlp, load_switcher
+from models.switcher import ARCH_SWITCHER, build_mlp, export_switcher_npz, load_switcher
 from models.train_switcher import _Arch, split_by_flight, tune_threshold
+from models.version import ModelLoadError
 
 WEIGHTS = Path(__file__).resolve().parents[1] / "models" / "weights"
 
@@ -30,6 +33,28 @@ def test_numpy_forward_matches_torch(tmp_path: Path) -> None:
     with torch.no_grad():
         ref = torch.softmax(model(torch.from_numpy(((x - mean) / std).astype(np.float32))), dim=1).numpy()
     np.testing.assert_allclose(w.probs(x), ref, atol=1e-5)
+
+
+def test_npz_copy_matches_and_loads_without_torch(tmp_path: Path) -> None:
+    torch.manual_seed(1)
+    save_checkpoint(tmp_path / "s.pt", ARCH_SWITCHER, _Arch(), build_mlp().state_dict(),
+                    {"feature_mean": [0.5] * 17, "feature_std": [2.0] * 17, "threshold": {"thresholds": [1, 2]}})
+    export_switcher_npz(tmp_path / "s.pt", tmp_path / "s.npz")
+    w_pt, _ = load_switcher(tmp_path / "s.pt")
+    w_np, meta = load_switcher(tmp_path / "s.npz")
+    x = np.random.default_rng(1).normal(size=(20, 17))
+    np.testing.assert_array_equal(w_pt.probs(x), w_np.probs(x))
+    assert meta["threshold"] == {"thresholds": [1, 2]} and len(meta["source_sha256"]) == 64
+    code = ("import sys; from models.switcher import load_switcher; load_switcher(sys.argv[1]); "
+            "assert 'torch' not in sys.modules")
+    subprocess.run([sys.executable, "-c", code, str(tmp_path / "s.npz")], check=True, timeout=120)
+
+
+@pytest.mark.parametrize("content", [b"", b"not a zip", b"PK\x03\x04broken"])
+def test_corrupt_switcher_npz_is_a_load_error(tmp_path: Path, content: bytes) -> None:
+    (tmp_path / "s.npz").write_bytes(content)
+    with pytest.raises(ModelLoadError, match="s.npz"):
+        load_switcher(tmp_path / "s.npz")
 
 
 def test_splits_are_disjoint_by_flight() -> None:
@@ -76,6 +101,8 @@ def test_label_generation_and_training_smoke(tmp_path: Path, capsys: pytest.Capt
     assert {"train", "val", "test", "majority_baseline_accuracy"} <= set(res)
     assert res["classes"] == [s.value for s in SWITCHER_CLASSES]
     assert (tmp_path / "card" / "switcher.md").stat().st_size > 200
+    assert res["test"]["size"] == 0 or set(res["permutation_importance_test"]) >= {"none", "variances", "dpos"}
+    assert (tmp_path / "w" / "switcher.npz").is_file()
 
 
 def test_missing_planner_data_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
