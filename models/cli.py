@@ -119,7 +119,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
         sres = eval_switcher(args.data or "data/planner", args.switcher, figure=args.figure)
         if args.card:
-            from models.train_switcher import write_switcher_card
+            from models.switcher_card import write_switcher_card
 
             sres["card"] = [str(p) for p in write_switcher_card(sres, args.switcher, args.data or "data/planner",
                                                                  Path(args.card))]

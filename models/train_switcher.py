@@ -231,7 +231,9 @@ def eval_switcher(data_dir: str | Path, weights: str | Path, figure: str | Path 
     result["confusion_test"] = conf.tolist()
     result["classes"] = [s.value for s in SWITCHER_CLASSES]
     if figure is not None:
-        result["figure"] = str(_confusion_png(conf, Path(figure)))
+        from models.switcher_card import confusion_png
+
+        result["figure"] = str(confusion_png(conf, Path(figure)))
     return result
 
 
@@ -268,96 +270,3 @@ def _share_by_var(var_sum: NDArray[np.float64], pred: NDArray[np.int64], y: NDAr
         out[band] = {"switcher": {n: round(float(np.mean(pred[m] == k)), 4) for k, n in enumerate(names)},
                      "labels": {n: round(float(np.mean(y[m] == k)), 4) for k, n in enumerate(names)}}
     return out
-
-
-def _confusion_png(conf: NDArray[np.int64], path: Path) -> Path:
-    import cv2
-
-    names = [s.value for s in SWITCHER_CLASSES]
-    n, cell, left, top = len(names), 90, 130, 60
-    img = np.full((top + n * cell + 40, left + n * cell + 20, 3), 255, np.uint8)
-    row_sum = np.maximum(conf.sum(axis=1, keepdims=True), 1)
-    frac = conf / row_sum
-    for i in range(n):
-        for j in range(n):
-            shade = int(255 - 200 * frac[i, j])
-            x0, y0 = left + j * cell, top + i * cell
-            cv2.rectangle(img, (x0, y0), (x0 + cell - 2, y0 + cell - 2), (255, shade, shade), -1)
-            cv2.putText(img, f"{conf[i, j]}", (x0 + 8, y0 + 40), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 1,
-                        cv2.LINE_AA)
-        cv2.putText(img, names[i], (4, top + i * cell + 45), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
-        cv2.putText(img, names[i], (left + i * cell + 2, top - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1,
-                    cv2.LINE_AA)
-    cv2.putText(img, "rows: label (cheapest), columns: switcher's argmax; test split", (4, top + n * cell + 28),
-                cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(path), img):
-        raise OSError(f"{path}: could not write the figure")
-    return path
-
-
-def write_switcher_card(result: dict[str, Any], weights: str | Path, data_dir: str | Path, out_dir: Path) -> list[Path]:
-    """switcher.card.json + switcher.md from `eval_switcher`'s result and the checkpoint's metadata."""
-    from models.covnet_data import file_sha256
-    from models.dronet import read_checkpoint
-
-    ckpt = read_checkpoint(weights, ARCH_SWITCHER)
-    metas = ckpt.get("data_meta") or []
-    card = {"model": "switcher", "file": str(weights), "sha256": file_sha256(weights), "arch": ARCH_SWITCHER,
-            "hidden": list(HIDDEN), "params": ckpt.get("params"), "train_config": ckpt.get("train_config"),
-            "kept_epoch": ckpt.get("epoch"), "data": metas, "eval": result,
-            "reproduce": [f"uds data planner --flights {m['config']['flights']} --seed0 {m['config']['seed0']} "
-                          f"--workers 2 --out {data_dir}" for m in metas]
-            + [f"uds train switcher --data {data_dir} --out models/weights --seed {ckpt.get('split_seed', 0)}",
-               f"uds eval switcher --data {data_dir} --json --figure models/cards/switcher_confusion.png "
-               "--card models/weights"]}
-    out_dir.mkdir(parents=True, exist_ok=True)
-    pj = out_dir / "switcher.card.json"
-    pj.write_text(json.dumps(card, indent=2, default=str) + "\n")
-    shares = metas[0].get("class_share") if metas else None
-    lines = ["# UDS switcher (MLP 17 → 64 → 64 → 5) — `models/weights/switcher.pt`", "",
-             "Written by `uds eval switcher --card`; `switcher.card.json` holds every figure below.", "",
-             "## Reproduce", "", "```sh", *card["reproduce"], "```", "",
-             f"Data: {sum(m.get('samples', 0) for m in metas):,} samples from "
-             f"{sum(m.get('flights', 0) for m in metas)} flights; class share {shares}.", "",
-             f"Objective: `{ckpt.get('objective', 'ce')}` (`ce` = the paper's cross-entropy on the cheapest class; "
-             "`cost` = expected realised cost, `--objective cost`). Kept epoch "
-             f"{ckpt.get('epoch')} (lowest validation loss); {ckpt.get('params')} parameters.", "",
-             *(["**Read with care**: one class holds most labels, so an accuracy close to the majority baseline "
-                "means the switcher learned little beyond it; the mean realised cost is the figure that matters.", ""]
-               if shares and max(shares.values()) > 0.8 else []),
-             "## The paper's table (split by flight)", "", "| split | size | accuracy | loss |",
-             "| --- | --- | --- | --- |"]
-    for split in ("train", "val", "test"):
-        r = result[split]
-        lines.append(f"| {split} | {r['size']:,} | {r['accuracy']} | {r['loss']} |")
-    lines += ["", f"Majority-class baseline (`{result['majority_class']}` always) on test: "
-              f"{result['majority_baseline_accuracy']}.", "",
-              "Mean realised cost on test (the paper's L + crash penalty; lower is better):", "",
-              "| method | mean cost |", "| --- | --- |",
-              *[f"| {k} | {v} |" for k, v in result["test_mean_cost"].items()], "",
-              f"Threshold baseline (tuned on validation): {result['threshold']}.", "",
-              *_importance_lines(result),
-              "![confusion](../cards/switcher_confusion.png)"]
-    pm = out_dir / "switcher.md"
-    pm.write_text("\n".join(lines) + "\n")
-    return [pj, pm]
-
-
-def _importance_lines(result: dict[str, Any]) -> list[str]:
-    imp = result.get("permutation_importance_test")
-    if not imp:
-        return []
-    lines = ["Permutation importance on test (one feature group shuffled across samples, seed 0):", "",
-             "| shuffled | accuracy | mean cost | choices changed |", "| --- | --- | --- | --- |"]
-    lines += [f"| {k} | {v['accuracy']} | {v['mean_cost']} | {v.get('choices_changed', 0.0)} |" for k, v in imp.items()]
-    share = result.get("prediction_share_by_var_sum_test")
-    if share:
-        lines += ["", f"Class share of the switcher's choices (and of the labels) on test, lowest σ²_sum quartile "
-                  f"(≤ {share['var_sum_q25']}) vs highest (≥ {share['var_sum_q75']}):", "",
-                  "| class | low σ²: switcher | low σ²: labels | high σ²: switcher | high σ²: labels |",
-                  "| --- | --- | --- | --- | --- |"]
-        for n in share["low_quartile"]["switcher"]:
-            lines.append(f"| {n} | {share['low_quartile']['switcher'][n]} | {share['low_quartile']['labels'][n]} | "
-                         f"{share['high_quartile']['switcher'][n]} | {share['high_quartile']['labels'][n]} |")
-    return lines + [""]

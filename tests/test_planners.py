@@ -77,3 +77,21 @@ def test_ruckig_reaches_the_gate_within_limits() -> None:
     assert np.allclose(end.pos_ned_m, g, atol=1e-6)
     speeds = [np.abs(traj.sample(t).vel_ned_m_s) for t in np.linspace(0, traj.duration_s, 50)]
     assert np.all(np.max(speeds, axis=0) <= np.array([4.0, 4.0, 2.0]) + 1e-6)
+
+
+@given(st.sampled_from(POLY[:4]), st.floats(0.0, 30.0), st.floats(-5.0, 6.0))
+def test_pass_speed_is_reachable_and_capped(strategy, d, v0) -> None:
+    """v_pass ≤ the nominal speed and ≤ √(v0² + 2ad): the table's acceleration bounds the speed-up."""
+    alloc = TIME_ALLOCATION[strategy]
+    v = pass_speed(alloc, d, v0)
+    assert 0.0 <= v <= alloc.speed_m_s + 1e-12
+    assert v * v <= max(v0, 0.0) ** 2 + 2.0 * alloc.accel_m_s2 * d + 1e-9
+    if d >= alloc.speed_m_s**2 / (2.0 * alloc.accel_m_s2):
+        assert math.isclose(v, alloc.speed_m_s)  # far enough to reach it from rest: the nominal speed
+
+
+def test_the_table_is_pareto_different() -> None:
+    """No strategy is highest in both speed and acceleration (that made one class win everywhere, issue 4)."""
+    polys = [TIME_ALLOCATION[s] for s in POLY[:4]]
+    for a in polys:
+        assert not all(a.speed_m_s >= b.speed_m_s and a.accel_m_s2 >= b.accel_m_s2 for b in polys)

@@ -38,6 +38,16 @@ def test_cards_describe_the_shipped_files() -> None:
     assert c["dronet_sha256"] == file_sha256(W / "dronet.pt")
 
 
+def test_switcher_card_describes_the_shipped_switcher() -> None:
+    from models.switcher import load_switcher
+
+    card = json.loads((W / "switcher.card.json").read_text())
+    assert card["sha256"] == file_sha256(W / "switcher.pt"), "switcher.card.json is stale: rerun uds eval switcher"
+    assert card["npz_sha256"] == file_sha256(W / "switcher.npz")
+    _, meta = load_switcher(W / "switcher.npz")
+    assert meta["source_sha256"] == card["sha256"], "switcher.npz was exported from another switcher.pt"
+
+
 def test_dronet_beats_a_constant_prediction(heavy_flight: list) -> None:  # type: ignore[type-arg]
     import torch
 
