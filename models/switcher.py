@@ -77,7 +77,7 @@ def export_switcher_npz(pt_path: str | Path, npz_path: str | Path) -> Path:
     arrays = {"feature_mean": w.mean, "feature_std": w.std,
               "meta_json": np.frombuffer(json.dumps(meta, default=str).encode(), np.uint8)}
     for k, (wk, bk) in enumerate(w.layers):
-        arrays[f"w{k}"], arrays[f"b{k}"] = wk, bk
+        arrays[f"w{k}"], arrays[f"b{k}"] = wk.astype(np.float32), bk.astype(np.float32)  # trained in float32: exact
     out = Path(npz_path)
     with out.open("wb") as fh:  # a file handle: np.savez would append ".npz" to another suffix
         np.savez(fh, **arrays)
