@@ -18,6 +18,8 @@ pass too fast to make the next turn is charged with the crash that follows. Its 
 with Δ between the true target gate and the drone at the end of the rollout and T_arrival the rollout's
 length (`app.features.cost`). The label is the cheapest strategy; the 17 features are the pipeline's at the
 snapshot (what the switcher sees at run time). Rows keep the flight seed, so splits can be made by flight.
+A snapshot whose 5 costs tie exactly is dropped: one tick before the commit distance every class flies the
+committed trajectory, and argmin would label it `min-vel` (the first class) for no reason.
 """
 
 from __future__ import annotations
