@@ -11,7 +11,6 @@ is plain numpy (~10 µs, DESIGN §9) and the strategy is the argmax, as in the p
 
 from __future__ import annotations
 
-import hashlib
 import json
 import zipfile
 from dataclasses import dataclass
@@ -71,9 +70,11 @@ def default_switcher_path() -> Path:
 def export_switcher_npz(pt_path: str | Path, npz_path: str | Path) -> Path:
     """The same weights and metadata as plain numpy arrays + JSON: the flight computer loads these without
     torch (the onnxruntime perception path imports no torch either)."""
+    from models.covnet_data import file_sha256
+
     w, ckpt = load_switcher(pt_path)
     meta = {k: v for k, v in ckpt.items() if k not in ("state_dict", "config")}
-    meta["source_sha256"] = _sha256(Path(pt_path))
+    meta["source_sha256"] = file_sha256(pt_path)
     arrays = {"feature_mean": w.mean, "feature_std": w.std,
               "meta_json": np.frombuffer(json.dumps(meta, default=str).encode(), np.uint8)}
     for k, (wk, bk) in enumerate(w.layers):
@@ -82,10 +83,6 @@ def export_switcher_npz(pt_path: str | Path, npz_path: str | Path) -> Path:
     with out.open("wb") as fh:  # a file handle: np.savez would append ".npz" to another suffix
         np.savez(fh, **arrays)
     return out
-
-
-def _sha256(p: Path) -> str:
-    return hashlib.sha256(p.read_bytes()).hexdigest()
 
 
 def _load_npz(path: Path) -> tuple[SwitcherWeights, dict[str, Any]]:
