@@ -1,0 +1,114 @@
+"""The flight log: JSON Lines, one record per line, line-buffered (a SIGKILL loses at most the last line).
+
+Record kinds (`"kind"`), every record with `t_s` (the flight's clock: monotonic seconds in flight,
+simulator seconds in the lock-step race):
+
+- `start`:   the configuration the flight runs with, the software and model versions;
+- `mission`: a phase change: `from`, `to`, `reason`, `detail`;
+- `command`: a command sent to the autopilot (`hold`, `land`, `stop`, `arm`, `offboard`) and its result;
+- `tick`:    one perception + planning tick: `phase`, `frame_seq`, `frame_age_s`, `pose` [r m, θ, ψ, φ rad],
+             `gate_prob`, `var` [σ²_r m², σ²_θ, σ²_ψ, σ²_φ rad²] (null while warming up), `features` (17),
+             `strategy` (what flies), `chosen` (the selector's pick), `probs`, `reason` (track, coast,
+             commit, search, fault, done), `target_gate`, `gate_pos_ned_m`, `setpoint` {pos, vel, acc, yaw},
+             `limited` (the setpoint limits that acted), `latency_ms` {perception, pipeline, tick};
+- `state`:   telemetry at 10 Hz: position, velocity, attitude quaternion, mode, armed, battery;
+- `safety`:  a safety event: the watchdog, a limit that clipped a setpoint, a refused command;
+- `end`:     the ending: `phase`, `reason`, `detail`, `exit_code`.
+
+Non-finite numbers are written as null (JSON has no NaN).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+from collections import Counter
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+
+def _clean(value: Any) -> Any:
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, np.ndarray):
+        return [_clean(float(v)) if np.issubdtype(value.dtype, np.floating) else _clean(v) for v in value.tolist()] \
+            if value.ndim == 1 else [_clean(v) for v in value]
+    if isinstance(value, np.generic):
+        return _clean(value.item())
+    if isinstance(value, dict):
+        return {str(k): _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_clean(v) for v in value]
+    if hasattr(value, "value") and isinstance(getattr(value, "value"), str):  # enums
+        return value.value
+    return value
+
+
+class FlightLog:
+    """Writes records to `path` (created with its folder), or only keeps them in memory when path is None."""
+
+    def __init__(self, path: str | Path | None = None, keep: bool = False) -> None:
+        self.path = Path(path) if path is not None else None
+        self.records: list[dict[str, Any]] = []
+        self._keep = keep or path is None
+        self._lock = threading.Lock()
+        self._file: IO[str] | None = None
+        if self.path is not None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._file = open(self.path, "a", buffering=1, encoding="utf-8")  # noqa: SIM115 - closed in close()
+
+    def write(self, kind: str, t_s: float, **fields: Any) -> None:
+        rec = {"kind": kind, "t_s": _clean(float(t_s)), **{k: _clean(v) for k, v in fields.items()}}
+        with self._lock:
+            if self._keep:
+                self.records.append(rec)
+            if self._file is not None:
+                self._file.write(json.dumps(rec, separators=(",", ":")) + "\n")
+
+    def close(self) -> None:
+        with self._lock:
+            if self._file is not None:
+                self._file.flush()
+                self._file.close()
+                self._file = None
+
+    def __enter__(self) -> FlightLog:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def read_log(path: str | Path) -> list[dict[str, Any]]:
+    """Every record of a flight log; a torn last line (the process was killed mid-write) is skipped."""
+    out = []
+    for line in Path(path).read_text(encoding="utf-8").splitlines():
+        try:
+            out.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue
+    return out
+
+
+def planner_share(records: list[dict[str, Any]]) -> dict[str, float]:
+    """The fraction of racing ticks each strategy flew."""
+    counts = Counter(r["strategy"] for r in records if r["kind"] == "tick" and r.get("phase") == "race")
+    total = sum(counts.values()) or 1
+    return {k: round(v / total, 4) for k, v in sorted(counts.items())}
+
+
+def summary(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """What the log says about the flight: ending, ticks, strategy shares, safety events."""
+    end = next((r for r in reversed(records) if r["kind"] == "end"), None)
+    ticks = [r for r in records if r["kind"] == "tick"]
+    return {
+        "ended": None if end is None else end.get("reason"),
+        "phase": None if end is None else end.get("phase"),
+        "exit_code": None if end is None else end.get("exit_code"),
+        "ticks": len(ticks),
+        "planner_share": planner_share(records),
+        "safety_events": sum(1 for r in records if r["kind"] == "safety"),
+    }

@@ -1,0 +1,276 @@
+"""The mission and its safety rules as one pure state machine: inputs in, one command out, no I/O, no clock.
+
+    CLIMB ──reached (or climb timeout)──► RACE ──last gate──► FINISH ──hover──► LANDING ──disarmed──► LANDED
+      │                                    │                                       ▲
+      └──── fault / shutdown ──────────────┴──► HOLD ──hold_before_land_s──────────┘
+    any phase ── link lost, pilot took over, disarmed in the air ──► ABORTED (stop commanding)
+
+The asyncio shell calls `update()` at the setpoint rate on the monotonic clock; the lock-step race calls
+it on the simulator's clock. The command it returns is what the caller does this step:
+
+- STREAM: send this step's setpoint (CLIMB, RACE, FINISH; and HOLD while the autopilot is still in
+  OFFBOARD, so a lost HOLD command never leaves the vehicle on a stale target);
+- HOLD / LAND: send that command once (again if it did not take effect within `retry_s`);
+- STOP: stop commanding (leave offboard if the link still carries it) and never re-engage;
+- NONE: nothing.
+
+Rules, checked in this order every step (the first that fires wins):
+1. link: no telemetry for `link_loss_s` or the autopilot reports the link down → ABORTED (LINK_LOST);
+2. disarmed while the app flies it → ABORTED (DISARMED); landed and disarmed while LANDING → LANDED;
+3. the watchdog tripped (it already asked for HOLD from its own thread) → HOLD (WATCHDOG);
+4. pilot takeover: a flight mode the app did not ask for (anything but OFFBOARD while it streams; a pilot
+   mode while it holds or lands) → ABORTED (TAKEOVER); the app stays out;
+5. shutdown requested (SIGTERM/SIGINT) → HOLD (SHUTDOWN), then land;
+6. telemetry not finite for `link_loss_s` → HOLD (TELEMETRY_INVALID);
+7. battery below `battery_land_pct` → LANDING (LOW_BATTERY);
+8. the vehicle outside the geofence → HOLD (GEOFENCE);
+9. racing without a camera frame, or without a valid perception output, for `land_after_loss_s`
+   → HOLD (CAMERA_LOST / PERCEPTION_LOST) (shorter losses fly `safe`: the pipeline brakes and hovers);
+10. racing longer than `time_limit_s` → HOLD (TIME_LIMIT);
+11. progress: CLIMB → RACE when the climb target is reached, RACE → FINISH after the last gate,
+    FINISH → LANDING after `finish_hover_s`, HOLD → LANDING after `hold_before_land_s`,
+    LANDING → ABORTED (LAND_TIMEOUT) if still armed after `land_timeout_s`.
+
+Exit code: 0 when LANDED after the course or a shutdown, 3 for every other ending.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+
+
+class Phase(str, Enum):
+    PREFLIGHT = "preflight"
+    CLIMB = "climb"
+    RACE = "race"
+    FINISH = "finish"
+    HOLD = "hold"
+    LANDING = "landing"
+    LANDED = "landed"
+    ABORTED = "aborted"
+
+
+class Command(str, Enum):
+    NONE = "none"
+    STREAM = "stream"
+    HOLD = "hold"
+    LAND = "land"
+    STOP = "stop"
+
+
+class Reason(str, Enum):
+    STARTED = "started"
+    CLIMBED = "climbed"
+    CLIMB_TIMEOUT = "climb_timeout"
+    COURSE_DONE = "course_done"
+    FINISHED = "finished"
+    HELD = "held"
+    DISARMED_ON_GROUND = "disarmed_on_ground"
+    SHUTDOWN = "shutdown"
+    WATCHDOG = "watchdog"
+    TAKEOVER = "takeover"
+    LINK_LOST = "link_lost"
+    DISARMED = "disarmed"
+    TELEMETRY_INVALID = "telemetry_invalid"
+    LOW_BATTERY = "low_battery"
+    GEOFENCE = "geofence"
+    CAMERA_LOST = "camera_lost"
+    PERCEPTION_LOST = "perception_lost"
+    TIME_LIMIT = "time_limit"
+    LAND_TIMEOUT = "land_timeout"
+    COMMAND_FAILED = "command_failed"
+
+
+STREAMING = (Phase.CLIMB, Phase.RACE, Phase.FINISH)
+FLYING = STREAMING + (Phase.HOLD, Phase.LANDING)
+TERMINAL = (Phase.LANDED, Phase.ABORTED)
+# Modes only a pilot (RC or ground station) or the autopilot's own failsafe selects.
+PILOT_MODES = frozenset({"MANUAL", "POSCTL", "ALTCTL", "STABILIZED", "ACRO", "RTL", "MISSION", "TAKEOFF"})
+CLEAN_ENDINGS = (Reason.COURSE_DONE, Reason.SHUTDOWN)
+
+
+@dataclass(frozen=True)
+class MissionRules:
+    climb_timeout_s: float = 8.0
+    time_limit_s: float = 120.0
+    finish_hover_s: float = 1.0
+    land_timeout_s: float = 30.0
+    hold_before_land_s: float = 2.0
+    link_loss_s: float = 1.0
+    land_after_loss_s: float = 3.0
+    battery_land_pct: float = 20.0
+    retry_s: float = 1.5  # a HOLD or LAND that has not shown in the flight mode by then is sent again
+
+
+@dataclass(frozen=True)
+class MissionInputs:
+    """What the machine sees each step (the core fills it from telemetry and its own bookkeeping)."""
+
+    t_s: float
+    connected: bool
+    telemetry_age_s: float  # since the newest position sample (inf before the first)
+    telemetry_finite: bool
+    armed: bool
+    flight_mode: str
+    battery_pct: float  # NaN when unknown
+    in_fence: bool
+    climb_reached: bool
+    course_done: bool
+    frame_age_s: float  # since the newest camera frame (inf before the first)
+    perception_age_s: float  # since the newest valid perception output (inf before the first)
+    watchdog_tripped: bool = False
+    shutdown: bool = False
+
+
+@dataclass(frozen=True)
+class MissionEvent:
+    t_s: float
+    phase_from: Phase
+    phase_to: Phase
+    reason: Reason
+    detail: str = ""
+
+
+class Mission:
+    """One flight's phase and the command for each step. `start()` once the vehicle is armed in offboard."""
+
+    def __init__(self, rules: MissionRules = MissionRules()) -> None:
+        self.rules = rules
+        self.phase = Phase.PREFLIGHT
+        self.reason: Reason | None = None  # why the flight ended (or is ending)
+        self.detail = ""
+        self.events: list[MissionEvent] = []
+        self._entered_t_s = math.nan
+        self._race_t0_s = math.nan
+        self._last_command_t_s = -math.inf
+        self._bad_telemetry_since: float | None = None
+
+    @property
+    def done(self) -> bool:
+        return self.phase in TERMINAL
+
+    @property
+    def exit_code(self) -> int:
+        return 0 if self.phase is Phase.LANDED and self.reason in CLEAN_ENDINGS else 3
+
+    def start(self, t_s: float) -> None:
+        self._go(t_s, Phase.CLIMB, Reason.STARTED)
+
+    def _go(self, t_s: float, phase: Phase, reason: Reason, detail: str = "") -> None:
+        self.events.append(MissionEvent(t_s, self.phase, phase, reason, detail))
+        if phase is Phase.RACE:
+            self._race_t0_s = t_s
+        # The first cause of the ending is kept (a shutdown stays a shutdown through HOLD and LANDING);
+        # an abort always names its own.
+        if phase is Phase.ABORTED or (phase in (Phase.FINISH, Phase.HOLD, Phase.LANDING, Phase.LANDED)
+                                      and self.reason is None):
+            self.reason, self.detail = reason, detail
+        self.phase = phase
+        self._entered_t_s = t_s
+        self._last_command_t_s = -math.inf
+
+    def _fault(self, t_s: float, reason: Reason, detail: str = "") -> Command:
+        if self.phase in STREAMING:
+            self._go(t_s, Phase.HOLD, reason, detail)
+            self._last_command_t_s = t_s
+            return Command.HOLD
+        return Command.NONE  # already holding or landing: the fault changes nothing
+
+    def _abort(self, t_s: float, reason: Reason, detail: str = "") -> Command:
+        self._go(t_s, Phase.ABORTED, reason, detail)
+        return Command.STOP
+
+    def command_failed(self, t_s: float, command: Command, detail: str) -> None:
+        """A HOLD or LAND the autopilot refused: a refused HOLD goes straight to landing."""
+        if command is Command.HOLD and self.phase is Phase.HOLD:
+            self._go(t_s, Phase.LANDING, Reason.COMMAND_FAILED, detail)
+
+    def update(self, x: MissionInputs) -> Command:
+        r, t = self.rules, x.t_s
+        if self.phase is Phase.PREFLIGHT or self.done:
+            return Command.NONE
+        # 1. link
+        if not x.connected or x.telemetry_age_s > r.link_loss_s:
+            detail = "autopilot reports the link down" if not x.connected else \
+                f"no telemetry for {x.telemetry_age_s:.1f} s"
+            return self._abort(t, Reason.LINK_LOST, detail)
+        # 2. armed state
+        if not x.armed:
+            if self.phase is Phase.LANDING:
+                self._go(t, Phase.LANDED, Reason.DISARMED_ON_GROUND)
+                return Command.NONE
+            return self._abort(t, Reason.DISARMED, f"disarmed in phase {self.phase.value}")
+        # 3. watchdog (it has already asked for HOLD itself)
+        if x.watchdog_tripped and self.phase in STREAMING:
+            return self._fault(t, Reason.WATCHDOG, "streamer or perception stalled")
+        # 4. pilot takeover
+        mode = x.flight_mode
+        if (self.phase in STREAMING and mode != "OFFBOARD") or \
+                (self.phase in (Phase.HOLD, Phase.LANDING) and mode in PILOT_MODES):
+            return self._abort(t, Reason.TAKEOVER, f"flight mode {mode} in phase {self.phase.value}")
+        # 5. shutdown
+        if x.shutdown and self.phase in STREAMING:
+            return self._fault(t, Reason.SHUTDOWN, "stop requested")
+        # 6. telemetry values
+        if not x.telemetry_finite:
+            if self._bad_telemetry_since is None:
+                self._bad_telemetry_since = t
+            if t - self._bad_telemetry_since > r.link_loss_s:
+                return self._fault(t, Reason.TELEMETRY_INVALID, "non-finite telemetry")
+        else:
+            self._bad_telemetry_since = None
+        # 7. battery
+        if self.phase in STREAMING + (Phase.HOLD,) and math.isfinite(x.battery_pct) and \
+                x.battery_pct < r.battery_land_pct:
+            self._go(t, Phase.LANDING, Reason.LOW_BATTERY, f"battery {x.battery_pct:.0f} %")
+            self._last_command_t_s = t
+            return Command.LAND
+        # 8. geofence
+        if not x.in_fence and self.phase in STREAMING:
+            return self._fault(t, Reason.GEOFENCE, "vehicle outside the geofence")
+        # 9, 10. racing rules
+        if self.phase is Phase.RACE:
+            if x.frame_age_s > r.land_after_loss_s:
+                return self._fault(t, Reason.CAMERA_LOST, f"no camera frame for {x.frame_age_s:.1f} s")
+            if x.perception_age_s > r.land_after_loss_s:
+                return self._fault(t, Reason.PERCEPTION_LOST,
+                                   f"no valid perception output for {x.perception_age_s:.1f} s")
+            if t - self._race_t0_s > r.time_limit_s:
+                return self._fault(t, Reason.TIME_LIMIT, f"racing for {r.time_limit_s:.0f} s")
+        return self._progress(x)
+
+    def _progress(self, x: MissionInputs) -> Command:
+        r, t = self.rules, x.t_s
+        since = t - self._entered_t_s
+        if self.phase is Phase.CLIMB:
+            if x.climb_reached:
+                self._go(t, Phase.RACE, Reason.CLIMBED)
+            elif since > r.climb_timeout_s:
+                self._go(t, Phase.RACE, Reason.CLIMB_TIMEOUT)
+        elif self.phase is Phase.RACE and x.course_done:
+            self._go(t, Phase.FINISH, Reason.COURSE_DONE)
+        elif self.phase is Phase.FINISH and since >= r.finish_hover_s:
+            self._go(t, Phase.LANDING, Reason.FINISHED)
+            self._last_command_t_s = t
+            return Command.LAND
+        elif self.phase is Phase.HOLD:
+            if since >= r.hold_before_land_s:
+                self._go(t, Phase.LANDING, Reason.HELD)
+                self._last_command_t_s = t
+                return Command.LAND
+            if x.flight_mode == "OFFBOARD":
+                if t - self._last_command_t_s > r.retry_s:
+                    self._last_command_t_s = t
+                    return Command.HOLD
+                return Command.STREAM  # until HOLD shows: a fresh hover target, never a stale one
+            return Command.NONE
+        elif self.phase is Phase.LANDING:
+            if since > r.land_timeout_s:
+                return self._abort(t, Reason.LAND_TIMEOUT, f"still armed {r.land_timeout_s:.0f} s after LAND")
+            if x.flight_mode != "LAND" and t - self._last_command_t_s > r.retry_s:
+                self._last_command_t_s = t
+                return Command.LAND
+            return Command.NONE
+        return Command.STREAM if self.phase in STREAMING else Command.NONE
