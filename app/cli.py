@@ -12,26 +12,14 @@ import json
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+
+from app.cli_util import UserError, emit
 
 PLANNERS = ("uds", "min-vel", "min-acc", "min-jerk", "min-jerk-stop", "threshold", "ruckig", "oracle")
 # Until the planners and the switcher exist (issue 4), `scripted` — a pilot that knows the true gates —
 # is the only pilot that flies; it is a simulator demo, not UDS.
 PILOTS = ("scripted",) + PLANNERS
 NOISE = ("none", "paper", "heavy")
-
-
-class UserError(Exception):
-    """A mistake the user can fix: printed as one line, exit code 2."""
-
-
-def emit(result: dict[str, Any], args: argparse.Namespace) -> None:
-    if getattr(args, "out", None):
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "result.json").write_text(json.dumps(result, indent=2) + "\n")
-    if getattr(args, "json", False):
-        print(json.dumps(result))
 
 
 def not_yet(what: str, issue: str) -> Callable[[argparse.Namespace], int]:
@@ -48,8 +36,8 @@ def _cmd_sim(args: argparse.Namespace) -> int:
             print(f"uds sim --planner {args.planner} --transport {args.transport}: not yet implemented "
                   "(issue 4: the switcher; the MAVLink flight runtime is a later issue)", file=sys.stderr)
             return 2
-        from app.lockstep_runner import RunConfig, run_lockstep
         from models.perception import load_perception
+        from sim_bridge.lockstep_runner import RunConfig, run_lockstep
         from sim_bridge.tracks import load_track
 
         course = load_track(args.track)
@@ -86,7 +74,7 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
 
 def _cmd_bench(args: argparse.Namespace) -> int:
     if args.what == "race":
-        from app.bench_race import run_bench_race, table_md, write_outputs
+        from sim_bridge.bench_race import run_bench_race, table_md, write_outputs
 
         planners = [p for p in args.planners.split(",") if p]
         for p in planners:
@@ -102,15 +90,15 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             print(json.dumps({k: v for k, v in rresult.items() if k != "runs"}))
         return 0
     if args.what == "planner":
-        from app.bench_planner import print_bench as print_planner
-        from app.bench_planner import run_bench_planner
+        from models.training.bench_labels import run_bench_planner
+        from sim_bridge.bench_planner import print_bench as print_planner
 
         presult = run_bench_planner(seconds=args.seconds)
         print_planner(presult)
         emit(presult, args)
         return 0
     if args.what == "perception":
-        from models.bench_perception import print_bench, run_bench_perception
+        from models.training.bench_perception import print_bench, run_bench_perception
 
         result = run_bench_perception(seconds=args.seconds)
         print_bench(result)
@@ -183,7 +171,7 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--config", required=True)
     f.set_defaults(func=not_yet("fly", "a later issue: the flight runtime"))
 
-    from models.cli import add_model_commands
+    from models.training.cli import add_model_commands
 
     add_model_commands(sub, outputs)
     return p

@@ -27,13 +27,13 @@ each is the cheapest somewhere and a switcher has something to learn:
 | `min-jerk-stop` | 3.0   | 8.0   | from (near) rest, short range; stops after gate | 10/10, 14.7 s           |
 | `min-vel`       | 2.5   | 12.0  | a short hop from a hover (velocity step)        | 7/10, 16.9 s (slowest)  |
 
-(speed m/s, accel m/s²; races: `models/ship_switcher.sh`, `models/cards/race_preview/paper`.) Labels from
+(speed m/s, accel m/s²; races: `models/training/ship_switcher.sh`, `models/cards/race_preview/paper`.) Labels from
 this table (`uds data planner --flights 1000`): min-acc 72.7 %, min-jerk 18.4 %, min-vel 3.9 %,
 min-jerk-stop 3.3 %, safe 1.7 %. The lap-time order is the paper's but for min-jerk vs min-jerk-stop
 (within 0.2 s of each other in the paper); the safety order is not: `min-vel`'s velocity steps track
 worst, and it is the least safe here, where the paper has it the safest.
 
-History (issue 4): v1 (min-acc 3.0, min-jerk 2.5 m/s) made min-acc the fastest and as safe as the others;
+History: v1 (min-acc 3.0, min-jerk 2.5 m/s) made min-acc the fastest and as safe as the others;
 v2 (min-vel 1.2/1.5, min-acc 4.0/6.0, min-jerk 3.0/4.5, stop 2.2/3.5) had min-acc highest in *both*
 speed and acceleration, and every polynomial ended at its nominal speed however short the segment:
 min-acc was fastest from every state, 94 % of the labels. v3 is this table with the `pass_speed` cap.
@@ -84,7 +84,7 @@ TIME_ALLOCATION: dict[Strategy, Allocation] = {
 }
 
 # ruckig limits (per axis: north, east, down): documented here, used only by the ruckig strategy.
-# Chosen near min-acc's nominal speed: the PX4-like controller tracks ≤ 3 m/s turns cleanly (issue 2).
+# Chosen near min-acc's nominal speed: the PX4-like controller tracks ≤ 3 m/s turns cleanly.
 RUCKIG_MAX_VEL_M_S = (3.0, 3.0, 1.5)
 RUCKIG_MAX_ACC_M_S2 = (4.0, 4.0, 2.5)
 RUCKIG_MAX_JERK_M_S3 = (20.0, 20.0, 12.0)
@@ -169,7 +169,7 @@ def pass_speed(alloc: Allocation, distance_m: float, v_along_m_s: float) -> floa
 
     Without this bound every polynomial ends at the nominal speed however short the segment, so the
     acceleration in the table is no limit at all and the strategy with the highest speed is fastest
-    everywhere (issue 4: one label class). With it, a high-speed / low-acceleration strategy is fastest
+    everywhere (the labels collapse to one class). With it, a high-speed / low-acceleration strategy is fastest
     when already moving and far from the gate, a high-acceleration one from a slow start.
     """
     v0 = max(v_along_m_s, 0.0)

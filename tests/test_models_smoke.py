@@ -11,11 +11,11 @@ import torch
 
 from app.cli import main
 from models.covnet import CovNet, covnet_loss, load_covnet
-from models.dataset import DataError, gen_config, generate, load_frames, load_sequences
 from models.dronet import DroNet, ModelLoadError, load_dronet, save_checkpoint
-from models.flights import fly
-from models.train_covnet import CovnetTrainConfig, train_covnet
-from models.train_dronet import DronetTrainConfig, train_dronet
+from models.training.dataset import DataError, gen_config, generate, load_frames, load_sequences
+from models.training.flights import fly
+from models.training.train_covnet import CovnetTrainConfig, train_covnet
+from models.training.train_dronet import DronetTrainConfig, train_dronet
 
 
 @pytest.fixture(scope="module")

@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 
 from app.cli import main
-from models.dataset import gen_config, generate
 from models.perception import (
     SEQ_LEN,
     Perception,
@@ -22,6 +21,7 @@ from models.perception import (
     PerceptionLoadError,
     load_perception,
 )
+from models.training.dataset import gen_config, generate
 
 
 @pytest.fixture(scope="module")

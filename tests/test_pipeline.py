@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 
 from app.cli import main
-from app.lockstep_runner import RunConfig, _state, approximate_gates, climb, run_lockstep
 from app.pipeline import FixedSelector, Pipeline, TickOutput
 from app.planners import Strategy
 from models.perception import load_perception
 from sim_bridge.lockstep import LockstepConfig, LockstepSim
+from sim_bridge.lockstep_flight import approximate_gates, climb, vehicle_state
+from sim_bridge.lockstep_runner import RunConfig, run_lockstep
 from sim_bridge.tracks import load_track
 
 WEIGHTS = Path(__file__).resolve().parents[1] / "models" / "weights"
@@ -46,7 +47,7 @@ def test_setpoints_stay_continuous_across_ticks(perception) -> None:  # type: ig
     sim.step(1 / 15)
     for _ in range(120):
         frame = sim.latest_frame()
-        out = pipe.tick(sim.t_s, frame.image_rgb if frame else None, _state(sim))
+        out = pipe.tick(sim.t_s, frame.image_rgb if frame else None, vehicle_state(sim))
         if prev is not None:
             a, b = prev.setpoint(sim.t_s), out.setpoint(sim.t_s)
             jumps.append(max(np.abs(a.pos_ned_m - b.pos_ned_m).max(), np.abs(a.vel_ned_m_s - b.vel_ned_m_s).max()))

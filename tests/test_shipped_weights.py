@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from models.covnet_data import file_sha256
 from models.dronet import load_dronet
-from models.flights import draw_flight, fly
 from models.perception import load_perception
-from models.train_dronet import BASELINE_NOISE_MAX, pose_errors
+from models.training.flights import draw_flight, fly
+from models.training.train_dronet import BASELINE_NOISE_MAX, pose_errors
+from models.version import file_sha256
 
 W = Path(__file__).resolve().parents[1] / "models" / "weights"
 pytestmark = pytest.mark.skipif(not (W / "covnet.onnx").is_file(), reason="shipped weights missing")

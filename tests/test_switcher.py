@@ -16,7 +16,7 @@ from app.cli import main
 from app.planners import SWITCHER_CLASSES
 from models.dronet import save_checkpoint
 from models.switcher import ARCH_SWITCHER, build_mlp, export_switcher_npz, load_switcher
-from models.train_switcher import _Arch, split_by_flight, tune_threshold
+from models.training.train_switcher import _Arch, split_by_flight, tune_threshold
 from models.version import ModelLoadError
 
 WEIGHTS = Path(__file__).resolve().parents[1] / "models" / "weights"

@@ -26,10 +26,11 @@ import torch
 from numpy.typing import NDArray
 
 from models.covnet import ARCH_COVNET, LOSSES, CovNet, CovnetConfig, covnet_loss
-from models.covnet_data import file_sha256, label_sequences, load_predictions
-from models.dataset import SEQ_LEN, DataError, load_sequences
 from models.dronet import POSE_NAMES, PoseNorm, count_params, read_checkpoint, save_checkpoint
-from models.train_dronet import masks
+from models.training.covnet_data import label_sequences, load_predictions
+from models.training.dataset import SEQ_LEN, DataError, load_sequences
+from models.training.train_dronet import masks
+from models.version import file_sha256
 
 
 @dataclass(frozen=True)

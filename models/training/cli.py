@@ -11,6 +11,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from app.cli_util import emit
+
 Outputs = Callable[[argparse.ArgumentParser], None]
 
 
@@ -19,7 +21,7 @@ Outputs = Callable[[argparse.ArgumentParser], None]
 
 def _cmd_data(args: argparse.Namespace) -> int:
     if args.what == "planner":
-        from models.planner_data import PlannerDataConfig, generate_planner_data
+        from models.training.planner_data import PlannerDataConfig, generate_planner_data
 
         pcfg = PlannerDataConfig(flights=args.flights, seed0=args.seed0, workers=args.workers,
                                  horizon_s=args.horizon, flight_limit_s=args.flight_limit,
@@ -31,7 +33,7 @@ def _cmd_data(args: argparse.Namespace) -> int:
         if args.json:
             print(json.dumps(meta))
         return 0
-    from models.dataset import SPLITS, gen_config, generate
+    from models.training.dataset import SPLITS, gen_config, generate
 
     products = ("dronet", "covnet") if args.product == "all" else (args.product,)
     splits = SPLITS if args.split == "all" else (args.split,)
@@ -54,7 +56,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     if args.what != "switcher" and args.data is None:
         args.data = "data/perception"
     if args.what == "switcher":
-        from models.train_switcher import SwitcherTrainConfig, train_switcher
+        from models.training.train_switcher import SwitcherTrainConfig, train_switcher
 
         res = train_switcher(Path(args.data or "data/planner"), Path(args.out), SwitcherTrainConfig(
             epochs=args.epochs or 60, seed=args.seed, max_steps=args.max_steps, objective=args.objective),
@@ -66,7 +68,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     if args.what == "perception":
         return _train_perception(args)
     if args.what == "dronet":
-        from models.train_dronet import DronetTrainConfig, train_dronet
+        from models.training.train_dronet import DronetTrainConfig, train_dronet
 
         cfg = DronetTrainConfig(epochs=args.epochs or 15, seed=args.seed, batch_size=args.batch_size, lr=args.lr,
                                 weight_decay=args.weight_decay, threads=args.threads, flip=not args.no_flip,
@@ -74,7 +76,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
                                 bf16=not args.fp32)
         result = train_dronet(Path(args.data), Path(args.out), cfg, resume=args.resume, progress=not args.quiet)
     else:
-        from models.train_covnet import CovnetTrainConfig, train_covnet
+        from models.training.train_covnet import CovnetTrainConfig, train_covnet
 
         ccfg = CovnetTrainConfig(epochs=args.epochs or 20, seed=args.seed, loss=args.loss,
                                  batch_size=args.batch_size or 64, lr=args.lr or 1e-3,
@@ -91,9 +93,9 @@ def _train_perception(args: argparse.Namespace) -> int:
     """DroNet, then CovNet on it (--loss), then covnet.pt = covnet_{loss}.pt and the ONNX export."""
     import shutil
 
-    from models.export_onnx import export_onnx
-    from models.train_covnet import CovnetTrainConfig, train_covnet
-    from models.train_dronet import DronetTrainConfig, train_dronet
+    from models.training.export_onnx import export_onnx
+    from models.training.train_covnet import CovnetTrainConfig, train_covnet
+    from models.training.train_dronet import DronetTrainConfig, train_dronet
 
     out = Path(args.out)
     dres = train_dronet(Path(args.data), out, DronetTrainConfig(
@@ -112,14 +114,12 @@ def _train_perception(args: argparse.Namespace) -> int:
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
-    from app.cli import emit
-
     if args.what == "switcher":
-        from models.train_switcher import eval_switcher
+        from models.training.train_switcher import eval_switcher
 
         sres = eval_switcher(args.data or "data/planner", args.switcher, figure=args.figure)
         if args.card:
-            from models.switcher_card import write_switcher_card
+            from models.training.switcher_card import write_switcher_card
 
             sres["card"] = [str(p) for p in write_switcher_card(sres, args.switcher, args.data or "data/planner",
                                                                  Path(args.card))]
@@ -127,12 +127,12 @@ def _cmd_eval(args: argparse.Namespace) -> int:
               f"{sres['majority_baseline_accuracy']}); test mean cost {sres['test_mean_cost']}", flush=True)
         emit(sres, args)
         return 0
-    from models.eval_perception import eval_perception
+    from models.training.eval_perception import eval_perception
 
     result = eval_perception(args.data or "data/perception", args.dronet, args.covnet, figure=args.figure,
                              workers=args.workers, progress=not args.quiet, compare_covnet=args.compare_covnet)
     if args.cards:
-        from models.cards import write_cards
+        from models.training.cards import write_cards
 
         bench = json.loads(Path(args.bench_json).read_text()) if args.bench_json else None
         result["cards"] = [str(p) for p in write_cards(result, Path(args.cards), bench)]
@@ -146,8 +146,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
-    from app.cli import emit
-    from models.export_onnx import export_onnx
+    from models.training.export_onnx import export_onnx
 
     result = export_onnx(args.dronet, args.covnet, args.out_dir)
     print(f"uds export onnx: {result['dronet_onnx']}, {result['covnet_onnx']} (max |onnx - torch| "

@@ -1,7 +1,7 @@
 #!/bin/bash
-# Usage: models/ship_perception.sh nll mse   — ship CovNet (loss $1), export ONNX, bench, evaluate on the test splits and write the model cards.
+# Usage: models/training/ship_perception.sh nll mse   — ship CovNet (loss $1), export ONNX, bench, evaluate on the test splits and write the model cards.
 set -e
-cd "$(dirname "$0")/.."
+cd "$(dirname "$0")/../.."
 B=.venv/bin
 LOSS=$1; OTHER=$2
 cp models/weights/covnet_$LOSS.pt models/weights/covnet.pt

@@ -1,9 +1,9 @@
 #!/bin/bash
-# Usage: models/ship_switcher.sh DATA[,DATA...]  — train the switcher on `uds data planner` output (seed 0), evaluate it on the
+# Usage: models/training/ship_switcher.sh DATA[,DATA...]  — train the switcher on `uds data planner` output (seed 0), evaluate it on the
 # held-out flights (model card, confusion matrix), and fly the race preview: 10 paired flights per method on random courses
 # (seeds 1,000,000–1,000,009), `paper` noise with the filter on and off, and `heavy` noise. Outputs under models/cards/.
 set -e
-cd "$(dirname "$0")/.."
+cd "$(dirname "$0")/../.."
 B=.venv/bin
 DATA=$1
 $B/uds train switcher --data "$DATA" --out models/weights --seed 0
@@ -17,7 +17,7 @@ $B/uds bench race --flights 10 --planners $ALL --noise paper --jobs 2 --out $R/p
 $B/uds bench race --flights 10 --planners $ALL --noise paper --no-filter --jobs 2 --out $R/paper_raw
 $B/uds bench race --flights 10 --planners $ALL --noise heavy --jobs 2 --out $R/heavy
 $B/uds bench planner --seconds 0.5 --out models/cards/bench_planner
-# Every planner on the paper course and a random one (one line of DESIGN §8 JSON each).
+# Every planner on the paper course and a random one (one line of `uds sim` result JSON each).
 S=models/cards/sim_every_planner.jsonl
 : > $S
 for TRACK in paper random:1000001; do

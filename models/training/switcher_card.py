@@ -42,8 +42,8 @@ def confusion_png(conf: NDArray[np.int64], path: Path) -> Path:
 
 def write_switcher_card(result: dict[str, Any], weights: str | Path, data_dir: str | Path, out_dir: Path) -> list[Path]:
     """switcher.card.json + switcher.md from `eval_switcher`'s result and the checkpoint's metadata."""
-    from models.covnet_data import file_sha256
     from models.dronet import read_checkpoint
+    from models.version import file_sha256
 
     ckpt = read_checkpoint(weights, ARCH_SWITCHER)
     metas = ckpt.get("data_meta") or []

@@ -1,4 +1,4 @@
-"""`uds data planner`: switcher labels by branching the lock-step simulator (paper §III-B, DESIGN §4).
+"""`uds data planner`: switcher labels by branching the lock-step simulator (paper §III-B).
 
 One flight per seed (planner seeds 900,000–999,999: disjoint from every perception seed and below the
 benchmark's): course `random_track(seed)`, disturbance preset none / paper / heavy with probability 1/3 each,
@@ -7,31 +7,22 @@ switcher classes at random and keeps it for 1–6 decision windows (so the snaps
 strategy leads to, sustained fast flight included),
 with the learned perception in the loop.
 
-Every `DECISION_TICKS` ticks while the pipeline is tracking a gate, the whole state is snapshotted (vehicle,
-camera schedule position, pipeline, CovNet's ring buffer) and each of the 5 strategies is rolled forward from
-the same snapshot, with the same noise and the same perception, until the referee counts the target gate
-passed, the flight ends (crash or miss), or `HORIZON_S` runs out; after a pass it rolls `EXIT_S` more, so a
-pass too fast to make the next turn is charged with the crash that follows. Its cost is the paper's
-
-    L = √(Δx² + Δy² + Δz² + (|Δψ| − π/2)²) · T_arrival  (+ CRASH_PENALTY on a crash or miss)
-
-with Δ between the true target gate and the drone at the end of the rollout and T_arrival the rollout's
-length (`app.features.cost`). The label is the cheapest strategy; the 17 features are the pipeline's at the
-snapshot (what the switcher sees at run time). Rows keep the flight seed, so splits can be made by flight.
-A snapshot whose 5 costs tie exactly is dropped: one tick before the commit distance every class flies the
-committed trajectory, and argmin would label it `min-vel` (the first class) for no reason.
+Every `DECISION_TICKS` ticks while the pipeline is tracking a gate, the simulator is branched
+(`sim_bridge.branching`): each of the 5 strategies is rolled forward from the same snapshot, with the same
+noise and the same perception, to the target gate (+ `EXIT_S`) or `HORIZON_S`, and costed by the paper's
+L (+ CRASH_PENALTY on a crash or miss). The label is the cheapest strategy; the 17 features are the
+pipeline's at the snapshot (what the switcher sees at run time). Rows keep the flight seed, so splits can be
+made by flight. A snapshot whose 5 costs tie exactly is dropped: one tick before the commit distance every
+class flies the committed trajectory, and argmin would label it `min-vel` (the first class) for no reason.
 """
 
 from __future__ import annotations
 
-import copy
 import json
 import multiprocessing as mp
 import os
 import sys
 import time
-from collections import Counter
-from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -39,21 +30,18 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from app.features import CRASH_PENALTY, N_FEATURES, cost
-from app.frames import quat_to_rot, rot_to_euler, wrap_pi
-from app.lockstep_runner import TICK_HZ, approximate_gates, climb, step_tick
+from app.features import CRASH_PENALTY, N_FEATURES
 from app.pipeline import FixedSelector, Pipeline, PipelineConfig, TickOutput
 from app.planners import SWITCHER_CLASSES, Strategy
 from models.perception import Perception
+from sim_bridge.branching import DECISION_TICKS, HORIZON_S, rollout_costs, run_ticks
 from sim_bridge.disturbances import PRESETS
 from sim_bridge.lockstep import LockstepConfig, LockstepSim
+from sim_bridge.lockstep_flight import TICK_HZ, approximate_gates, climb
 from sim_bridge.tracks import random_track
 
 PLANNER_SEED0 = 900_000
 PLANNER_SEED_END = 1_000_000
-DECISION_TICKS = 10  # a snapshot every 10 ticks (0.67 s) while tracking
-HORIZON_S = 2.0
-EXIT_S = 0.6  # after the target gate, keep rolling this long: a crash there is charged to the decision
 FLIGHT_LIMIT_S = 60.0
 DATA_VERSION = 1
 
@@ -74,85 +62,6 @@ class PlannerDataConfig:
             raise ValueError("flights and workers must be ≥ 1")
         if not (PLANNER_SEED0 <= self.seed0 and self.seed0 + self.flights <= PLANNER_SEED_END):
             raise ValueError(f"planner seeds must lie in [{PLANNER_SEED0}, {PLANNER_SEED_END})")
-
-
-def _run_ticks(sim: LockstepSim, pipe: Pipeline, out: TickOutput | None, n_ticks: int | None,
-               stop_gate: int | None, limit_s: float,
-               on_tick: Callable[[TickOutput], None] | None = None) -> tuple[TickOutput | None, float]:
-    """Tick the pipeline (and stream its setpoints) for n ticks, or until gate `stop_gate` is passed."""
-    t0 = sim.t_s
-    k = 0
-    while sim.vehicle.outcome is None and sim.t_s - t0 < limit_s and (n_ticks is None or k < n_ticks):
-        if stop_gate is not None and sim.vehicle.gates_passed > stop_gate:
-            break
-        out = step_tick(sim, pipe, stop_gate)
-        if on_tick is not None:
-            on_tick(out)
-        k += 1
-    return out, sim.t_s - t0
-
-
-def _snapshot(sim: LockstepSim, pipe: Pipeline) -> tuple[LockstepSim, Pipeline, list[NDArray[np.float32]]]:
-    cam = sim.camera
-    memo: dict[int, Any] = {id(pipe.perception): pipe.perception, id(sim.cfg): sim.cfg}
-    if cam is not None:
-        memo.update({id(cam.renderer): cam.renderer, id(cam.schedule): cam.schedule})
-    sim_c, pipe_c = copy.deepcopy((sim, pipe), memo)
-    return sim_c, pipe_c, pipe.perception.snapshot()
-
-
-def rollout_costs(sim: LockstepSim, pipe: Pipeline, horizon_s: float, exit_s: float = EXIT_S,
-                  realizations: int = 1) -> tuple[NDArray[np.float64], list[str]]:
-    """Cost of each switcher class from this state (mean over `realizations` sensor-noise draws, the first
-    being the flight's own); the state itself is left untouched. Every strategy sees the same draws."""
-    gate_index = sim.vehicle.gates_passed
-    gate = sim.cfg.track.gates[gate_index]
-    buffer = pipe.perception.snapshot()
-    costs = np.zeros(len(SWITCHER_CLASSES))
-    outcomes: list[str] = []
-    for k, strategy in enumerate(SWITCHER_CLASSES):
-        total, crashes, arrivals = 0.0, 0, 0
-        for r in range(realizations):
-            s, p, _ = _snapshot(sim, pipe)
-            if r > 0 and s.camera is not None:
-                s.camera.seed = int(s.camera.seed) * 64 + r  # another sensor-noise draw, same episodes
-            p.perception.restore(buffer)
-            p.selector = FixedSelector(strategy)
-            out, elapsed = _run_ticks(s, p, None, None, gate_index, horizon_s)
-            st = s.vehicle.state
-            yaw = rot_to_euler(quat_to_rot(st.quat_wxyz))[2]
-            arrived = s.vehicle.gates_passed > gate_index
-            dpos = np.zeros(3) if arrived else gate.pos - st.pos_ned_m
-            if arrived and s.vehicle.outcome is None and exit_s > 0.0:
-                # The exit counts too: a pass too fast to make the next turn ends in a crash just after the gate.
-                _run_ticks(s, p, out, int(round(exit_s * TICK_HZ)), None, exit_s)
-            crashed = s.vehicle.outcome not in (None, "success")
-            total += cost(dpos, float(wrap_pi(gate.yaw_rad - yaw)), max(elapsed, 1.0 / TICK_HZ), crashed)
-            crashes += crashed
-            arrivals += arrived
-        costs[k] = total / realizations
-        outcomes.append("crash" if crashes else "arrived" if arrivals == realizations else "horizon")
-    pipe.perception.restore(buffer)
-    return costs, outcomes
-
-
-def fly_oracle(sim: LockstepSim, pipe: Pipeline, time_limit_s: float, decision_ticks: int = DECISION_TICKS,
-               horizon_s: float = HORIZON_S) -> Counter[str]:
-    """The hindsight oracle (benchmarks only): at every decision, branch all 5 strategies and fly the cheapest."""
-    shares: Counter[str] = Counter()
-    t_end = sim.t_s + time_limit_s
-    out: TickOutput | None = None
-    sim.step(1.0 / TICK_HZ)
-
-    def count(o: TickOutput) -> None:
-        shares[o.strategy.value] += 1
-
-    while sim.vehicle.outcome is None and not pipe.done and sim.t_s < t_end:
-        if out is not None and out.reason == "track" and sim.vehicle.gates_passed < len(sim.cfg.track.gates):
-            c, _ = rollout_costs(sim, pipe, horizon_s)
-            pipe.selector = FixedSelector(SWITCHER_CLASSES[int(np.argmin(c))])
-        out, _ = _run_ticks(sim, pipe, out, decision_ticks, None, time_limit_s, count)
-    return shares
 
 
 _WORKER: dict[str, Any] = {}
@@ -200,7 +109,7 @@ def flight_samples(seed: int, perception: Perception, cfg: PlannerDataConfig) ->
             pipe.selector = FixedSelector(SWITCHER_CLASSES[int(rng.choice(len(SWITCHER_CLASSES), p=behaviour_p))])
             hold = int(rng.integers(1, 7))
         hold -= 1
-        out, _ = _run_ticks(sim, pipe, out, cfg.decision_ticks, None, cfg.flight_limit_s)
+        out, _ = run_ticks(sim, pipe, out, cfg.decision_ticks, None, cfg.flight_limit_s)
     n = len(feats)
     return {"seed": np.full(n, seed, np.int32), "t_s": np.asarray(ts, np.float32).reshape(n),
             "features": np.asarray(feats, np.float32).reshape(n, N_FEATURES),

@@ -29,7 +29,6 @@ import torch
 from numpy.typing import NDArray
 from torch import nn
 
-from models.dataset import FrameSet, load_frames
 from models.dronet import (
     ARCH_DRONET,
     MIN_PIXELS,
@@ -41,6 +40,7 @@ from models.dronet import (
     read_checkpoint,
     save_checkpoint,
 )
+from models.training.dataset import FrameSet, load_frames
 
 BASELINE_NOISE_MAX = 0.6  # the presets' always-on sensor noise; "clean" = no episode active
 

@@ -1,5 +1,5 @@
 """`uds bench race`: paired lock-step races, every method on the same (course, initial state, noise schedule)
-per flight seed (DESIGN §5), with the learned perception in the loop. Seeds start at 1,000,000, disjoint
+per flight seed, with the learned perception in the loop. Seeds start at 1,000,000, disjoint
 from every training seed; flight k flies course `random:(seed0 + k)` with simulator seed seed0 + k.
 
 Per method: success rate with a 95 % Wilson interval, lap time mean / std over successful flights, crash
@@ -40,7 +40,7 @@ def _init(backend: str) -> None:
 
 
 def _job(args: tuple[int, str, str, bool, str | None]) -> dict[str, Any]:
-    from app.lockstep_runner import RunConfig, run_lockstep
+    from sim_bridge.lockstep_runner import RunConfig, run_lockstep
     from sim_bridge.tracks import load_track
 
     seed, planner, noise, use_filter, switcher = args

@@ -15,16 +15,15 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from models.flights import fly
+from models.training.flights import fly
+from models.training.severity import severity
+from models.training.train_dronet import clean_mask
 
 PANEL = 400
 TEXT_H = 92
 
 
 def _pick(extra: dict[str, Any]) -> list[tuple[int, bool]]:
-    from models.eval_perception import severity
-    from models.train_dronet import clean_mask
-
     lab, ends = extra["labels"], extra["win"].end
     r = lab["pose"][ends, 0]
     ok = (lab["vis"][ends] == 0) & (r >= 3.0) & (r <= 6.0)

@@ -16,8 +16,8 @@ import numpy as np
 import torch
 
 from models.covnet import ARCH_COVNET, load_covnet
-from models.covnet_data import file_sha256
 from models.dronet import ARCH_DRONET, MODEL_VERSION, ModelLoadError, load_dronet
+from models.version import file_sha256
 
 OPSET = 17
 PARITY_TOL = 1e-4

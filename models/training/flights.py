@@ -36,9 +36,9 @@ from sim_bridge.scripted_pilot import PilotConfig, ScriptedPilot
 from sim_bridge.tracks import Gate, Track, random_track
 from sim_bridge.vehicle import FlightMode, LandedState, SimVehicle, WindConfig
 
-TICK_HZ = 15.0  # the perception clock (DESIGN §1)
+TICK_HZ = 15.0  # the perception clock
 VIS_CODES = ("visible", "partial", "occluded", "not_visible")  # stored as int8 index; "no next gate" = 3
-MAX_SEED = 1_000_000  # training seeds stay below the benchmark's (DESIGN §5)
+MAX_SEED = 1_000_000  # training seeds stay below the benchmark's (which start at 1,000,000)
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,7 @@
-"""`uds bench planner`: planning cost per tick for every strategy (µs), the switcher's forward pass, the
-features, and label-generation throughput (samples per minute on one core, one short flight).
+"""`uds bench planner`: planning cost per tick for every strategy (µs) and the 17 features.
 
-Planning inputs are fixed-seed random states 2–8 m before a gate at up to 3 m/s.
+Planning inputs are fixed-seed random states 2–8 m before a gate at up to 3 m/s. The command adds the
+label-generation throughput (`models.training.bench_labels`), which this module leaves to the offline code.
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ def _time_us(fn: Any, items: list[Any], seconds: float) -> dict[str, float]:
             "n": len(a)}
 
 
-def run_bench_planner(seconds: float = 1.0, label_flight_s: float = 8.0) -> dict[str, Any]:
+def run_bench_planner(seconds: float = 1.0) -> dict[str, Any]:
     states = _states(64)
     result: dict[str, Any] = {"plan_per_tick": {}}
     for strategy in Strategy:
@@ -50,23 +50,7 @@ def run_bench_planner(seconds: float = 1.0, label_flight_s: float = 8.0) -> dict
     rot = euler_to_rot(0.05, -0.1, 0.3)
     result["features_us"] = _time_us(lambda it: features(it[0].pos_ned_m, rot, it[0].vel_ned_m_s, np.zeros(3),
                                                          it[1], it[2], (0.1, 0.01, 0.01, 0.05)), states, seconds)
-    try:
-        result["labels"] = _label_throughput(label_flight_s)
-    except Exception as exc:  # noqa: BLE001 - no shipped weights on a fresh checkout is a figure, not a crash
-        result["labels"] = {"error": f"{type(exc).__name__}: {exc}"}
     return result
-
-
-def _label_throughput(flight_s: float) -> dict[str, Any]:
-    from models.perception import load_perception
-    from models.planner_data import PlannerDataConfig, flight_samples
-
-    p = load_perception("onnx", threads=1)
-    t0 = time.perf_counter()
-    rows = flight_samples(900_000, p, PlannerDataConfig(flights=1, flight_limit_s=flight_s))
-    wall = time.perf_counter() - t0
-    n = len(rows["seed"])
-    return {"samples": n, "wall_s": round(wall, 2), "samples_per_min_one_core": round(60.0 * n / wall, 1)}
 
 
 def print_bench(result: dict[str, Any]) -> None:
@@ -75,7 +59,9 @@ def print_bench(result: dict[str, Any]) -> None:
         print(f"  {name:14s} median {v['median_us']:8.1f} µs   p99 {v['p99_us']:8.1f} µs")
     f = result["features_us"]
     print(f"17 features: median {f['median_us']} µs")
-    lab = result["labels"]
+    lab = result.get("labels")
+    if lab is None:
+        return
     if "error" in lab:
         print(f"label generation: {lab['error']}")
     else:

@@ -6,14 +6,12 @@ and per kind; the visibility ("no gate") output's accuracy per visibility class;
 (the training mean) as the baseline every learned figure must beat.
 
 CovNet is scored on every 12-frame window of DATA/covnet_test whose newest frame shows the gate; DroNet's
-predictions on it come from replaying the flights (models/covnet_data.py, done once, cached beside the set):
+predictions on it come from replaying the flights (models/training/covnet_data.py, done once, cached beside the set):
 per variable mean z² = e²/σ̂² (1 when calibrated), 1σ and 2σ coverage (68.3 / 95.4 % for a Gaussian), the
 Spearman rank correlation of σ̂² with e², and the ratio of mean predicted σ²_sum (m² + rad², as the paper's
 noise table) on disturbed frames to clean ones.
 
-Severity of a frame's disturbance = the largest of its levels, each divided by the `paper` preset's
-maximum (brightness 4, contrast 4, saturation 0.04, |exposure| 2.5, blur 4, noise above baseline 3); 0 is
-clean (no episode active), (0, 0.5] mild, (0.5, 1] moderate, > 1 severe (only `heavy` goes there).
+Severity of a frame's disturbance and its dominant kind: `models.training.severity`.
 """
 
 from __future__ import annotations
@@ -26,40 +24,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from models.covnet import load_covnet
-from models.covnet_data import file_sha256, label_sequences, load_predictions
-from models.dataset import DISTANCE_BANDS_M, DataError, load_frames, load_sequences
 from models.dronet import POSE_NAMES, PoseNorm, load_dronet
-from models.flights import VIS_CODES
-from models.train_covnet import build_windows, calibration, predict_var, spearman
-from models.train_dronet import BASELINE_NOISE_MAX, clean_mask, mae_dict, masks, pose_errors, predict
-
-LEVEL_NAMES = ("brightness", "contrast", "saturation", "exposure", "blur", "noise")
-PAPER_MAX = np.array([4.0, 4.0, 0.04, 2.5, 4.0, 3.0])
-SEVERITY_BINS = (("clean", 0.0, 0.0), ("mild", 0.0, 0.5), ("moderate", 0.5, 1.0), ("severe", 1.0, math.inf))
-
-
-def _relative_levels(levels: NDArray[np.float32]) -> NDArray[np.float64]:
-    """|levels| / the `paper` preset's maxima; the always-on sensor noise is not an episode."""
-    lv = np.abs(np.asarray(levels, np.float64)).copy()
-    lv[:, 5] = np.maximum(0.0, lv[:, 5] - BASELINE_NOISE_MAX)
-    return lv / PAPER_MAX
-
-
-def severity(levels: NDArray[np.float32]) -> NDArray[np.float64]:
-    s = _relative_levels(levels).max(axis=1)
-    s[clean_mask(levels)] = 0.0
-    return s
-
-
-def severity_bin(sev: NDArray[np.float64]) -> NDArray[np.int64]:
-    out = np.zeros(len(sev), np.int64)
-    for k, (_, lo, hi) in enumerate(SEVERITY_BINS[1:], start=1):
-        out[(sev > lo) & (sev <= hi)] = k
-    return out
-
-
-def dominant_kind(levels: NDArray[np.float32]) -> NDArray[np.int64]:
-    return np.argmax(_relative_levels(levels), axis=1)
+from models.training.covnet_data import label_sequences, load_predictions
+from models.training.dataset import DISTANCE_BANDS_M, DataError, load_frames, load_sequences
+from models.training.flights import VIS_CODES
+from models.training.severity import LEVEL_NAMES, SEVERITY_BINS, dominant_kind, severity, severity_bin
+from models.training.train_covnet import build_windows, calibration, predict_var, spearman
+from models.training.train_dronet import clean_mask, mae_dict, masks, pose_errors, predict
+from models.version import file_sha256
 
 
 def _band_names() -> list[str]:
@@ -194,7 +166,7 @@ def eval_perception(data_dir: str | Path, dronet_path: str | Path, covnet_path: 
         other, _ = eval_covnet(compare_covnet, dronet_path, data, norm, workers, progress)
         result["covnet_other"] = {"weights": str(compare_covnet), "covnet": other}
     if figure is not None:
-        from models.perception_figure import noise_figure
+        from models.training.perception_figure import noise_figure
 
         fig = noise_figure(extra, Path(figure))
         result["figure"] = None if fig is None else str(fig)

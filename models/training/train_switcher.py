@@ -26,8 +26,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.planners import SWITCHER_CLASSES
-from models.dataset import DataError
 from models.switcher import ARCH_SWITCHER, HIDDEN, build_mlp, load_switcher
+from models.training.dataset import DataError
 
 SPLIT_SHARE = (0.8, 0.1, 0.1)
 
@@ -231,7 +231,7 @@ def eval_switcher(data_dir: str | Path, weights: str | Path, figure: str | Path 
     result["confusion_test"] = conf.tolist()
     result["classes"] = [s.value for s in SWITCHER_CLASSES]
     if figure is not None:
-        from models.switcher_card import confusion_png
+        from models.training.switcher_card import confusion_png
 
         result["figure"] = str(confusion_png(conf, Path(figure)))
     return result
