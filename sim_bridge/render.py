@@ -5,7 +5,7 @@ sequence): the seed draws the scene style once (domain randomisation: sky
 gradient and clouds, a procedural ground texture, the gates' red shade, sun
 direction, fog, distractor objects), and `render()` then only projects.
 
-Conventions (DESIGN §3): world NED, body FRD, camera OpenCV (x right, y down,
+Conventions (the project's): world NED, body FRD, camera OpenCV (x right, y down,
 z forward) mounted with a pitch-up tilt; p_cam = R_b2c · R_b2nᵀ · (p_ned − pos_ned).
 Pixel centres sit at integer coordinates, so cx = (W − 1)/2, cy = (H − 1)/2 and
 the image spans [−0.5, W − 0.5]; fx = (W/2) / tan(hfov/2), square pixels.
@@ -48,15 +48,14 @@ from __future__ import annotations
 
 import colorsys
 import math
-import time
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from app.frames import FloatArray, body_to_camera_rot, euler_to_rot, gate_pose_body, rot_z
-from sim_bridge.tracks import GATE_BAR_M, GATE_OPENING_M, GATE_OUTER_M, Track, paper_track
+from app.frames import FloatArray, body_to_camera_rot, gate_pose_body, rot_z
+from sim_bridge.tracks import GATE_BAR_M, GATE_OPENING_M, GATE_OUTER_M, Track
 
 RGB = tuple[int, int, int]
 ImageRGB = NDArray[np.uint8]
@@ -602,70 +601,3 @@ class Renderer:
         else:
             label = "visible"
         return GateVisibility(in_front, frac_in_view, frac_unocc, label, n_seen)
-
-
-# ------------------------------------------------------------------------ benchmark
-
-
-def _bench_path(track: Track, n_frames: int, fps: float) -> list[tuple[FloatArray, FloatArray, int, FloatArray,
-                                                                         FloatArray]]:
-    """A smooth fly-through at ~3 m/s with some roll/pitch wobble: (pos, rot, next gate, ω_body, v_body)."""
-    pts = np.array([track.start.pos + np.array([0.0, 0.0, -1.5])] + [g.pos for g in track.gates])
-    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-    s_cum = np.concatenate([[0.0], np.cumsum(seg)])
-    out = []
-    for i in range(n_frames):
-        t = i / fps
-        s = (3.0 * t) % s_cum[-1]
-        k = int(np.searchsorted(s_cum, s, side="right") - 1)
-        k = min(k, len(seg) - 1)
-        d = (pts[k + 1] - pts[k]) / max(seg[k], 1e-9)
-        pos = pts[k] + d * (s - s_cum[k])
-        yaw = math.atan2(d[1], d[0]) + 0.3 * math.sin(0.7 * t)
-        roll, pitch = 0.25 * math.sin(1.3 * t), -0.15 + 0.1 * math.sin(0.9 * t)
-        omega = np.array([0.33 * math.cos(1.3 * t), 0.09 * math.cos(0.9 * t), 0.21 * math.cos(0.7 * t) + 0.5])
-        out.append((pos, euler_to_rot(roll, pitch, yaw), k, omega, np.array([3.0, 0.0, 0.0])))
-    return out
-
-
-def bench_renderer(seconds: float = 3.0) -> dict[str, float | int | str]:
-    """Frames/s at 200×200 on one thread: render (no visibility) + disturbances with preset `paper`.
-
-    Also reports the render-only and disturbance-only costs and the rate with visibility on.
-    """
-    from sim_bridge.disturbances import apply_disturbances, draw_schedule  # local: disturbances imports us
-
-    prev_threads = cv2.getNumThreads()
-    cv2.setNumThreads(1)
-    try:
-        camera = CameraConfig()
-        track = paper_track()
-        renderer = Renderer(track, camera, seed=0, distractors=8)
-        schedule = draw_schedule("paper", seed=0, duration_s=600.0)
-        rng = np.random.default_rng(0)
-        path = _bench_path(track, 900, 30.0)
-
-        def run(with_vis: bool, budget_s: float) -> tuple[int, float, float, float]:
-            n, t_render, t_dist = 0, 0.0, 0.0
-            t_start = time.perf_counter()
-            while time.perf_counter() - t_start < budget_s:
-                pos, rot, nxt, omega, vel = path[n % len(path)]
-                t0 = time.perf_counter()
-                out = renderer.render(pos, rot, nxt, with_visibility=with_vis)
-                t1 = time.perf_counter()
-                apply_disturbances(out.image_rgb, schedule.levels_at(n / 30.0), omega, vel, camera, rng)
-                t2 = time.perf_counter()
-                t_render += t1 - t0
-                t_dist += t2 - t1
-                n += 1
-            return n, time.perf_counter() - t_start, t_render, t_dist
-
-        run(False, min(0.3, seconds / 10))  # warm-up
-        n, wall, t_r, t_d = run(False, seconds)
-        n_v, wall_v, _, _ = run(True, max(0.5, seconds / 3))
-        return {"width_px": camera.width_px, "height_px": camera.height_px, "preset": "paper", "threads": 1,
-                "distractors": 8, "frames": n, "seconds": wall, "fps": n / wall,
-                "ms_per_frame": 1e3 * wall / n, "render_ms": 1e3 * t_r / n, "disturb_ms": 1e3 * t_d / n,
-                "fps_with_visibility": n_v / wall_v}
-    finally:
-        cv2.setNumThreads(prev_threads)
