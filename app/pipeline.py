@@ -1,4 +1,4 @@
-"""The per-tick pipeline core (DESIGN §1): frame + vehicle state → the trajectory to follow.
+"""The per-tick pipeline core: frame + vehicle state → the trajectory to follow.
 
     perception (DroNet → ring buffer → CovNet) → gate estimate in NED (Kalman filter with CovNet's R)
     → 17 features → selector (switcher MLP, a fixed strategy, or the threshold rule) → planner
@@ -7,7 +7,7 @@ No I/O and no clocks: the caller passes each tick's time, frame and state, and s
 trajectory at its own setpoint rate. The lock-step runner, label generation and (later) the asyncio flight
 runtime all drive this one class.
 
-Rules the paper leaves open (DESIGN "do what a user flying a real drone would expect"):
+Rules the paper leaves open (decided as a user flying a real drone would expect):
 
 - **Target gate.** The core keeps its own index of the gate it is flying to. It advances when the drone
   crosses the estimated gate plane (forward, within `pass_radius_m` of the estimated centre); then the
@@ -31,7 +31,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Protocol
+from enum import Enum
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
@@ -39,7 +40,24 @@ from app.features import WARMUP_VARIANCE, features
 from app.frames import FloatArray, quat_to_rot
 from app.gate_filter import FilterConfig, GateEstimator, GateMeasurement, measurement
 from app.planners import KinematicState, Strategy, Trajectory, plan
-from models.perception import Perception, PerceptionEstimate
+
+if TYPE_CHECKING:  # types only: the core never imports the run-time models
+    from models.perception import Perception, PerceptionEstimate
+
+
+class TickReason(str, Enum):
+    """Why a tick flies what it flies (`TickOutput.reason`); the value is what logs and JSON carry."""
+
+    TRACK = "track"  # the target was measured this tick: the selector's strategy
+    COAST = "coast"  # not seen this tick, but within `coast_s` of the last sighting: the last estimate flown on
+    COMMIT = "commit"  # inside `commit_within_m`: the current trajectory flown through the gate unchanged
+    SEARCH = "search"  # not seen for `coast_s` (or never): `safe`, yawing toward the estimate
+    FAULT = "fault"  # perception reported a fault (non-finite output): `safe`
+    DONE = "done"  # every gate passed: `safe` (hover)
+
+
+# The reasons after which a close gate is committed to: the drone was flying toward a measured gate.
+_COMMITTABLE = (TickReason.TRACK, TickReason.COAST, TickReason.COMMIT)
 
 
 @dataclass(frozen=True)
@@ -95,7 +113,7 @@ class TickOutput:
     target_gate: int
     gate_pos_ned_m: FloatArray
     gate_yaw_rad: float
-    reason: str  # "track" | "coast" | "commit" | "search" | "fault" | "done"
+    reason: TickReason
 
     def setpoint(self, t_s: float) -> KinematicState:
         return self.trajectory.sample(t_s - self.t0_s)
@@ -184,12 +202,14 @@ class Pipeline:
         self._last_t = t_s
         fault = est is not None and est.fault is not None
         if self.done:
-            return self._emit(t_s, start, Strategy.SAFE, None, None, est, self._feats(state, rot, est), "done")
+            return self._emit(t_s, start, Strategy.SAFE, None, None, est, self._feats(state, rot, est),
+                              TickReason.DONE)
         committed = self._seen_target and float(np.linalg.norm(self._gate()[0] - state.pos_ned_m)) \
             < self.config.commit_within_m
-        if committed and not fault and self._out is not None and self._out.reason in ("track", "coast", "commit"):
+        if committed and not fault and self._out is not None and self._out.reason in _COMMITTABLE:
             # Close to the gate: fly the current trajectory through it; re-timing it here only adds jitter.
-            self._out = replace(self._out, estimate=est, features=self._feats(state, rot, est), reason="commit")
+            self._out = replace(self._out, estimate=est, features=self._feats(state, rot, est),
+                                reason=TickReason.COMMIT)
             return self._out
         if est is not None and est.gate_visible:
             var = est.var if est.var is not None else WARMUP_VARIANCE
@@ -208,10 +228,10 @@ class Pipeline:
         chosen, probs = self.selector.select(feats, est)
         visible_recently = self._last_seen_t is not None and t_s - self._last_seen_t <= self.config.coast_s
         if fault:
-            return self._emit(t_s, start, Strategy.SAFE, None, probs, est, feats, "fault")
+            return self._emit(t_s, start, Strategy.SAFE, None, probs, est, feats, TickReason.FAULT)
         if not visible_recently:
-            return self._emit(t_s, start, Strategy.SAFE, None, probs, est, feats, "search")
-        reason = "track" if self._last_seen_t == t_s else "coast"
+            return self._emit(t_s, start, Strategy.SAFE, None, probs, est, feats, TickReason.SEARCH)
+        reason = TickReason.TRACK if self._last_seen_t == t_s else TickReason.COAST
         return self._emit(t_s, start, chosen, chosen, probs, est, feats, reason)
 
     def _feats(self, state: VehicleState, rot: FloatArray, est: PerceptionEstimate | None) -> FloatArray:
@@ -221,7 +241,7 @@ class Pipeline:
 
     def _emit(self, t_s: float, start: KinematicState, strategy: Strategy, chosen: Strategy | None,
               probs: FloatArray | None, est: PerceptionEstimate | None, feats: FloatArray,
-              reason: str) -> TickOutput:
+              reason: TickReason) -> TickOutput:
         gate_pos, gate_yaw = self._gate()
         traj = plan(strategy, start, gate_pos, gate_yaw)  # safe: brake and hover, yaw toward the estimate
         self._out = TickOutput(traj, t_s, strategy, chosen, probs, est, feats, self.target, gate_pos, gate_yaw,

@@ -20,6 +20,7 @@ from __future__ import annotations
 import copy
 from collections import Counter
 from collections.abc import Callable
+from enum import Enum
 from typing import Any
 
 import numpy as np
@@ -27,7 +28,7 @@ from numpy.typing import NDArray
 
 from app.features import cost
 from app.frames import quat_to_rot, rot_to_euler, wrap_pi
-from app.pipeline import FixedSelector, Pipeline, TickOutput
+from app.pipeline import FixedSelector, Pipeline, TickOutput, TickReason
 from app.planners import SWITCHER_CLASSES
 from sim_bridge.lockstep import LockstepSim
 from sim_bridge.lockstep_flight import TICK_HZ, step_tick
@@ -35,6 +36,22 @@ from sim_bridge.lockstep_flight import TICK_HZ, step_tick
 DECISION_TICKS = 10  # a decision every 10 ticks (0.67 s) while tracking
 HORIZON_S = 2.0
 EXIT_S = 0.6  # after the target gate, keep rolling this long: a crash there is charged to the decision
+
+
+class RolloutOutcome(str, Enum):
+    """How one strategy's rollout ended (over all its realizations)."""
+
+    CRASH = "crash"  # any realization crashed or missed the gate
+    ARRIVED = "arrived"  # every realization passed the target gate (and survived the exit)
+    HORIZON = "horizon"  # otherwise: the horizon ran out before the gate
+
+    @property
+    def code(self) -> int:
+        """The int8 that label files store: the position in this order (crash = 0)."""
+        return _OUTCOME_ORDER.index(self)
+
+
+_OUTCOME_ORDER = tuple(RolloutOutcome)
 
 
 def run_ticks(sim: LockstepSim, pipe: Pipeline, out: TickOutput | None, n_ticks: int | None,
@@ -65,14 +82,14 @@ def snapshot(sim: LockstepSim, pipe: Pipeline) -> tuple[LockstepSim, Pipeline, l
 
 
 def rollout_costs(sim: LockstepSim, pipe: Pipeline, horizon_s: float, exit_s: float = EXIT_S,
-                  realizations: int = 1) -> tuple[NDArray[np.float64], list[str]]:
+                  realizations: int = 1) -> tuple[NDArray[np.float64], list[RolloutOutcome]]:
     """Cost of each switcher class from this state (mean over `realizations` sensor-noise draws, the first
     being the flight's own); the state itself is left untouched. Every strategy sees the same draws."""
     gate_index = sim.vehicle.gates_passed
     gate = sim.cfg.track.gates[gate_index]
     buffer = pipe.perception.snapshot()
     costs = np.zeros(len(SWITCHER_CLASSES))
-    outcomes: list[str] = []
+    outcomes: list[RolloutOutcome] = []
     for k, strategy in enumerate(SWITCHER_CLASSES):
         total, crashes, arrivals = 0.0, 0, 0
         for r in range(realizations):
@@ -94,7 +111,8 @@ def rollout_costs(sim: LockstepSim, pipe: Pipeline, horizon_s: float, exit_s: fl
             crashes += crashed
             arrivals += arrived
         costs[k] = total / realizations
-        outcomes.append("crash" if crashes else "arrived" if arrivals == realizations else "horizon")
+        outcomes.append(RolloutOutcome.CRASH if crashes else RolloutOutcome.ARRIVED if arrivals == realizations
+                        else RolloutOutcome.HORIZON)
     pipe.perception.restore(buffer)
     return costs, outcomes
 
@@ -111,7 +129,7 @@ def fly_oracle(sim: LockstepSim, pipe: Pipeline, time_limit_s: float, decision_t
         shares[o.strategy.value] += 1
 
     while sim.vehicle.outcome is None and not pipe.done and sim.t_s < t_end:
-        if out is not None and out.reason == "track" and sim.vehicle.gates_passed < len(sim.cfg.track.gates):
+        if out is not None and out.reason is TickReason.TRACK and sim.vehicle.gates_passed < len(sim.cfg.track.gates):
             c, _ = rollout_costs(sim, pipe, horizon_s)
             pipe.selector = FixedSelector(SWITCHER_CLASSES[int(np.argmin(c))])
         out, _ = run_ticks(sim, pipe, out, decision_ticks, None, time_limit_s, count)

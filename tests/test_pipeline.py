@@ -83,3 +83,14 @@ def test_learned_and_threshold_selectors_fly(planner: str, perception) -> None: 
     assert SIM_KEYS <= set(r) and r["gates_passed"] >= 1
     classes = {"min-vel", "min-acc", "min-jerk", "min-jerk-stop", "safe"}
     assert set(r["planner_share"]) <= classes and abs(sum(r["planner_share"].values()) - 1.0) < 1e-3
+
+
+def test_tick_reasons_and_rollout_outcomes_keep_their_strings() -> None:
+    """Enums inside, the same strings at the JSON edge; label files store the rollout outcome as its code."""
+    from app.pipeline import TickReason
+    from sim_bridge.branching import RolloutOutcome
+
+    assert [r.value for r in TickReason] == ["track", "coast", "commit", "search", "fault", "done"]
+    assert json.dumps({"reason": TickReason.COMMIT}) == '{"reason": "commit"}'
+    assert TickReason("search") is TickReason.SEARCH
+    assert [(o.value, o.code) for o in RolloutOutcome] == [("crash", 0), ("arrived", 1), ("horizon", 2)]

@@ -31,10 +31,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.features import CRASH_PENALTY, N_FEATURES
-from app.pipeline import FixedSelector, Pipeline, PipelineConfig, TickOutput
+from app.pipeline import FixedSelector, Pipeline, PipelineConfig, TickOutput, TickReason
 from app.planners import SWITCHER_CLASSES, Strategy
 from models.perception import Perception
-from sim_bridge.branching import DECISION_TICKS, HORIZON_S, rollout_costs, run_ticks
+from sim_bridge.branching import DECISION_TICKS, HORIZON_S, RolloutOutcome, rollout_costs, run_ticks
 from sim_bridge.disturbances import PRESETS
 from sim_bridge.lockstep import LockstepConfig, LockstepSim
 from sim_bridge.lockstep_flight import TICK_HZ, approximate_gates, climb
@@ -94,7 +94,7 @@ def flight_samples(seed: int, perception: Perception, cfg: PlannerDataConfig) ->
     hold = 0
     t_end = sim.t_s + cfg.flight_limit_s
     while sim.vehicle.outcome is None and not pipe.done and sim.t_s < t_end:
-        if out is not None and out.reason == "track" and sim.vehicle.gates_passed < len(track.gates):
+        if out is not None and out.reason is TickReason.TRACK and sim.vehicle.gates_passed < len(track.gates):
             c, o = rollout_costs(sim, pipe, cfg.horizon_s, realizations=cfg.realizations)
         else:
             c = None
@@ -103,7 +103,7 @@ def flight_samples(seed: int, perception: Perception, cfg: PlannerDataConfig) ->
         if c is not None and float(np.ptp(c)) > 1e-9 * max(1.0, float(np.max(np.abs(c)))):
             feats.append(out.features.astype(np.float32))
             costs.append(c)
-            outcomes.append([("crash", "arrived", "horizon").index(x) for x in o])
+            outcomes.append([x.code for x in o])
             ts.append(sim.t_s)
         if hold <= 0:  # sticky: a strategy is kept 1–6 windows, so sustained fast flight is sampled too
             pipe.selector = FixedSelector(SWITCHER_CLASSES[int(rng.choice(len(SWITCHER_CLASSES), p=behaviour_p))])
@@ -139,7 +139,8 @@ def _write(out_dir: Path, cfg: PlannerDataConfig, parts: dict[int, dict[str, NDA
             "flights": len(seeds), "flight_seeds": [int(s) for s in seeds], "classes": names,
             "class_counts": {n: int(c) for n, c in zip(names, counts, strict=True)},
             "class_share": {n: round(float(c) / max(1, len(labels)), 4) for n, c in zip(names, counts, strict=True)},
-            "crash_share_per_class": {n: round(float(np.mean(data["outcomes"][:, k] == 0)), 4) if len(labels) else None
+            "crash_share_per_class": {n: round(float(np.mean(data["outcomes"][:, k] == RolloutOutcome.CRASH.code)), 4)
+                                      if len(labels) else None
                                       for k, n in enumerate(names)},
             "class_share_per_preset": {PRESETS[p]: {n: round(float(np.mean(labels[data["preset"] == p] == k)), 4)
                                                     for k, n in enumerate(names)}
