@@ -31,4 +31,4 @@ bench: $(STAMP)
 	$(BIN)/uds bench sim
 
 clean:
-	rm -rf $(VENV) .pytest_cache .ruff_cache .hypothesis
+	rm -rf $(VENV) .pytest_cache .ruff_cache .hypothesis .mypy_cache .import_linter_cache .grimp_cache

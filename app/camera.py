@@ -1,4 +1,4 @@
-"""Camera sources: the app's one way in for frames (DESIGN §1, §2).
+"""Camera sources: the app's one way in for frames, on the drone and in the simulator alike.
 
 Everything goes through `cv2.VideoCapture`, chosen by the `source` string only,
 so the simulator and the drone share every line of code here:
@@ -23,7 +23,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal, Protocol, runtime_checkable
+from typing import Any, Literal, Protocol, cast, runtime_checkable
 
 import cv2
 import numpy as np
@@ -122,15 +122,20 @@ def _backend(kind: SourceKind) -> int:
     return cv2.CAP_ANY  # files: FFmpeg, or OpenCV's image-sequence reader for "img_%04d.png"
 
 
+def _u8(image: Any) -> NDArray[np.uint8]:
+    """OpenCV's stubs type every image as "integer or floating"; a uint8 image stays uint8."""
+    return cast(NDArray[np.uint8], image)
+
+
 def to_rgb_resized(image: NDArray[np.uint8], width_px: int, height_px: int) -> NDArray[np.uint8]:
     """OpenCV image (BGR, BGRA or gray) → RGB uint8 of the configured size (INTER_AREA suits shrinking)."""
     if image.shape[0] != height_px or image.shape[1] != width_px:
-        image = cv2.resize(image, (width_px, height_px), interpolation=cv2.INTER_AREA)
+        image = _u8(cv2.resize(image, (width_px, height_px), interpolation=cv2.INTER_AREA))
     if image.ndim == 2:
-        return cv2.cvtColor(image, cv2.COLOR_GRAY2RGB)
+        return _u8(cv2.cvtColor(image, cv2.COLOR_GRAY2RGB))
     if image.shape[2] == 4:
-        return cv2.cvtColor(image, cv2.COLOR_BGRA2RGB)
-    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+        return _u8(cv2.cvtColor(image, cv2.COLOR_BGRA2RGB))
+    return _u8(cv2.cvtColor(image, cv2.COLOR_BGR2RGB))
 
 
 class OpenCVCamera:
@@ -284,7 +289,7 @@ class OpenCVCamera:
                     continue
                 failures = 0
                 source_t_s = self._cap.get(cv2.CAP_PROP_POS_MSEC) / 1000.0 if self.kind == "file" else None
-                self._deliver(image, now, source_t_s)
+                self._deliver(_u8(image), now, source_t_s)
                 n_read += 1
                 if self.kind == "file" and self.realtime:
                     # Pace by frame index, not by sleep-per-frame, so decode time does not accumulate drift.

@@ -1,6 +1,6 @@
 """`Autopilot` over MAVSDK 4.1 (native binding): the only module in UDS that imports mavsdk.
 
-Design choices, from DESIGN §7:
+Design choices, from what was measured against MAVSDK 4.1:
 - Commands (arm, mode changes, takeoff, land) use the plugins' callback `_async`
   calls, awaited through futures: no thread of the default pool is held while
   an ack is awaited, so a timed-out command cannot starve anything else.
@@ -208,7 +208,9 @@ class MavsdkAutopilot:
 
     def telemetry(self) -> VehicleTelemetry:
         c = self._cache
-        return VehicleTelemetry(c.t_s, c.pos_ned_m, c.vel_ned_m_s, c.quat_wxyz, c.omega_body_rad_s, c.armed,
+        pos, vel, quat, omega = (np.asarray(v, float) for v in (c.pos_ned_m, c.vel_ned_m_s, c.quat_wxyz,
+                                                               c.omega_body_rad_s))
+        return VehicleTelemetry(c.t_s, pos, vel, quat, omega, c.armed,
                                 c.flight_mode, c.landed_state, c.in_air, c.connected)
 
     async def wait_healthy(self, timeout_s: float = 10.0) -> Health:
@@ -321,7 +323,7 @@ class MavsdkAutopilot:
         yaw_deg = math.degrees(yaw_rad)  # MAVSDK's edge wants degrees
         pos = PositionNedYaw(float(p[0]), float(p[1]), float(p[2]), yaw_deg)
         vel = VelocityNedYaw(float(v[0]), float(v[1]), float(v[2]), yaw_deg)
-        offboard = self._offboard
+        offboard = self._require(self._offboard, "set_position_velocity_ned")
         self._setpoint("set_position_velocity_ned", lambda: offboard.set_position_velocity_ned(pos, vel))
 
     def set_position_velocity_acceleration_ned(self, pos_ned_m: FloatArray, vel_ned_m_s: FloatArray,
@@ -332,6 +334,6 @@ class MavsdkAutopilot:
         pos = PositionNedYaw(float(p[0]), float(p[1]), float(p[2]), yaw_deg)
         vel = VelocityNedYaw(float(v[0]), float(v[1]), float(v[2]), yaw_deg)
         acc = AccelerationNed(float(a[0]), float(a[1]), float(a[2]))
-        offboard = self._offboard
+        offboard = self._require(self._offboard, "set_position_velocity_acceleration_ned")
         self._setpoint("set_position_velocity_acceleration_ned",
                        lambda: offboard.set_position_velocity_acceleration_ned(pos, vel, acc))
