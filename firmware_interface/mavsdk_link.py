@@ -80,6 +80,7 @@ class _Cache:
         self.landed_state = "UNKNOWN"
         self.in_air = False
         self.connected = False
+        self.battery_pct = math.nan
         self.health = Health(False, False, False, False)
 
 
@@ -140,6 +141,7 @@ class MavsdkAutopilot:
         self._spawn(tel.subscribe_landed_state(), self._on_landed_state)
         self._spawn(tel.subscribe_in_air(), self._on_in_air)
         self._spawn(tel.subscribe_health(), self._on_health)
+        self._spawn(tel.subscribe_battery(), self._on_battery)
         self._spawn(system.is_connected_state(), self._on_connected)
 
     async def close(self) -> None:
@@ -203,6 +205,10 @@ class MavsdkAutopilot:
         self._cache.health = Health(bool(h.is_local_position_ok), bool(h.is_global_position_ok),
                                     bool(h.is_home_position_ok), bool(h.is_armable))
 
+    def _on_battery(self, b: Any) -> None:
+        pct = float(b.remaining_percent)
+        self._cache.battery_pct = pct if math.isfinite(pct) and 0.0 <= pct <= 100.0 else math.nan
+
     def _on_connected(self, connected: bool) -> None:
         self._cache.connected = bool(connected)
 
@@ -211,7 +217,7 @@ class MavsdkAutopilot:
         pos, vel, quat, omega = (np.asarray(v, float) for v in (c.pos_ned_m, c.vel_ned_m_s, c.quat_wxyz,
                                                                c.omega_body_rad_s))
         return VehicleTelemetry(c.t_s, pos, vel, quat, omega, c.armed,
-                                c.flight_mode, c.landed_state, c.in_air, c.connected)
+                                c.flight_mode, c.landed_state, c.in_air, c.connected, c.battery_pct)
 
     async def wait_healthy(self, timeout_s: float = 10.0) -> Health:
         end = time.monotonic() + timeout_s
@@ -282,6 +288,17 @@ class MavsdkAutopilot:
 
     async def land(self) -> None:
         await self._call("land", self._require(self._action, "land").land_async)
+
+    def request_hold(self) -> None:
+        # The plain plugin's callback call is thread-safe and returns at once; nothing waits on the loop.
+        action = self._action
+        if action is None:
+            return
+        try:
+            action.hold_async(lambda result, _user_data: log.warning("watchdog HOLD: %s", result.name)
+                              if result.name != "SUCCESS" else None)
+        except RuntimeError:  # already destroyed
+            pass
 
     async def start_offboard(self, initial: NedSetpoint) -> None:
         offboard = self._require(self._offboard, "start_offboard")

@@ -82,6 +82,7 @@ class VehicleTelemetry:
     landed_state: str
     in_air: bool
     connected: bool = True  # False once heartbeats stop (MAVSDK: after ~3 s)
+    battery_pct: float = float("nan")  # remaining charge, 0–100; NaN when unknown
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "pos_ned_m", _frozen_vec(self.pos_ned_m, 3))
@@ -130,6 +131,10 @@ class Autopilot(Protocol):
         """As set_position_velocity_ned with an acceleration feed-forward too."""
 
     async def hold(self) -> None: ...
+
+    def request_hold(self) -> None:
+        """Ask for HOLD now without waiting for the answer; safe to call from any thread, even while the
+        event loop is stalled (the watchdog's way out)."""
 
     async def land(self) -> None:
         """Land where the vehicle is; PX4 disarms on touchdown."""

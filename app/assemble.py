@@ -1,0 +1,97 @@
+"""The one place that chooses implementations from the configuration and puts a flight together.
+
+`uds fly` (the drone, or `uds sitl` on loopback), `uds sim --transport mavlink` and the lock-step race
+all build their pipeline, selector, limits and mission rules here, so they fly the same program.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from app.config import FlyConfig, GeofenceConfig, SafetyConfig
+from app.course import Course
+from app.flight_core import FlightCore
+from app.flight_log import FlightLog
+from app.mission import MissionRules
+from app.pipeline import FixedSelector, Pipeline, PipelineConfig, Selector
+from app.planners import Strategy
+from app.safety import Fence, Limits, box_fence, course_fence, cylinder_fence
+from models.perception import Perception
+
+
+def make_selector(planner: str, switcher_path: str | Path | None = None) -> Selector:
+    """A fixed strategy, `uds` (the switcher MLP) or `threshold` (the σ²_sum rule stored with it)."""
+    if planner in ("uds", "threshold"):
+        from models.switcher import SwitcherSelector, ThresholdSelector, default_switcher_path, load_switcher
+
+        weights, ckpt = load_switcher(switcher_path or default_switcher_path())
+        if planner == "uds":
+            return SwitcherSelector(weights)
+        th = ckpt.get("threshold")
+        if not isinstance(th, dict):
+            raise ValueError(f"{switcher_path or default_switcher_path()}: holds no threshold rule")
+        a, b, c = (Strategy(n) for n in th["strategies"])
+        return ThresholdSelector((float(th["thresholds"][0]), float(th["thresholds"][1])), (a, b, c))
+    try:
+        return FixedSelector(Strategy(planner))
+    except ValueError:
+        raise ValueError(f"planner {planner!r}: not a strategy, uds or threshold") from None
+
+
+def load_models(cfg: FlyConfig) -> tuple[Perception, Selector]:
+    """Perception and the selector from `[models]` / `[planner]` (an empty weights folder: the shipped one)."""
+    from models.perception import load_perception
+
+    weights = cfg.models.weights or None
+    perception = load_perception(cfg.models.backend, threads=cfg.models.threads, weights_dir=weights)
+    switcher: str | Path | None = cfg.models.switcher or None
+    if switcher is None and weights is not None:
+        switcher = Path(weights) / "switcher.npz"
+    return perception, make_selector(cfg.planner.name, switcher)
+
+
+def fence_for(cfg: GeofenceConfig, course: Course) -> Fence:
+    if cfg.kind == "box":
+        return box_fence(cfg.north_m, cfg.east_m, cfg.alt_max_m)
+    if cfg.kind == "cylinder":
+        return cylinder_fence(cfg.radius_m, cfg.alt_max_m)
+    pts = np.array([g.pos for g in course.gates] + [course.start.pos])
+    return course_fence(pts, cfg.margin_m)
+
+
+def limits_for(cfg: SafetyConfig, course: Course) -> Limits:
+    return Limits(fence_for(cfg.geofence, course), cfg.max_speed_m_s, math.radians(cfg.max_tilt_deg))
+
+
+def mission_rules(cfg: FlyConfig) -> MissionRules:
+    m, s = cfg.mission, cfg.safety
+    return MissionRules(climb_timeout_s=m.climb_timeout_s, time_limit_s=m.time_limit_s,
+                        finish_hover_s=m.finish_hover_s, land_timeout_s=m.land_timeout_s,
+                        hold_before_land_s=s.hold_before_land_s, link_loss_s=s.link_loss_s,
+                        land_after_loss_s=s.land_after_loss_s, battery_land_pct=s.battery_land_pct)
+
+
+@dataclass(frozen=True)
+class CourseKnowledge:
+    """What the flight program knows of the course: the organisers' gate positions (a prior, not truth)."""
+
+    gates: list[tuple[np.ndarray, float]]
+
+    @classmethod
+    def from_course(cls, course: Course, laps: int = 1) -> CourseKnowledge:
+        return cls([(g.pos, float(g.yaw_rad)) for g in course.gates] * laps)
+
+
+def build_core(cfg: FlyConfig, course: Course, perception: Perception, selector: Selector, log: FlightLog,
+               priors: list[tuple[np.ndarray, float]] | None = None) -> FlightCore:
+    """The flight core for one flight. `priors` replaces the course file's gate positions (the simulator
+    passes the organisers' approximate positions, perturbed from the truth)."""
+    gates = priors if priors is not None else CourseKnowledge.from_course(course, cfg.course.laps).gates
+    perception.reset()
+    pipe = Pipeline(perception, selector, gates, PipelineConfig(use_filter=cfg.planner.use_filter))
+    return FlightCore(pipe, mission_rules(cfg), limits_for(cfg.safety, course), log,
+                      camera_loss_s=cfg.safety.camera_loss_s)

@@ -1,0 +1,281 @@
+"""The flight program's asyncio shell: one process that flies the course through an `Autopilot`.
+
+It reads top to bottom — connect → health → start trigger → arm → offboard → climb → race → land —
+with failures handled where they happen. While flying, four things run at once:
+
+- the camera's reader thread (`app.camera`), which keeps only the newest frame;
+- the perception tick (15 Hz): the newest frame, `FlightCore.perception_tick` in a one-thread executor
+  (inference never runs on the event loop), frames that are too old are not used;
+- the setpoint streamer (50 Hz): `FlightCore.control` at monotonic "now", then the setpoint or the
+  mission's command (HOLD, LAND, STOP) — commands are awaited in their own tasks, never in the streamer;
+- a telemetry task that logs the vehicle's state at 10 Hz;
+
+plus the watchdog thread, which asks the autopilot for HOLD itself if the streamer or the perception tick
+stops for `safety.watchdog_s`. `stop` (set on SIGTERM/SIGINT) makes the mission hold, land and disarm.
+All tasks are cancelled and awaited before `fly` returns; the autopilot is closed by the caller.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import math
+import signal
+import time
+from collections.abc import Awaitable, Callable
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from app.camera import Frame, FrameSource
+from app.config import FlyConfig
+from app.flight_core import FlightCore
+from app.flight_log import FlightLog
+from app.mission import Command, Phase, Reason
+from app.watchdog import Watchdog
+from firmware_interface.protocol import Autopilot, AutopilotError, NedSetpoint
+
+STATE_LOG_PERIOD_S = 0.1
+
+
+@dataclass(frozen=True)
+class FlightResult:
+    exit_code: int
+    phase: str
+    reason: str | None
+    detail: str
+
+    def to_json(self) -> dict[str, Any]:
+        return {"exit_code": self.exit_code, "phase": self.phase, "reason": self.reason, "detail": self.detail}
+
+
+class _Recorder:
+    """Writes each new frame the perception tick sees to an MP4 (the `--record` option)."""
+
+    def __init__(self, path: Path, fps: float) -> None:
+        import cv2
+
+        self._cv2 = cv2
+        self._path = path
+        self._fps = fps
+        self._writer: Any = None
+        self._seq = -1
+
+    def write(self, frame: Frame) -> None:
+        if frame.seq == self._seq:
+            return
+        self._seq = frame.seq
+        img = frame.image_rgb
+        if self._writer is None:
+            h, w = img.shape[:2]
+            self._writer = self._cv2.VideoWriter(str(self._path), self._cv2.VideoWriter_fourcc(*"mp4v"),
+                                                 self._fps, (w, h))
+        self._writer.write(self._cv2.cvtColor(img, self._cv2.COLOR_RGB2BGR))
+
+    def close(self) -> None:
+        if self._writer is not None:
+            self._writer.release()
+
+
+async def wait_for_start(trigger: str, stop: asyncio.Event, poll_s: float = 0.2) -> bool:
+    """True once the start trigger fires, False if `stop` is set first."""
+    if trigger == "immediately":
+        return not stop.is_set()
+    fired = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    if trigger == "sigusr1":
+        loop.add_signal_handler(signal.SIGUSR1, fired.set)
+    try:
+        while not stop.is_set() and not fired.is_set():
+            if trigger.startswith("file:") and Path(trigger[5:]).exists():
+                return True
+            with contextlib.suppress(asyncio.TimeoutError):
+                await asyncio.wait_for(fired.wait(), poll_s)
+        return fired.is_set() and not stop.is_set()
+    finally:
+        if trigger == "sigusr1":
+            loop.remove_signal_handler(signal.SIGUSR1)
+
+
+class Flight:
+    """One flight: the collaborators come in ready-made (`app.assemble` builds them from the config)."""
+
+    def __init__(self, cfg: FlyConfig, autopilot: Autopilot, camera: FrameSource, core: FlightCore,
+                 log: FlightLog, clock: Callable[[], float] = time.monotonic) -> None:
+        self.cfg = cfg
+        self.ap = autopilot
+        self.camera = camera
+        self.core = core
+        self.log = log
+        self.clock = clock
+        self.watchdog = Watchdog(cfg.safety.watchdog_s, self._on_watchdog)
+        self._executor = ThreadPoolExecutor(1, thread_name_prefix="uds-perception")
+        self._frame: Frame | None = None
+        self._recorder = _Recorder(Path(log.path).with_suffix(".mp4"), cfg.camera.fps) \
+            if cfg.log.record and log.path is not None else None
+        self._commands: set[asyncio.Task[None]] = set()
+        self._done = asyncio.Event()
+
+    # ------------------------------------------------------------------ the flight, top to bottom
+    async def run(self, stop: asyncio.Event) -> FlightResult:
+        cfg = self.cfg
+        self.log.write("start", self.clock(), config=_config_json(cfg))
+        try:
+            await self.ap.connect(cfg.link.url, timeout_s=cfg.link.connect_timeout_s)
+            self._command_log("connect", "ok")
+            await self.ap.wait_healthy(timeout_s=cfg.link.health_timeout_s)
+        except AutopilotError as exc:
+            return self._preflight_end(Reason.LINK_LOST, f"{exc}")
+        if not await wait_for_start(cfg.mission.start, stop):
+            return self._preflight_end(Reason.SHUTDOWN, "stopped before the start trigger", exit_code=0)
+        tel = self.ap.telemetry()
+        if not np.all(np.isfinite(tel.pos_ned_m)):
+            return self._preflight_end(Reason.TELEMETRY_INVALID, "no valid position before arming")
+        here = NedSetpoint(tel.pos_ned_m, _yaw_of(tel.quat_wxyz))
+        try:
+            await self.ap.arm()
+            self._command_log("arm", "ok")
+        except AutopilotError as exc:
+            return self._preflight_end(Reason.COMMAND_FAILED, f"arming refused: {exc}")
+        try:
+            await self.ap.start_offboard(here)
+            self._command_log("offboard", "ok")
+        except AutopilotError as exc:
+            with contextlib.suppress(AutopilotError):
+                await self.ap.disarm()
+            return self._preflight_end(Reason.COMMAND_FAILED, f"offboard refused: {exc}")
+        self.core.start(self.clock(), self.ap.telemetry())
+        self.watchdog.arm("streamer")
+        self.watchdog.start()
+        tasks = [asyncio.create_task(self._streamer(stop), name="uds-streamer"),
+                 asyncio.create_task(self._perception(), name="uds-perception"),
+                 asyncio.create_task(self._telemetry_log(), name="uds-telemetry")]
+        try:
+            await self._done.wait()
+        finally:
+            self.watchdog.stop()
+            for task in tasks:
+                task.cancel()
+            await asyncio.gather(*tasks, return_exceptions=True)
+            if self._commands:
+                await asyncio.wait(list(self._commands), timeout=cfg.link.command_timeout_s + 1.0)
+            self._executor.shutdown(wait=True)
+            if self._recorder is not None:
+                self._recorder.close()
+        m = self.core.mission
+        self.core.end_record(self.clock())
+        return FlightResult(m.exit_code, m.phase.value, None if m.reason is None else m.reason.value, m.detail)
+
+    def _preflight_end(self, reason: Reason, detail: str, exit_code: int = 3) -> FlightResult:
+        self.log.write("end", self.clock(), phase=Phase.PREFLIGHT, reason=reason, detail=detail,
+                       exit_code=exit_code, ticks=0)
+        return FlightResult(exit_code, Phase.PREFLIGHT.value, reason.value, detail)
+
+    def _command_log(self, command: str, result: str) -> None:
+        self.log.write("command", self.clock(), command=command, result=result)
+
+    # ------------------------------------------------------------------ the watchdog (its own thread)
+    def _on_watchdog(self, channel: str) -> None:
+        self.ap.request_hold()
+        self.log.write("safety", self.clock(), event="watchdog", channel=channel,
+                       detail=f"{channel} silent for more than {self.cfg.safety.watchdog_s} s: HOLD requested")
+
+    # ------------------------------------------------------------------ 50 Hz
+    async def _streamer(self, stop: asyncio.Event) -> None:
+        period = 1.0 / self.cfg.planner.setpoint_hz
+        next_t = self.clock()
+        while True:
+            now = self.clock()
+            ctl = self.core.control(now, self.ap.telemetry(), self.watchdog.tripped, stop.is_set())
+            if ctl.command is Command.STREAM and ctl.setpoint is not None:
+                sp = ctl.setpoint
+                try:
+                    self.ap.set_position_velocity_acceleration_ned(sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2,
+                                                                   sp.yaw_rad)
+                except AutopilotError as exc:
+                    self.log.write("safety", now, event="setpoint_refused", detail=str(exc))
+            elif ctl.command in (Command.HOLD, Command.LAND):
+                self._spawn_command(ctl.command)
+            self.watchdog.kick("streamer")
+            if self.core.mission.done:
+                self._done.set()
+                return
+            next_t += period
+            delay = next_t - self.clock()
+            if delay < -period:  # late by more than a period: don't burst to catch up
+                next_t = self.clock()
+                delay = 0.0
+            await asyncio.sleep(max(0.0, delay))
+
+    def _spawn_command(self, command: Command) -> None:
+        call: Callable[[], Awaitable[None]] = self.ap.hold if command is Command.HOLD else self.ap.land
+
+        async def run() -> None:
+            try:
+                await call()
+                self._command_log(command.value, "ok")
+            except AutopilotError as exc:
+                self._command_log(command.value, f"failed: {exc}")
+                self.core.mission.command_failed(self.clock(), command, str(exc))
+
+        task = asyncio.create_task(run(), name=f"uds-{command.value}")
+        self._commands.add(task)
+        task.add_done_callback(self._commands.discard)
+
+    # ------------------------------------------------------------------ 15 Hz
+    def _tick_job(self, now: float) -> None:
+        frame = self.camera.read_latest()
+        if frame is not None:
+            self._frame = frame
+            if self._recorder is not None:
+                self._recorder.write(frame)
+        f = self._frame
+        self.core.perception_tick(now, None if f is None else f.image_rgb, math.nan if f is None else f.t_s,
+                                  -1 if f is None else f.seq, self.ap.telemetry())
+
+    async def _perception(self) -> None:
+        loop = asyncio.get_running_loop()
+        period = 1.0 / self.cfg.planner.tick_hz
+        next_t = self.clock()
+        watching = False
+        while True:
+            racing = self.core.phase in (Phase.RACE, Phase.FINISH)
+            if racing and not watching:
+                self.watchdog.arm("perception")
+            elif not racing and watching:
+                self.watchdog.disarm("perception")
+            watching = racing
+            if racing:
+                await loop.run_in_executor(self._executor, self._tick_job, self.clock())
+                self.watchdog.kick("perception")
+            next_t += period
+            delay = next_t - self.clock()
+            if delay < 0:  # a late tick is dropped, never queued
+                next_t = self.clock()
+                delay = 0.0
+            await asyncio.sleep(delay)
+
+    # ------------------------------------------------------------------ 10 Hz
+    async def _telemetry_log(self) -> None:
+        while True:
+            tel = self.ap.telemetry()
+            self.log.write("state", self.clock(), pos_ned_m=tel.pos_ned_m, vel_ned_m_s=tel.vel_ned_m_s,
+                           quat_wxyz=tel.quat_wxyz, mode=tel.flight_mode, armed=tel.armed,
+                           landed=tel.landed_state, battery_pct=tel.battery_pct, connected=tel.connected,
+                           phase=self.core.phase)
+            await asyncio.sleep(STATE_LOG_PERIOD_S)
+
+
+def _yaw_of(quat_wxyz: Any) -> float:
+    w, x, y, z = (float(v) for v in quat_wxyz)
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return yaw if math.isfinite(yaw) else 0.0
+
+
+def _config_json(cfg: FlyConfig) -> dict[str, Any]:
+    from dataclasses import asdict
+
+    return asdict(cfg)

@@ -1,0 +1,219 @@
+"""The flight program's core: the pipeline, the mission machine and the setpoint limits, without I/O or clocks.
+
+Two entry points, called by a driver that owns the clock and the autopilot:
+
+- `perception_tick(t, image, frame_t, frame_seq, telemetry)` at the tick rate (15 Hz), from a worker
+  thread in flight: one pipeline tick on the newest frame (a frame older than `camera_loss_s` counts as no
+  frame, so the pipeline flies `safe`); it swaps in the new trajectory and logs one `tick` record;
+- `control(t, telemetry, watchdog_tripped, shutdown)` at the setpoint rate (50 Hz), on the event loop:
+  the mission machine's command for this step and, when it streams, the setpoint sampled from the newest
+  trajectory at `t`, passed through `app.safety.limit_setpoint`.
+
+The asyncio shell (`app.flight`) drives it on the monotonic clock; the lock-step race drives it on the
+simulator's clock. Only the trajectory reference crosses threads (one assignment, atomic in Python).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from app.flight_log import FlightLog
+from app.frames import FloatArray
+from app.mission import Command, Mission, MissionInputs, MissionRules, Phase
+from app.pipeline import Pipeline, TickOutput, VehicleState
+from app.safety import Limits, LimitedSetpoint, limit_setpoint
+from firmware_interface.protocol import VehicleTelemetry
+
+CLIMB_TOL_M = 0.15
+CLIMB_TOL_M_S = 0.3
+HOLD_DECEL_M_S2 = 3.0  # the hover target after a fault: where a 3 m/s² brake stops the drone
+
+
+@dataclass(frozen=True)
+class Control:
+    command: Command
+    setpoint: LimitedSetpoint | None = None
+
+
+class _TimedPerception:
+    """Wraps the pipeline's perception to time each call (the log's `latency_ms.perception`)."""
+
+    def __init__(self, inner: Any) -> None:
+        self.inner = inner
+        self.last_s = 0.0
+
+    def step(self, image_rgb: Any) -> Any:
+        t0 = time.perf_counter()
+        try:
+            return self.inner.step(image_rgb)
+        finally:
+            self.last_s = time.perf_counter() - t0
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.inner, name)
+
+
+def _finite(*arrays: FloatArray) -> bool:
+    return all(bool(np.all(np.isfinite(a))) for a in arrays)
+
+
+def vehicle_state(tel: VehicleTelemetry) -> VehicleState:
+    return VehicleState(np.array(tel.pos_ned_m), np.array(tel.vel_ned_m_s), np.array(tel.quat_wxyz),
+                        np.array(tel.omega_body_rad_s))
+
+
+class FlightCore:
+    def __init__(self, pipeline: Pipeline, rules: MissionRules, limits: Limits, log: FlightLog,
+                 camera_loss_s: float = 0.5) -> None:
+        self.pipeline = pipeline
+        self._perception = _TimedPerception(pipeline.perception)
+        pipeline.perception = self._perception  # type: ignore[assignment]
+        self.mission = Mission(rules)
+        self.limits = limits
+        self.log = log
+        self.camera_loss_s = camera_loss_s
+        self._out: TickOutput | None = None
+        self._climb_target = np.zeros(3)
+        self._climb_yaw = 0.0
+        self._hold_target: FloatArray | None = None
+        self._last_sp: LimitedSetpoint | None = None
+        self._last_frame_t = -math.inf
+        self._last_perception_t = -math.inf
+        self._race_t0 = math.nan
+        self._events_logged = 0
+        self._last_flags: tuple[str, ...] = ()
+        self._sent_out: TickOutput | None = None
+        self._out_frame_t = math.nan
+        self.frame_to_setpoint_s: deque[float] = deque(maxlen=10_000)  # for `uds bench runtime`
+        self.ticks = 0
+
+    @property
+    def phase(self) -> Phase:
+        return self.mission.phase
+
+    # ------------------------------------------------------------------ start
+    def start(self, t_s: float, tel: VehicleTelemetry) -> None:
+        """Armed in offboard: climb over where the drone stands to the first gate's height, facing it."""
+        pos = np.asarray(tel.pos_ned_m, float)
+        gate, _ = self.pipeline.priors[0]
+        self._climb_target = np.array([pos[0], pos[1], gate[2]])
+        self._climb_yaw = math.atan2(gate[1] - pos[1], gate[0] - pos[0])
+        self.mission.start(t_s)
+        self._log_events()
+
+    def climb_setpoint(self) -> tuple[FloatArray, float]:
+        return self._climb_target.copy(), self._climb_yaw
+
+    # ------------------------------------------------------------------ 15 Hz
+    def perception_tick(self, t_s: float, image_rgb: np.ndarray | None, frame_t_s: float, frame_seq: int,
+                        tel: VehicleTelemetry) -> TickOutput | None:
+        if self.mission.phase not in (Phase.RACE, Phase.FINISH):
+            return None
+        if not _finite(tel.pos_ned_m, tel.vel_ned_m_s, tel.quat_wxyz, tel.omega_body_rad_s):
+            return None  # the streamer keeps the last trajectory; the mission holds if this persists
+        t0 = time.perf_counter()
+        frame_age = t_s - frame_t_s if image_rgb is not None else math.inf
+        fresh = image_rgb is not None and frame_age <= self.camera_loss_s
+        out = self.pipeline.tick(t_s, image_rgb if fresh else None, vehicle_state(tel))
+        pipe_s = time.perf_counter() - t0
+        if fresh:
+            self._last_frame_t = max(self._last_frame_t, frame_t_s)
+            if out.estimate is not None and out.estimate.fault is None:
+                self._last_perception_t = t_s
+        self._out_frame_t = frame_t_s if fresh else math.nan
+        self._out = out
+        self.ticks += 1
+        est = out.estimate
+        sp = out.setpoint(t_s)
+        self.log.write(
+            "tick", t_s, phase=self.mission.phase, frame_seq=frame_seq if fresh else None,
+            frame_age_s=frame_age, pose=None if est is None else est.pose,
+            gate_prob=None if est is None else est.gate_prob, var=None if est is None else est.var,
+            fault=None if est is None else est.fault, features=out.features, strategy=out.strategy,
+            chosen=out.chosen, probs=out.probs, reason=out.reason, target_gate=out.target_gate,
+            gate_pos_ned_m=out.gate_pos_ned_m,
+            setpoint={"pos": sp.pos_ned_m, "vel": sp.vel_ned_m_s, "acc": sp.acc_ned_m_s2,
+                      "yaw": out.trajectory.yaw_rad},
+            latency_ms={"perception": 1e3 * self._perception.last_s if fresh else None,
+                        "pipeline": 1e3 * pipe_s})
+        return out
+
+    # ------------------------------------------------------------------ 50 Hz
+    def _inputs(self, t_s: float, tel: VehicleTelemetry, watchdog_tripped: bool, shutdown: bool) -> MissionInputs:
+        pos = np.asarray(tel.pos_ned_m, float)
+        vel = np.asarray(tel.vel_ned_m_s, float)
+        finite = _finite(pos, vel, tel.quat_wxyz, tel.omega_body_rad_s)
+        age = t_s - tel.t_s if math.isfinite(tel.t_s) else math.inf
+        reached = finite and abs(pos[2] - self._climb_target[2]) < CLIMB_TOL_M and \
+            float(np.linalg.norm(vel)) < CLIMB_TOL_M_S
+        race_t0 = self._race_t0 if math.isfinite(self._race_t0) else t_s
+        return MissionInputs(
+            t_s=t_s, connected=tel.connected, telemetry_age_s=max(0.0, age), telemetry_finite=finite,
+            armed=tel.armed, flight_mode=tel.flight_mode, battery_pct=tel.battery_pct,
+            in_fence=not finite or self.limits.fence.contains(pos, margin_m=1.0), climb_reached=reached,
+            course_done=self.pipeline.done, frame_age_s=t_s - max(self._last_frame_t, race_t0),
+            perception_age_s=t_s - max(self._last_perception_t, race_t0),
+            watchdog_tripped=watchdog_tripped, shutdown=shutdown)
+
+    def control(self, t_s: float, tel: VehicleTelemetry, watchdog_tripped: bool = False,
+                shutdown: bool = False) -> Control:
+        before = self.mission.phase
+        cmd = self.mission.update(self._inputs(t_s, tel, watchdog_tripped, shutdown))
+        if self.mission.phase is Phase.RACE and before is not Phase.RACE:
+            self._race_t0 = t_s
+        if self.mission.phase is Phase.HOLD and before is not Phase.HOLD:
+            self._hold_target = self._braking_point(tel)
+        self._log_events()
+        if cmd is not Command.STREAM:
+            return Control(cmd)
+        sp = self._setpoint(t_s)
+        if sp.limited != self._last_flags and sp.limited:
+            self.log.write("safety", t_s, event="setpoint_limited", limits=sp.limited)
+        self._last_flags = sp.limited
+        self._last_sp = sp
+        out = self._out
+        if out is not None and out is not self._sent_out:
+            self._sent_out = out
+            if math.isfinite(self._out_frame_t):
+                self.frame_to_setpoint_s.append(t_s - self._out_frame_t)
+        return Control(cmd, sp)
+
+    def _braking_point(self, tel: VehicleTelemetry) -> FloatArray:
+        p, v = np.asarray(tel.pos_ned_m, float), np.asarray(tel.vel_ned_m_s, float)
+        if not _finite(p, v):
+            return self._last_sp.pos_ned_m.copy() if self._last_sp is not None else self._climb_target.copy()
+        return p + v * float(np.linalg.norm(v)) / (2.0 * HOLD_DECEL_M_S2)  # stop at p + v|v| / (2a)
+
+    def _setpoint(self, t_s: float) -> LimitedSetpoint:
+        zero = np.zeros(3)
+        phase = self.mission.phase
+        out = self._out
+        if phase is Phase.HOLD and self._hold_target is not None:
+            pos, vel, acc, yaw = self._hold_target, zero, zero, self._last_yaw()
+        elif phase in (Phase.RACE, Phase.FINISH) and out is not None:
+            k = out.setpoint(t_s)
+            pos, vel, acc, yaw = k.pos_ned_m, k.vel_ned_m_s, k.acc_ned_m_s2, out.trajectory.yaw_rad
+        else:
+            pos, vel, acc, yaw = self._climb_target, zero, zero, self._climb_yaw
+        fallback = self._last_sp.pos_ned_m if self._last_sp is not None else self._climb_target
+        return limit_setpoint(pos, vel, acc, yaw, self.limits, fallback, self._last_yaw())
+
+    def _last_yaw(self) -> float:
+        return self._last_sp.yaw_rad if self._last_sp is not None else self._climb_yaw
+
+    def _log_events(self) -> None:
+        for ev in self.mission.events[self._events_logged:]:
+            self.log.write("mission", ev.t_s, **{"from": ev.phase_from, "to": ev.phase_to, "reason": ev.reason,
+                                                 "detail": ev.detail})
+        self._events_logged = len(self.mission.events)
+
+    def end_record(self, t_s: float) -> None:
+        m = self.mission
+        self.log.write("end", t_s, phase=m.phase, reason=m.reason, detail=m.detail, exit_code=m.exit_code,
+                       ticks=self.ticks)

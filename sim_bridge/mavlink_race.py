@@ -1,0 +1,103 @@
+"""`uds sim --transport mavlink`: the whole flight program, in real time, against the fake PX4.
+
+The fake PX4 runs in a background thread on an ephemeral loopback port, the simulated camera streams
+MJPEG over HTTP, and the flight program (`app.fly.fly_once`: the asyncio shell, MAVSDK, OpenCV, the
+learned perception, the switcher) flies it exactly as it flies a drone: it knows only the link URL, the
+camera URL and the organisers' approximate gates. The referee scores the flight. When it calls a crash
+or a miss the race is over, and the harness asks the program to stop (as SIGTERM would): hold, land,
+disarm.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from app.config import FlyConfig
+from app.flight_log import FlightLog, planner_share
+from app.fly import fly_once
+from app.pipeline import Selector
+from models.perception import Perception
+from sim_bridge.camera_sim import StreamedCamera
+from sim_bridge.fake_px4 import FakePx4
+from sim_bridge.lockstep_flight import approximate_gates
+from sim_bridge.mavlink_io import NO_FAULTS, FaultConfig
+from sim_bridge.race import SimResult
+from sim_bridge.tracks import Track
+from sim_bridge.vehicle import SimVehicle
+
+RESULT_EVENTS = ("success", "gate_collision", "missed_gate", "ground", "geofence", "timeout", "failsafe")
+
+
+async def _watch(fake: FakePx4, vehicle: SimVehicle, stop: asyncio.Event, verbose: bool) -> None:
+    seen = 0
+    while True:
+        events = vehicle.events[seen:]  # append-only: a slice is a consistent snapshot
+        seen += len(events)
+        for ev in events:
+            if verbose and (ev.kind == "gate_passed" or ev.kind in RESULT_EVENTS):
+                print(f"[sim {ev.t_s:6.2f} s] {ev.kind} {ev.detail}".rstrip(), flush=True)
+        outcome = fake.snapshot().outcome
+        if outcome is not None and outcome != "success":
+            stop.set()  # the race is over: the program holds, lands and disarms
+        await asyncio.sleep(0.05)
+
+
+def fly_mavlink(track: Track, cfg: FlyConfig, perception: Perception, selector: Selector, seed: int, noise: str,
+                faults: FaultConfig = NO_FAULTS, log_path: Path | None = None, verbose: bool = False,
+                stop_after_s: float | None = None) -> SimResult:
+    """One real-time race over MAVLink. `stop_after_s` sends the program a stop request after that many
+    seconds (what SIGTERM does), for tests of the shutdown path."""
+    t_wall = time.perf_counter()
+    vehicle = SimVehicle(track, seed=seed, time_limit_s=cfg.mission.time_limit_s + 30.0)
+    fake = FakePx4(vehicle, "udpin://127.0.0.1:0", faults).open()
+    camera = StreamedCamera(fake, 0, noise, seed, camera_hz=cfg.camera.fps)
+    halt = threading.Event()
+    thread = threading.Thread(target=fake.run_forever, args=(halt,), name="fake-px4", daemon=True)
+    thread.start()
+    cfg = replace(cfg, link=replace(cfg.link, url=fake.client_url),
+                  camera=replace(cfg.camera, source=camera.url))
+    log = FlightLog(log_path, keep=True)
+    if verbose:
+        print(f"fake PX4 on {fake.bound_url}, camera on {camera.url}", flush=True)
+
+    async def main() -> object:
+        stop = asyncio.Event()
+        watcher = asyncio.create_task(_watch(fake, vehicle, stop, verbose))
+        timer = None
+        if stop_after_s is not None:
+            timer = asyncio.get_running_loop().call_later(stop_after_s, stop.set)
+        try:
+            return await fly_once(cfg, track, perception, selector, log, stop,
+                                  priors=approximate_gates(track, seed))
+        finally:
+            if timer is not None:
+                timer.cancel()
+            watcher.cancel()
+            await asyncio.gather(watcher, return_exceptions=True)
+
+    try:
+        result = asyncio.run(main())
+    finally:
+        log.close()
+        halt.set()
+        thread.join(timeout=5.0)
+        camera.close()
+        fake.close()
+    snap = fake.snapshot()
+    outcome = snap.outcome
+    crash = None if outcome in (None, "success") else outcome
+    ended = getattr(result, "reason", None)
+    if outcome is None:
+        crash = "timeout" if ended in (None, "time_limit") else "failsafe"
+    return SimResult(
+        success=outcome == "success", lap_time_s=vehicle.lap_time_s, gates_passed=snap.gates_passed,
+        gates_total=snap.gates_total, crash=crash, planner_share=planner_share(log.records),
+        sim_time_s=snap.t_s, wall_time_s=time.perf_counter() - t_wall, ended=ended,
+        exit_code=getattr(result, "exit_code", None),
+        extra={"phase": getattr(result, "phase", None), "detail": getattr(result, "detail", ""),
+               "final_mode": snap.mode.name, "armed_at_end": snap.armed,
+               "log": None if log_path is None else str(log_path)})
