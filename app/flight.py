@@ -104,8 +104,10 @@ class Flight:
     """One flight: the collaborators come in ready-made (`app.assemble` builds them from the config)."""
 
     def __init__(self, cfg: FlyConfig, autopilot: Autopilot, camera: FrameSource, core: FlightCore,
-                 log: FlightLog, clock: Callable[[], float] = time.monotonic) -> None:
+                 log: FlightLog, clock: Callable[[], float] = time.monotonic,
+                 on_setpoint: Callable[[float], None] | None = None) -> None:
         self.cfg = cfg
+        self._on_setpoint = on_setpoint  # called with the send time of every setpoint (audits, benchmarks)
         self.ap = autopilot
         self.camera = camera
         self.core = core
@@ -195,6 +197,8 @@ class Flight:
                 try:
                     self.ap.set_position_velocity_acceleration_ned(sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2,
                                                                    sp.yaw_rad)
+                    if self._on_setpoint is not None:
+                        self._on_setpoint(now)
                 except AutopilotError as exc:
                     self.log.write("safety", now, event="setpoint_refused", detail=str(exc))
             elif ctl.command in (Command.HOLD, Command.LAND):

@@ -44,7 +44,8 @@ def log_path_for(cfg: FlyConfig, clock: Callable[[], float] = time.time) -> Path
 
 async def fly_once(cfg: FlyConfig, course: Course, perception: Perception, selector: Selector, log: FlightLog,
                    stop: asyncio.Event | None = None,
-                   priors: list[tuple[np.ndarray, float]] | None = None) -> FlightResult:
+                   priors: list[tuple[np.ndarray, float]] | None = None,
+                   on_setpoint: Callable[[float], None] | None = None) -> FlightResult:
     """Open the camera and the autopilot the config names, fly, close both. SIGINT/SIGTERM set `stop`."""
     from firmware_interface.mavsdk_link import MavsdkAutopilot
 
@@ -61,7 +62,7 @@ async def fly_once(cfg: FlyConfig, course: Course, perception: Perception, selec
     ap = MavsdkAutopilot(command_timeout_s=cfg.link.command_timeout_s)
     try:
         core = build_core(cfg, course, perception, selector, log, priors=priors)
-        return await Flight(cfg, ap, camera, core, log).run(stop)
+        return await Flight(cfg, ap, camera, core, log, on_setpoint=on_setpoint).run(stop)
     finally:
         await ap.close()
         await loop.run_in_executor(None, camera.close)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import asyncio
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -48,19 +49,34 @@ async def _watch(fake: FakePx4, vehicle: SimVehicle, stop: asyncio.Event, verbos
 
 def fly_mavlink(track: Track, cfg: FlyConfig, perception: Perception, selector: Selector, seed: int, noise: str,
                 faults: FaultConfig = NO_FAULTS, log_path: Path | None = None, verbose: bool = False,
-                stop_after_s: float | None = None) -> SimResult:
-    """One real-time race over MAVLink. `stop_after_s` sends the program a stop request after that many
-    seconds (what SIGTERM does), for tests of the shutdown path."""
+                stop_after_s: float | None = None, camera_drop_at_s: float | None = None,
+                on_fake: Callable[[FakePx4], None] | None = None,
+                on_setpoint: Callable[[float], None] | None = None) -> SimResult:
+    """One real-time race over MAVLink.
+
+    Test hooks: `stop_after_s` asks the program to stop after that many seconds (what SIGTERM does);
+    `camera_drop_at_s` shuts the camera stream down then (the camera disappears); `on_fake(fake)` runs once
+    the fake PX4 is up (e.g. to add `on_tick` probes); `on_setpoint(t)` gets the monotonic send time of every
+    setpoint the program streams."""
     t_wall = time.perf_counter()
     vehicle = SimVehicle(track, seed=seed, time_limit_s=cfg.mission.time_limit_s + 30.0)
     fake = FakePx4(vehicle, "udpin://127.0.0.1:0", faults).open()
     camera = StreamedCamera(fake, 0, noise, seed, camera_hz=cfg.camera.fps)
+    closed = threading.Event()
+
+    def close_camera() -> None:
+        if not closed.is_set():
+            closed.set()
+            camera.close()
+
     halt = threading.Event()
     thread = threading.Thread(target=fake.run_forever, args=(halt,), name="fake-px4", daemon=True)
     thread.start()
     cfg = replace(cfg, link=replace(cfg.link, url=fake.client_url),
                   camera=replace(cfg.camera, source=camera.url))
     log = FlightLog(log_path, keep=True)
+    if on_fake is not None:
+        on_fake(fake)
     if verbose:
         print(f"fake PX4 on {fake.bound_url}, camera on {camera.url}", flush=True)
 
@@ -68,11 +84,14 @@ def fly_mavlink(track: Track, cfg: FlyConfig, perception: Perception, selector: 
         stop = asyncio.Event()
         watcher = asyncio.create_task(_watch(fake, vehicle, stop, verbose))
         timer = None
+        loop = asyncio.get_running_loop()
         if stop_after_s is not None:
-            timer = asyncio.get_running_loop().call_later(stop_after_s, stop.set)
+            timer = loop.call_later(stop_after_s, stop.set)
+        if camera_drop_at_s is not None:
+            loop.call_later(camera_drop_at_s, close_camera)
         try:
             return await fly_once(cfg, track, perception, selector, log, stop,
-                                  priors=approximate_gates(track, seed))
+                                  priors=approximate_gates(track, seed), on_setpoint=on_setpoint)
         finally:
             if timer is not None:
                 timer.cancel()
@@ -85,7 +104,7 @@ def fly_mavlink(track: Track, cfg: FlyConfig, perception: Perception, selector: 
         log.close()
         halt.set()
         thread.join(timeout=5.0)
-        camera.close()
+        close_camera()
         fake.close()
     snap = fake.snapshot()
     outcome = snap.outcome

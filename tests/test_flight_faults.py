@@ -1,0 +1,208 @@
+"""The flight program over real MAVSDK against the fake PX4, one fault per flight, on a two-gate course.
+
+Each flight is the whole stack in real time (asyncio shell, MAVSDK over loopback UDP, the camera as
+MJPEG over HTTP read by OpenCV, the shipped networks). Each test checks the vehicle's resulting mode and
+that no stale setpoint was flown: whenever the vehicle was in OFFBOARD, the program had sent a setpoint
+within the last 0.35 s (MAVSDK's own 20 Hz re-send of an old setpoint does not count). Timing bounds are
+generous; they only catch hangs or a safety rule that did not act.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from app.assemble import make_selector
+from app.config import FlyConfig, parse_config
+from app.course import Gate, StartPose, Track
+from app.flight_log import read_log
+from models.perception import Perception, load_perception
+from sim_bridge.fake_px4 import FakePx4
+from sim_bridge.mavlink_io import FaultConfig
+from sim_bridge.mavlink_race import fly_mavlink
+from sim_bridge.race import SimResult
+
+pytestmark = pytest.mark.e2e
+
+TWO_GATES = Track("two-gates", (Gate((6.0, 0.0, -2.0), 0.0), Gate((11.0, 3.0, -2.5), 0.96)),
+                  StartPose((0.0, 0.0, 0.0), 0.0))
+SEED = 1_000_123
+STALE_S = 0.35
+
+
+class Probe:
+    """The fake's mode each loop iteration, on the monotonic clock, and the program's setpoint send times."""
+
+    def __init__(self) -> None:
+        self.modes: list[tuple[float, str, bool]] = []
+        self.sent: list[float] = []
+        self._lock = threading.Lock()
+
+    def attach(self, fake: FakePx4) -> None:
+        fake.on_tick(lambda _now, v: self.modes.append((time.monotonic(), v.mode.name, v.armed)), 0.01)
+
+    def on_setpoint(self, t_s: float) -> None:
+        with self._lock:
+            self.sent.append(t_s)
+
+    def first(self, mode: str, after_s: float = 0.0) -> float | None:
+        return next((t for t, m, _ in self.modes if m == mode and t >= after_s), None)
+
+    def worst_offboard_staleness_s(self) -> float:
+        sent = np.asarray(self.sent)
+        worst = 0.0
+        for t, mode, _armed in self.modes:
+            if mode != "OFFBOARD" or len(sent) == 0 or t < sent[0]:
+                continue
+            k = int(np.searchsorted(sent, t, side="right")) - 1
+            worst = max(worst, t - float(sent[k]))
+        return worst
+
+
+@pytest.fixture(scope="module")
+def perception() -> Perception:
+    return load_perception("onnx")
+
+
+def config(**mission: Any) -> FlyConfig:
+    return parse_config({"planner": {"name": "min-jerk"}, "mission": {"time_limit_s": 40.0, **mission},
+                         "link": {"connect_timeout_s": 10.0, "health_timeout_s": 10.0}})
+
+
+def fly(perception: Any, tmp_path: Path, probe: Probe, faults: FaultConfig = FaultConfig(), **kw: Any) -> SimResult:
+    cfg = kw.pop("cfg", config())
+    return fly_mavlink(TWO_GATES, cfg, perception, make_selector(cfg.planner.name), SEED, "none", faults,
+                       log_path=tmp_path / "flight.jsonl", on_fake=probe.attach, on_setpoint=probe.on_setpoint,
+                       **kw)
+
+
+def assert_ended_safe(result: SimResult, probe: Probe) -> None:
+    assert probe.worst_offboard_staleness_s() < STALE_S
+    assert result.extra["final_mode"] != "OFFBOARD"
+
+
+class StallOnce:
+    """Real perception that blocks once for `stall_s` at its `at`-th call (a hung inference)."""
+
+    def __init__(self, inner: Perception, at: int, stall_s: float) -> None:
+        self.inner, self.at, self.stall_s = inner, at, stall_s
+        self.calls = 0
+        self.onset: float | None = None
+
+    def step(self, image: Any) -> Any:
+        self.calls += 1
+        if self.calls == self.at:
+            self.onset = time.monotonic()
+            time.sleep(self.stall_s)
+        return self.inner.step(image)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.inner, name)
+
+
+class NaNAfter:
+    """The real backend, whose DroNet output turns to NaN from its `at`-th call."""
+
+    def __init__(self, inner: Any, at: int) -> None:
+        self.inner, self.at, self.calls = inner, at, 0
+        self.meta = inner.meta
+
+    def dronet(self, image: Any) -> Any:
+        self.calls += 1
+        out = self.inner.dronet(image)
+        return out * np.nan if self.calls >= self.at else out
+
+    def covnet(self, seq: Any) -> Any:
+        return self.inner.covnet(seq)
+
+
+def test_perception_stall_holds_within_half_a_second(perception: Perception, tmp_path: Path) -> None:
+    probe = Probe()
+    stalling = StallOnce(perception, at=20, stall_s=1.0)
+    result = fly(stalling, tmp_path, probe)
+    assert stalling.onset is not None
+    hold_t = probe.first("HOLD", after_s=stalling.onset)
+    assert hold_t is not None and hold_t - stalling.onset <= 0.5
+    assert result.ended == "watchdog" and result.exit_code == 3
+    assert not result.extra["armed_at_end"]
+    assert_ended_safe(result, probe)
+    safety = [r for r in read_log(tmp_path / "flight.jsonl") if r["kind"] == "safety" and r["event"] == "watchdog"]
+    assert safety and safety[0]["channel"] == "perception"
+
+
+def test_camera_disappears_in_flight(perception: Perception, tmp_path: Path) -> None:
+    # Gone during the climb: the race starts blind, brakes and hovers (`safe`), then holds and lands.
+    # (Gone at 3.5 m/s two metres before a gate, the `safe` brake at 2.5 m/s² cannot stop short of it.)
+    probe = Probe()
+    result = fly(perception, tmp_path, probe, camera_drop_at_s=3.0)
+    assert result.ended == "camera_lost" and result.exit_code == 3
+    assert not result.extra["armed_at_end"]
+    assert_ended_safe(result, probe)
+
+
+def test_model_returning_nan(perception: Perception, tmp_path: Path) -> None:
+    probe = Probe()
+    nan_perception = Perception(NaNAfter(perception.backend, at=15))
+    result = fly(nan_perception, tmp_path, probe)
+    assert result.ended == "perception_lost" and result.exit_code == 3
+    ticks = [r for r in read_log(tmp_path / "flight.jsonl") if r["kind"] == "tick"]
+    assert any(r["reason"] == "fault" and r["strategy"] == "safe" for r in ticks)
+    assert not result.extra["armed_at_end"]
+    assert_ended_safe(result, probe)
+
+
+def test_link_drop_stops_commanding_and_exits_3(perception: Perception, tmp_path: Path) -> None:
+    probe = Probe()
+    result = fly(perception, tmp_path, probe, FaultConfig(link_drop_at_s=5.0, link_drop_s=60.0))
+    assert result.ended == "link_lost" and result.exit_code == 3
+    drop_t = probe.modes[0][0] + 5.0
+    assert probe.first("HOLD", after_s=drop_t) is not None  # PX4's own offboard-loss failsafe took over
+    assert_ended_safe(result, probe)
+
+
+def test_sigterm_mid_race_holds_lands_and_disarms(perception: Perception, tmp_path: Path) -> None:
+    probe = Probe()
+    timer = threading.Timer(6.0, os.kill, (os.getpid(), signal.SIGTERM))
+    timer.start()
+    try:
+        result = fly(perception, tmp_path, probe)
+    finally:
+        timer.cancel()
+    assert result.ended == "shutdown" and result.exit_code == 0
+    assert not result.extra["armed_at_end"]
+    records = read_log(tmp_path / "flight.jsonl")
+    phases = [r["to"] for r in records if r["kind"] == "mission"]
+    assert phases[-3:] == ["hold", "landing", "landed"]
+    assert records[-1]["kind"] == "end" and records[-1]["exit_code"] == 0
+    assert_ended_safe(result, probe)
+
+
+@pytest.mark.parametrize(("faults", "says"), [
+    (FaultConfig(reject_commands=True), "arming refused"),
+    (FaultConfig(reject_command_ids=(176,)), "offboard refused"),
+], ids=["every-command", "offboard-only"])
+def test_refused_start_is_a_clear_error_and_a_disarmed_vehicle(perception: Perception, tmp_path: Path,
+                                                               faults: FaultConfig, says: str) -> None:
+    probe = Probe()
+    result = fly(perception, tmp_path, probe, faults)
+    assert result.exit_code == 3 and result.extra["phase"] == "preflight"
+    assert says in result.extra["detail"]
+    assert not result.extra["armed_at_end"]
+    assert probe.first("OFFBOARD") is None
+
+
+def test_packet_loss_completes_or_ends_safe(perception: Perception, tmp_path: Path) -> None:
+    probe = Probe()
+    result = fly(perception, tmp_path, probe, FaultConfig(packet_loss_pct=20.0, seed=3))
+    assert result.exit_code in (0, 3)
+    if result.exit_code == 0:
+        assert result.success
+    assert not result.extra["armed_at_end"] or result.ended == "link_lost"
+    assert_ended_safe(result, probe)
