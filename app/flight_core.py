@@ -27,7 +27,7 @@ from app.flight_log import FlightLog
 from app.frames import FloatArray
 from app.mission import Command, Mission, MissionInputs, MissionRules, Phase
 from app.pipeline import Pipeline, TickOutput, VehicleState
-from app.safety import Limits, LimitedSetpoint, limit_setpoint
+from app.safety import LimitedSetpoint, Limits, limit_setpoint
 from firmware_interface.protocol import VehicleTelemetry
 
 CLIMB_TOL_M = 0.15

@@ -5,7 +5,7 @@ around home, with an altitude ceiling and a floor just above the ground; `course
 the gates and the start point, grown by a margin.
 
     limit_setpoint(sp, limits, fallback) order:
-      1. anything non-finite (or absurdly large) → hover at `fallback` (the last good target), zero velocity and acceleration;
+      1. anything non-finite (or absurdly large) → hover at `fallback` (the last good target), at rest;
       2. position clamped into the fence; a velocity component pointing out of a face it touches is zeroed;
       3. |v| ≤ max_speed (scaled, direction kept);
       4. |a_horizontal| ≤ g·tan(max_tilt) (a multicopter tilts to accelerate sideways: a = g·tan(tilt)),

@@ -98,7 +98,8 @@ class LockstepSim:
         return VehicleTelemetry(
             t_s=v.t_s, pos_ned_m=st.pos_ned_m, vel_ned_m_s=st.vel_ned_m_s, quat_wxyz=st.quat_wxyz,
             omega_body_rad_s=st.omega_body_rad_s, armed=v.armed, flight_mode=v.mode.name,
-            landed_state=v.landed_state.name, in_air=v.landed_state is not LandedState.ON_GROUND)
+            landed_state=v.landed_state.name, in_air=v.landed_state is not LandedState.ON_GROUND,
+            battery_pct=100.0 * v.battery_remaining)
 
     def health(self) -> Health:
         return Health(True, True, True, armable=not self.vehicle.armed)
@@ -218,6 +219,9 @@ class LockstepAutopilot:
 
     async def land(self) -> None:
         self.sim.land()
+
+    def request_hold(self) -> None:
+        self.sim.hold()
 
     def telemetry(self) -> VehicleTelemetry:
         return self.sim.telemetry()

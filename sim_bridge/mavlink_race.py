@@ -26,11 +26,9 @@ from sim_bridge.camera_sim import StreamedCamera
 from sim_bridge.fake_px4 import FakePx4
 from sim_bridge.lockstep_flight import approximate_gates
 from sim_bridge.mavlink_io import NO_FAULTS, FaultConfig
-from sim_bridge.race import SimResult
+from sim_bridge.race import RESULT_EVENTS, SimResult
 from sim_bridge.tracks import Track
 from sim_bridge.vehicle import SimVehicle
-
-RESULT_EVENTS = ("success", "gate_collision", "missed_gate", "ground", "geofence", "timeout", "failsafe")
 
 
 async def _watch(fake: FakePx4, vehicle: SimVehicle, stop: asyncio.Event, verbose: bool) -> None:

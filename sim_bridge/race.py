@@ -29,6 +29,7 @@ from sim_bridge.lockstep import LockstepConfig, LockstepSim
 from sim_bridge.lockstep_flight import approximate_gates
 from sim_bridge.tracks import Track
 
+RESULT_EVENTS = ("success", "gate_collision", "missed_gate", "ground", "geofence", "timeout", "failsafe")
 POST_RESULT_S = 5.0  # after the referee's verdict, the program gets this long (sim time) to start landing
 
 

@@ -25,7 +25,7 @@ from app.course import Gate, StartPose, Track
 from app.flight_log import read_log
 from models.perception import Perception, load_perception
 from sim_bridge.fake_px4 import FakePx4
-from sim_bridge.mavlink_io import FaultConfig
+from sim_bridge.mavlink_io import NO_FAULTS, FaultConfig
 from sim_bridge.mavlink_race import fly_mavlink
 from sim_bridge.race import SimResult
 
@@ -76,7 +76,7 @@ def config(**mission: Any) -> FlyConfig:
                          "link": {"connect_timeout_s": 10.0, "health_timeout_s": 10.0}})
 
 
-def fly(perception: Any, tmp_path: Path, probe: Probe, faults: FaultConfig = FaultConfig(), **kw: Any) -> SimResult:
+def fly(perception: Any, tmp_path: Path, probe: Probe, faults: FaultConfig = NO_FAULTS, **kw: Any) -> SimResult:
     cfg = kw.pop("cfg", config())
     return fly_mavlink(TWO_GATES, cfg, perception, make_selector(cfg.planner.name), SEED, "none", faults,
                        log_path=tmp_path / "flight.jsonl", on_fake=probe.attach, on_setpoint=probe.on_setpoint,
