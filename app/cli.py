@@ -1,4 +1,4 @@
-"""The `uds` command line (DESIGN §8). Argument parsing lives here only; each command calls a `run(...)`.
+"""The `uds` command line. Argument parsing lives here only; each command calls a `run(...)`.
 
 Every command that produces a result writes it as JSON: `--out DIR` writes
 DIR/result.json and `--json` prints it as the last line of stdout. User
@@ -99,6 +99,7 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
         link_drop_s=args.link_drop_s,
         reject_commands=args.reject_commands,
         freeze_telemetry_at_s=args.freeze_telemetry_at,
+        takeover_at_s=args.takeover_at,
         seed=args.seed,
     )
     return run_sitl(track=args.track, seed=args.seed, mavlink_url=args.mavlink, noise=args.noise,
@@ -235,6 +236,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--link-drop-s", type=_float_in(0.0, 1e6), default=0.0, metavar="N", help="for N seconds")
     t.add_argument("--reject-commands", action="store_true", help="deny every COMMAND_LONG")
     t.add_argument("--freeze-telemetry-at", type=_float_in(0.0, 1e6), default=None, metavar="S")
+    t.add_argument("--takeover-at", type=_float_in(0.0, 1e6), default=None, metavar="S",
+                   help="the pilot switches to position control (POSCTL) at S seconds")
     t.set_defaults(func=_cmd_sitl)
 
     b = sub.add_parser("bench", help="benchmarks that print figures")

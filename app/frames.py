@@ -1,4 +1,4 @@
-"""Every frame conversion in UDS lives here (DESIGN §3).
+"""Every frame conversion in UDS lives here.
 
 World: NED, metres, origin at home (PX4 LOCAL_POSITION_NED). Body: FRD.
 Camera: OpenCV (x right, y down, z forward), mounted forward with a pitch-up

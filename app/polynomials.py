@@ -3,7 +3,7 @@
 Each solver takes boundary conditions for any number of axes (arrays of shape
 (n,) or scalars) and a duration T > 0, and returns coefficients c of shape
 (n, deg + 1), lowest order first: p(t) = Σ c_k t^k. Closed forms are used
-instead of np.linalg.solve (2.6 µs against 9 µs for three axes, DESIGN §9).
+instead of np.linalg.solve (2.6 µs against 9 µs for three axes).
 
 - linear  (min-vel,  Eq. 3): p(0) = p0, p(T) = pf
 - cubic   (min-acc,  Eq. 4): p, v at both ends

@@ -1,7 +1,7 @@
 """The autopilot edge: one async Protocol the flight app flies through, whatever is behind it.
 
 Implementations: `MavsdkAutopilot` (a Pixhawk or the fake PX4 over MAVLink) and
-the simulator's lock-step link. Units and frames follow DESIGN §3: NED metres,
+the simulator's lock-step link. Units and frames: NED metres,
 origin at home; body FRD; radians (degrees appear only inside the MAVSDK
 implementation, where MAVSDK's API asks for them).
 

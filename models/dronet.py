@@ -1,6 +1,6 @@
 """DroNet (Loquercio et al. 2018) ResNet-8 for gate pose, and the checkpoint format shared by the networks.
 
-Architecture (paper §II-B, issue 3): input 200×200×3 RGB (float, 0–255; the first op scales to [−1, 1]) →
+Architecture (paper §II-B): input 200×200×3 RGB (float, 0–255; the first op scales to [−1, 1]) →
 conv 5×5/32 stride 2 → max-pool 3×3 stride 2 → three residual blocks (32, 64, 128 channels, stride 2;
 pre-activation BN-ReLU-conv 3×3 twice, a 1×1 stride-2 projection on the shortcut, as DroNet) → ReLU →
 flatten (7×7×128) → dropout 0.5 → linear → 5 outputs:

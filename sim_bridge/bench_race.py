@@ -45,7 +45,8 @@ def _job(args: tuple[int, str, str, bool, str | None]) -> dict[str, Any]:
 
     seed, planner, noise, use_filter, switcher = args
     r = run_lockstep(load_track(f"random:{seed}"), planner, _WORKER["perception"],
-                     RunConfig(seed=seed, noise=noise, use_filter=use_filter), switcher_path=switcher)
+                     RunConfig(seed=seed, noise=noise, use_filter=use_filter), switcher_path=switcher,
+                     stop_at_landing=True)  # PX4's descent adds nothing to the score
     return {**r, "seed": seed, "planner": planner}
 
 

@@ -5,7 +5,7 @@ up to ~4 for brightness and contrast, up to ~0.04 for saturation; e.g.
 brightness 2.114 / contrast 3.811 / saturation 0.039 and 3.969 / 3.233 / 0.0125
 for visibly corrupted frames) and mentions blur. Here a flight carries a
 `DisturbanceSchedule`: episodes (onset, duration, `Levels`) plus a baseline
-sensor-noise level, drawn from a seed (DESIGN §4).
+sensor-noise level, drawn from a seed.
 
 Level → pixel mapping (pixel values in 0–255, applied in this order):
 

@@ -4,7 +4,7 @@ Both the fake PX4 MAVLink endpoint and the in-process lock-step link drive this
 same object, so the two transports behave alike. Time is the simulator's own
 clock (`t_s`), advanced explicitly with `advance_to`.
 
-PX4 behaviours reproduced (v1.14 semantics, DESIGN §6):
+PX4 behaviours reproduced (v1.14 semantics):
 - OFFBOARD is refused unless a setpoint stream faster than 2 Hz has been alive
   for more than 1 s; arming in OFFBOARD needs the same.
 - Offboard loss: no setpoint for COM_OF_LOSS_T s → HOLD, then after
@@ -37,6 +37,7 @@ class FlightMode(Enum):
     LAND = (4, 6)
     RTL = (4, 5)
     OFFBOARD = (6, 0)
+    POSCTL = (3, 0)  # a pilot on the RC sticks (centred: hold position)
 
     @property
     def px4_main(self) -> int:
@@ -277,6 +278,12 @@ class SimVehicle:
     def hold(self) -> CommandResult:
         return self.set_mode(FlightMode.HOLD)
 
+    def pilot_takeover(self) -> None:
+        """The pilot flips the RC mode switch to position control (sticks centred: the vehicle brakes and holds)."""
+        self._failsafe_hold = False
+        self._set_mode(FlightMode.POSCTL, "pilot took over")
+        self._target.pos_ned_m = self._braking_point()
+
     def offboard_setpoint(self, sp: Setpoint) -> None:
         if not self._stream.alive(self.t_s):
             self._stream.start_t_s = self.t_s
@@ -324,7 +331,7 @@ class SimVehicle:
                             vel_ned_m_s=np.array([0.0, 0.0, self.px4_params["MPC_LAND_SPEED"]]))
         if self.mode is FlightMode.RTL:
             return self._rtl_setpoint()
-        if self.mode is FlightMode.HOLD:
+        if self.mode in (FlightMode.HOLD, FlightMode.POSCTL):
             if self.landed_state is LandedState.ON_GROUND:
                 return None
             return Setpoint(pos_ned_m=tgt.pos_ned_m)

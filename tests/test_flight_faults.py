@@ -206,3 +206,16 @@ def test_packet_loss_completes_or_ends_safe(perception: Perception, tmp_path: Pa
         assert result.success
     assert not result.extra["armed_at_end"] or result.ended == "link_lost"
     assert_ended_safe(result, probe)
+
+
+def test_pilot_takeover_stops_commanding_and_the_app_stays_out(perception: Perception, tmp_path: Path) -> None:
+    probe = Probe()
+    result = fly(perception, tmp_path, probe, FaultConfig(takeover_at_s=5.5))
+    assert result.ended == "takeover" and result.exit_code == 3
+    took = probe.first("POSCTL")
+    assert took is not None
+    # After the takeover the program never asks for anything again: the pilot's mode stays, no OFFBOARD.
+    assert all(m == "POSCTL" for t, m, _ in probe.modes if t >= took)
+    assert not [r for r in read_log(tmp_path / "flight.jsonl")
+                if r["kind"] == "command" and r["t_s"] >= took and r["command"] in ("hold", "land")]
+    assert_ended_safe(result, probe)

@@ -159,7 +159,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
 
 
 def add_model_commands(sub: Any, outputs: Outputs) -> None:
-    d = sub.add_parser("data", help="generate training data (perception; planner: issue 4)")
+    d = sub.add_parser("data", help="generate training data (perception, planner labels)")
     d.add_argument("what", choices=("perception", "planner"))
     d.add_argument("--out", default=None, help="output folder (default data/perception, one subfolder per "
                    "product/split; planner: data/planner)")
@@ -181,7 +181,7 @@ def add_model_commands(sub: Any, outputs: Outputs) -> None:
     d.add_argument("--json", action="store_true", help="print the data summaries as the last line")
     d.set_defaults(func=_cmd_data)
 
-    t = sub.add_parser("train", help="train a network: dronet, covnet (switcher: issue 4)")
+    t = sub.add_parser("train", help="train a network: dronet, covnet, switcher")
     t.add_argument("what", choices=("dronet", "covnet", "perception", "switcher"))
     t.add_argument("--data", default=None, help="the folder `uds data` wrote (default data/perception; "
                    "switcher: data/planner)")
@@ -208,7 +208,7 @@ def add_model_commands(sub: Any, outputs: Outputs) -> None:
 
     t.add_argument("--covnet-epochs", type=int, default=20, help="perception: CovNet epochs after DroNet's")
 
-    e = sub.add_parser("eval", help="evaluate networks on held-out data (switcher: issue 4)")
+    e = sub.add_parser("eval", help="evaluate networks on held-out data")
     e.add_argument("what", choices=("perception", "switcher"))
     e.add_argument("--data", default=None, help="perception: the folder with dronet_test and covnet_test "
                    "(default data/perception); switcher: the `uds data planner` folder (default data/planner)")
