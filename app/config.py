@@ -25,7 +25,7 @@ from typing import Any
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
-    import tomli as tomllib
+    import tomli as tomllib  # type: ignore[no-redef,import-not-found,unused-ignore]
 
 SELECTORS = ("uds", "threshold", "min-vel", "min-acc", "min-jerk", "min-jerk-stop", "ruckig")
 BACKENDS = ("onnx", "torch")

@@ -71,7 +71,7 @@ class _Recorder:
         img = frame.image_rgb
         if self._writer is None:
             h, w = img.shape[:2]
-            self._writer = self._cv2.VideoWriter(str(self._path), self._cv2.VideoWriter_fourcc(*"mp4v"),
+            self._writer = self._cv2.VideoWriter(str(self._path), self._cv2.VideoWriter.fourcc(*"mp4v"),
                                                  self._fps, (w, h))
         self._writer.write(self._cv2.cvtColor(img, self._cv2.COLOR_RGB2BGR))
 

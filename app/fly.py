@@ -51,7 +51,7 @@ async def fly_once(cfg: FlyConfig, course: Course, perception: Perception, selec
 
     stop = stop or asyncio.Event()
     loop = asyncio.get_running_loop()
-    handled: list[int] = []
+    handled: list[signal.Signals] = []
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, stop.set)

@@ -82,7 +82,8 @@ class PipelineConfig:
 
 
 class Selector(Protocol):
-    name: str
+    @property
+    def name(self) -> str: ...
 
     def select(self, feats: FloatArray, est: PerceptionEstimate | None) -> tuple[Strategy, FloatArray | None]:
         """The strategy for this tick, and class probabilities when the selector has them."""
