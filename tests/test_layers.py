@@ -15,7 +15,8 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("app", "models", "firmware_interface", "sim_bridge")
 
 # Entry modules of the flight layer: importing one must load neither torch, the simulator nor offline code.
-FLIGHT_ENTRIES = ["app.pipeline", "firmware_interface.mavsdk_link", "models.perception", "models.switcher"]
+FLIGHT_ENTRIES = ["app.pipeline", "firmware_interface.mavsdk_link", "models.perception", "models.switcher",
+                  "app.fly", "app.flight", "app.flight_core", "app.assemble"]
 # The pure core loads no model code at all.
 CORE_ENTRIES = ["app.pipeline", "app.planners", "app.features", "app.gate_filter", "app.camera",
                 "firmware_interface.protocol"]
