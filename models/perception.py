@@ -1,13 +1,14 @@
 """Runtime perception: DroNet on the newest frame, a ring buffer of its 12 latest predictions, CovNet on it.
 
-One `Perception.step(image)` per 15 Hz tick costs one DroNet call and one CovNet call (DESIGN §1: never
-re-run DroNet over 12 frames). Two interchangeable backends sit behind `PerceptionBackend`:
+One `Perception.step(image)` per 15 Hz tick costs one DroNet call and one CovNet call (never re-run
+DroNet over 12 frames: that costs ten times as much). Two interchangeable backends sit behind
+`PerceptionBackend`:
 
 - `TorchBackend`: the training checkpoints (`.pt`), eager PyTorch, channels_last;
 - `OnnxBackend`: the files `uds export onnx` writes, run by onnxruntime (faster on a CPU; no torch import,
   so a process that flies with it stays small).
 
-Output (`PerceptionEstimate`), physical units: the gate pose (r m, θ/ψ/φ rad, body frame, DESIGN §3), the
+Output (`PerceptionEstimate`), physical units: the gate pose (r m, θ/ψ/φ rad, body frame, spherical), the
 probability that the gate is in view (DroNet's fifth output; below 0.5 the pose is meaningless), and the
 variances σ²_r (m²), σ²_θ, σ²_ψ, σ²_φ (rad²) of the newest prediction's error. While fewer than 12
 predictions exist `warming_up` is true and `var` is None (the switcher then uses its maximal-uncertainty
@@ -15,6 +16,13 @@ ceiling, `app.features.WARMUP_VARIANCE`). A non-finite network output is not pus
 comes back as `fault` (one line), and the caller goes to its safe state.
 
 `step` holds a lock: one instance may be shared by worker threads; calls are serialised.
+
+Weight files are untrusted. `load_perception` refuses a missing, truncated or foreign file, pose
+normalisation that is not four finite numbers (std > 0), and networks that fail a self-test on fixed
+inputs: DroNet on a mid-grey 200×200 frame must return 5 finite numbers, CovNet on a 12×4 zero sequence
+4 finite positive variances. Every refusal is one PerceptionLoadError (a ModelLoadError) naming the file.
+The default files are the shipped ones inside the installed package (`models/weights`), wherever the
+process runs; `weights_dir` picks another folder with the same file names.
 """
 
 from __future__ import annotations
@@ -30,12 +38,14 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from models.version import ModelLoadError
+
 SEQ_LEN = 12
 IMAGE_SHAPE = (200, 200, 3)
 ONNX_DOMAIN = "uds"
 
 
-class PerceptionLoadError(ValueError):
+class PerceptionLoadError(ModelLoadError):
     """Weights that are missing, corrupt, mismatched or of another version: one line for the CLI."""
 
 
@@ -155,9 +165,13 @@ class OnnxBackend:
         cm = _onnx_meta(self._c, Path(covnet_path), "covnet-lstm")
         if cm.get("uds_dronet_sha256") != dm.get("uds_source_sha256"):
             raise PerceptionLoadError(f"{covnet_path}: trained on another DroNet than {dronet_path}")
-        norm = json.loads(dm["uds_norm"])
-        self.meta = PerceptionMeta(tuple(norm["mean"]), tuple(norm["std"]),  # type: ignore[arg-type]
-                                   dm["uds_source_sha256"], cm["uds_source_sha256"], cm.get("uds_loss", "?"))
+        try:
+            norm = json.loads(dm["uds_norm"])
+            mean, std = tuple(float(x) for x in norm["mean"]), tuple(float(x) for x in norm["std"])
+            self.meta = PerceptionMeta(mean, std, dm["uds_source_sha256"],  # type: ignore[arg-type]
+                                       cm["uds_source_sha256"], cm.get("uds_loss", "?"))
+        except (KeyError, TypeError, ValueError, OverflowError, RecursionError):
+            raise PerceptionLoadError(f"{dronet_path}: pose normalisation (uds_norm) missing or malformed") from None
 
     def dronet(self, image_rgb: NDArray[np.uint8]) -> NDArray[np.float32]:
         x = np.ascontiguousarray(image_rgb.transpose(2, 0, 1)[None], dtype=np.float32)
@@ -223,22 +237,70 @@ class Perception:
 
 
 BACKENDS = ("onnx", "torch")
-DEFAULT_WEIGHTS = Path(__file__).parent / "weights"
+DEFAULT_WEIGHTS = Path(__file__).parent / "weights"  # inside the installed package, whatever the cwd
 
 
-def default_paths(backend: str, weights_dir: str | Path = DEFAULT_WEIGHTS) -> tuple[Path, Path]:
-    w = Path(weights_dir)
+def default_paths(backend: str, weights_dir: str | Path | None = None) -> tuple[Path, Path]:
+    """DroNet's and CovNet's files for backend in weights_dir (default: the shipped weights)."""
+    w = Path(DEFAULT_WEIGHTS if weights_dir is None else weights_dir)
     ext = "onnx" if backend == "onnx" else "pt"
     return w / f"dronet.{ext}", w / f"covnet.{ext}"
 
 
+def check_meta(meta: PerceptionMeta, dronet_path: str | Path) -> None:
+    """The pose normalisation must be 4 finite means and 4 finite positive stds."""
+    mean, std = np.asarray(meta.norm_mean, np.float64), np.asarray(meta.norm_std, np.float64)
+    if mean.shape != (4,) or std.shape != (4,) or not np.all(np.isfinite(mean)) or not np.all(np.isfinite(std)) \
+            or not np.all(std > 0.0):
+        raise PerceptionLoadError(f"{dronet_path}: pose normalisation must be 4 finite means and 4 finite "
+                                  "positive stds")
+
+
+SELF_TEST_GREY = 128  # DroNet's self-test frame: mid-grey
+
+
+def self_test(backend: PerceptionBackend, dronet_path: str | Path, covnet_path: str | Path) -> None:
+    """DroNet on a mid-grey frame → 5 finite numbers; CovNet on a 12×4 zero sequence → 4 finite variances > 0."""
+    frame = np.full(IMAGE_SHAPE, SELF_TEST_GREY, np.uint8)
+    for path, net, run, shape in ((dronet_path, "DroNet", lambda: backend.dronet(frame), (5,)),
+                                  (covnet_path, "CovNet", lambda: backend.covnet(np.zeros((SEQ_LEN, 4), np.float32)),
+                                   (4,))):
+        try:
+            with np.errstate(all="ignore"):
+                out = np.asarray(run(), np.float64)
+        except Exception as exc:  # noqa: BLE001 - onnxruntime/torch raise their own types for a wrong graph
+            raise PerceptionLoadError(f"{path}: self-test failed: {net} does not run on its input "
+                                      f"({type(exc).__name__})") from None
+        if out.shape != shape:
+            raise PerceptionLoadError(f"{path}: self-test failed: {net} returned shape {out.shape}, expected {shape}")
+        if not np.all(np.isfinite(out)):
+            raise PerceptionLoadError(f"{path}: self-test failed: {net} returned non-finite output (NaN or inf)")
+        if net == "CovNet" and not np.all(out > 0.0):
+            raise PerceptionLoadError(f"{path}: self-test failed: CovNet returned a variance <= 0")
+
+
 def load_perception(backend: str = "onnx", dronet: str | Path | None = None, covnet: str | Path | None = None,
-                    threads: int | None = None) -> Perception:
-    """The shipped networks (models/weights) unless paths are given; PerceptionLoadError on bad files."""
+                    threads: int | None = None, weights_dir: str | Path | None = None) -> Perception:
+    """DroNet + CovNet from weights_dir (default: the shipped weights) unless paths are given.
+
+    The files are checked (format, architecture, version, DroNet/CovNet pairing, pose normalisation)
+    and self-tested before use; PerceptionLoadError naming the file otherwise.
+    """
     if backend not in BACKENDS:
         raise PerceptionLoadError(f"perception backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
-    d_def, c_def = default_paths(backend)
+    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or not 1 <= threads <= 256):
+        raise PerceptionLoadError(f"perception threads must be an integer in 1..256, got {threads!r}")
+    d_def, c_def = default_paths(backend, weights_dir)
     d, c = Path(dronet or d_def), Path(covnet or c_def)
-    if backend == "onnx":
-        return Perception(OnnxBackend(d, c, threads or 1))
-    return Perception(TorchBackend(d, c, threads))
+    for p in (d, c):
+        try:
+            ok = p.is_file()
+        except OSError as exc:
+            raise PerceptionLoadError(f"{p}: cannot read ({exc.strerror or type(exc).__name__})") from None
+        if not ok:
+            what = "ONNX file (make it with `uds export onnx`)" if backend == "onnx" else "weights file"
+            raise PerceptionLoadError(f"{p}: no such {what}")
+    impl: PerceptionBackend = OnnxBackend(d, c, threads or 1) if backend == "onnx" else TorchBackend(d, c, threads)
+    check_meta(impl.meta, d)
+    self_test(impl, d, c)
+    return Perception(impl)

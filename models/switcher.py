@@ -3,15 +3,21 @@ and the threshold baseline on σ²_sum.
 
 Architecture: standardise the features with the training set's mean/std (saved with the model) →
 Linear 17→64 → ReLU → Linear 64→64 → ReLU → Linear 64→5; cross-entropy loss. At run time the forward pass
-is plain numpy (~10 µs, DESIGN §9) and the strategy is the argmax, as in the paper.
+is plain numpy (~10 µs) and the strategy is the argmax, as in the paper.
 
 `ThresholdSelector`: σ²_sum ≤ t₁ → the agile strategy, ≤ t₂ → the middle one, else the careful one
 (`uds train switcher` tunes t₁ < t₂ and the three strategies on the validation split only).
+
+A weights file is untrusted: `load_switcher` checks that every array is finite, that the shapes chain
+17 → hidden… → 5, that the feature std is positive, that the threshold rule (when present) is two
+finite thresholds 0 ≤ t₁ ≤ t₂ and three known strategies, and runs a self-test (the class probabilities of
+two fixed feature vectors are finite and sum to 1). Any failure is one ModelLoadError naming the file.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -62,9 +68,12 @@ class SwitcherWeights:
         return e / e.sum(axis=-1, keepdims=True)
 
 
-def default_switcher_path() -> Path:
-    """The shipped switcher, torch-free copy (`switcher.pt` holds the same weights)."""
-    return Path(__file__).parent / "weights" / "switcher.npz"
+SHIPPED_WEIGHTS = Path(__file__).parent / "weights"  # inside the installed package, whatever the cwd
+
+
+def default_switcher_path(weights_dir: str | Path | None = None) -> Path:
+    """`switcher.npz` in weights_dir (default: the shipped weights; `switcher.pt` holds the same weights)."""
+    return Path(SHIPPED_WEIGHTS if weights_dir is None else weights_dir) / "switcher.npz"
 
 
 def export_switcher_npz(pt_path: str | Path, npz_path: str | Path) -> Path:
@@ -92,26 +101,88 @@ def _load_npz(path: Path) -> tuple[SwitcherWeights, dict[str, Any]]:
             n = sum(1 for k in z.files if k.startswith("w"))
             layers = tuple((z[f"w{k}"].astype(np.float64), z[f"b{k}"].astype(np.float64)) for k in range(n))
             w = SwitcherWeights(z["feature_mean"].astype(np.float64), z["feature_std"].astype(np.float64), layers)
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+    except (OSError, ValueError, TypeError, KeyError, EOFError, RecursionError, zipfile.BadZipFile) as exc:
         raise ModelLoadError(f"{path}: corrupt or not a switcher .npz ({type(exc).__name__})") from None
-    if meta.get("format") != CHECKPOINT_FORMAT or meta.get("arch") != ARCH_SWITCHER:
+    if not isinstance(meta, dict) or meta.get("format") != CHECKPOINT_FORMAT or meta.get("arch") != ARCH_SWITCHER:
         raise ModelLoadError(f"{path}: not a UDS switcher file")
     if meta.get("version") != MODEL_VERSION:
         raise ModelLoadError(f"{path}: model version {meta.get('version')!r}, expected {MODEL_VERSION}")
-    _check_shapes(path, layers)
+    check_switcher(path, w, meta)
     return w, meta
 
 
-def _check_shapes(path: str | Path, layers: tuple[tuple[NDArray[np.float64], NDArray[np.float64]], ...]) -> None:
-    if not layers or layers[0][0].shape[1] != N_FEATURES or layers[-1][0].shape[0] != len(SWITCHER_CLASSES):
-        raise ModelLoadError(f"{path}: weights do not match {ARCH_SWITCHER} (layer shapes)")
+def _check_shapes(path: str | Path, w: SwitcherWeights) -> None:
+    layers = w.layers
+    if not layers:
+        raise ModelLoadError(f"{path}: weights do not match {ARCH_SWITCHER} (no layers)")
+    for name, arr in (("feature_mean", w.mean), ("feature_std", w.std)):
+        if arr.shape != (N_FEATURES,):
+            raise ModelLoadError(f"{path}: {name} has shape {arr.shape}, expected ({N_FEATURES},)")
+    width = N_FEATURES
+    for k, (wk, bk) in enumerate(layers):
+        if wk.ndim != 2 or bk.ndim != 1 or wk.shape[1] != width or bk.shape[0] != wk.shape[0] or wk.shape[0] < 1:
+            raise ModelLoadError(f"{path}: weights do not match {ARCH_SWITCHER} (layer {k}: weight {wk.shape}, "
+                                 f"bias {bk.shape} after {width} inputs)")
+        width = wk.shape[0]
+    if width != len(SWITCHER_CLASSES):
+        raise ModelLoadError(f"{path}: weights do not match {ARCH_SWITCHER} ({width} outputs, "
+                             f"expected {len(SWITCHER_CLASSES)})")
+
+
+def _check_threshold(path: str | Path, rule: Any) -> None:
+    """The threshold rule saved beside the weights: whatever of it is there must be usable."""
+    if not isinstance(rule, dict):
+        raise ModelLoadError(f"{path}: threshold rule is not an object")
+    if "thresholds" in rule:
+        try:
+            t1, t2 = (float(t) for t in rule["thresholds"])
+        except (TypeError, ValueError, OverflowError):
+            raise ModelLoadError(f"{path}: threshold.thresholds must be two numbers [t1, t2]") from None
+        if not (math.isfinite(t1) and math.isfinite(t2) and 0.0 <= t1 <= t2):
+            raise ModelLoadError(f"{path}: threshold.thresholds must be finite with 0 <= t1 <= t2, got {t1!r}, {t2!r}")
+    if "strategies" in rule:
+        names = {s.value for s in SWITCHER_CLASSES}
+        strategies = rule["strategies"]
+        if not isinstance(strategies, (list, tuple)) or len(strategies) != 3 or \
+                not all(isinstance(n, str) and n in names for n in strategies):
+            raise ModelLoadError(f"{path}: threshold.strategies must be three of {', '.join(sorted(names))}")
+
+
+# Fixed self-test inputs: the training mean and a point three standard deviations away on every feature.
+_SELF_TEST_OFFSETS = (0.0, 3.0)
+
+
+def check_switcher(path: str | Path, w: SwitcherWeights, meta: dict[str, Any]) -> None:
+    """Shapes, finite values and a self-test of loaded switcher weights; ModelLoadError naming path."""
+    _check_shapes(path, w)
+    arrays = [("feature_mean", w.mean), ("feature_std", w.std)]
+    arrays += [(f"layer {k} {kind}", a) for k, (wk, bk) in enumerate(w.layers) for kind, a in (("weight", wk),
+                                                                                              ("bias", bk))]
+    for name, arr in arrays:
+        if not np.all(np.isfinite(arr)):
+            raise ModelLoadError(f"{path}: {name} holds non-finite values (NaN or inf)")
+    if not np.all(w.std > 0.0):
+        raise ModelLoadError(f"{path}: feature_std must be positive")
+    if "threshold" in meta:
+        _check_threshold(path, meta["threshold"])
+    feats = np.stack([w.mean + k * w.std for k in _SELF_TEST_OFFSETS])
+    with np.errstate(all="ignore"):
+        logits = w.logits(feats)
+        probs = w.probs(feats) if np.all(np.isfinite(logits)) else logits
+    if (probs.shape != (len(_SELF_TEST_OFFSETS), len(SWITCHER_CLASSES)) or not np.all(np.isfinite(probs))
+            or not np.allclose(probs.sum(axis=-1), 1.0, atol=1e-6)):
+        raise ModelLoadError(f"{path}: self-test failed (class probabilities of a fixed input are not finite "
+                             "or do not sum to 1)")
 
 
 def load_switcher(path: str | Path) -> tuple[SwitcherWeights, dict[str, Any]]:
     """`switcher.pt` (torch checkpoint) or `switcher.npz` (the same, torch-free); ModelLoadError otherwise."""
     p = Path(path)
-    if not p.is_file():
-        raise ModelLoadError(f"{p}: no such weights file")
+    try:
+        if not p.is_file():
+            raise ModelLoadError(f"{p}: no such weights file")
+    except OSError as exc:  # e.g. a name too long for the file system
+        raise ModelLoadError(f"{p}: cannot read ({exc.strerror or type(exc).__name__})") from None
     if p.suffix == ".npz":
         return _load_npz(p)
     from models.dronet import read_checkpoint
@@ -123,9 +194,10 @@ def load_switcher(path: str | Path) -> tuple[SwitcherWeights, dict[str, Any]]:
         layers = tuple((sd[f"{n}.weight"].double().numpy(), sd[f"{n}.bias"].double().numpy()) for n in names)
         w = SwitcherWeights(np.asarray(ckpt["feature_mean"], np.float64), np.asarray(ckpt["feature_std"], np.float64),
                             layers)
-    except (KeyError, TypeError, ValueError, AttributeError) as exc:
-        raise ModelLoadError(f"{path}: weights do not match {ARCH_SWITCHER} ({exc})") from None
-    _check_shapes(path, layers)
+    except (KeyError, TypeError, ValueError, AttributeError, RuntimeError) as exc:
+        raise ModelLoadError(f"{path}: weights do not match {ARCH_SWITCHER} ({str(exc).splitlines()[0]})") \
+            from None
+    check_switcher(path, w, ckpt)
     return w, ckpt
 
 

@@ -8,6 +8,7 @@ sees it.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -76,6 +77,8 @@ class StreamedCamera:
                  camera_hz: float = 30.0) -> None:
         from sim_bridge.camera_stream import MjpegStreamServer
 
+        if not (math.isfinite(camera_hz) and 0.0 < camera_hz <= 1000.0):
+            raise ValueError(f"camera rate must be in (0, 1000] Hz, got {camera_hz!r}")
         self.camera = SimCamera(fake.vehicle, seed, noise)
         self.server = MjpegStreamServer(host=host, port=port).start()
         self._fake = fake

@@ -1,7 +1,7 @@
 """The simulator's camera, served the way an IP camera serves it: MJPEG over HTTP.
 
 The flight app must reach the simulated camera through configuration alone
-(DESIGN §2: no `if sim:` in the app), so the renderer's frames leave the
+(there is no `if sim:` in the app), so the renderer's frames leave the
 simulator as `multipart/x-mixed-replace` JPEG parts on `/stream.mjpg`, which
 `cv2.VideoCapture("http://127.0.0.1:PORT/stream.mjpg")` opens with its FFMPEG
 backend — the same call that opens `/dev/video0` or an RTSP camera on the drone.
@@ -154,8 +154,12 @@ class MjpegStreamServer:
     """
 
     def __init__(self, host: str = "127.0.0.1", port: int = 0, jpeg_quality: int = 90) -> None:
-        if not 1 <= jpeg_quality <= 100:
-            raise ValueError(f"jpeg_quality must be in 1..100, got {jpeg_quality}")
+        if isinstance(jpeg_quality, bool) or not isinstance(jpeg_quality, int) or not 1 <= jpeg_quality <= 100:
+            raise ValueError(f"jpeg_quality must be an integer in 1..100, got {jpeg_quality!r}")
+        if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
+            raise ValueError(f"camera stream port must be an integer in 0..65535 (0: ephemeral), got {port!r}")
+        if not isinstance(host, str) or not host:
+            raise ValueError(f"camera stream host must be a non-empty string, got {host!r}")
         self.host = host
         self._requested_port = port
         self.jpeg_quality = jpeg_quality

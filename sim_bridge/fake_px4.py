@@ -1,4 +1,4 @@
-"""The fake PX4: a MAVLink 2 endpoint over UDP in front of a `SimVehicle` (DESIGN §6).
+"""The fake PX4: a MAVLink 2 endpoint over UDP in front of a `SimVehicle`.
 
 Any MAVLink client (MAVSDK, MAVProxy, QGroundControl, pymavlink) sees a PX4
 v1.14 quadrotor: system 1, component 1, HEARTBEAT at 10 Hz with PX4 custom
@@ -20,6 +20,15 @@ from that thread, under `lock`; other threads read `snapshot()`.
 iteration, no sleeping): only for clients that do not time out on the wall clock.
 Faults (mavlink_io.FaultConfig) act on the link and on commands/telemetry; the
 offboard-loss failsafe is the vehicle's own behaviour, not a fault.
+
+Everything that arrives is untrusted. Commands are read as PX4 reads them: NaN in
+a parameter that has a default means "use the default" (NAV_TAKEOFF altitude →
+MIS_TAKEOFF_ALT), a required parameter that is not finite or out of range is
+answered with MAV_RESULT_DENIED, an unknown command with MAV_RESULT_UNSUPPORTED.
+Invalid setpoints (±inf, beyond px4_codec.SETPOINT_LIMITS) are ignored, and
+PARAM_SET with a non-finite or out-of-range value is refused (the old value is
+echoed). Should a message still raise while it is handled, the loop drops that
+message, warns once per message type (STATUSTEXT and one stderr line) and goes on.
 """
 
 from __future__ import annotations
@@ -69,6 +78,28 @@ _FIXED_INT_PARAMS: dict[str, int] = {
     "CAL_MAG0_ID": 197388,
     "SYS_HITL": 0,
 }
+
+# Accepted ranges of the vehicle's REAL32 params over PARAM_SET (PX4's parameter metadata, rounded; PX4 itself
+# leaves the range check to the ground station, the fake refuses out-of-range values). Others: finite only.
+PARAM_RANGES: dict[str, tuple[float, float]] = {
+    "COM_OF_LOSS_T": (0.0, 60.0),
+    "COM_FAIL_ACT_T": (0.0, 25.0),
+    "MIS_TAKEOFF_ALT": (0.0, 80.0),
+    "MPC_TKO_SPEED": (1.0, 5.0),
+    "MPC_LAND_SPEED": (0.6, 5.0),
+    "RTL_RETURN_ALT": (0.0, 150.0),
+    "MPC_XY_CRUISE": (3.0, 20.0),
+}
+_MAX_MSG_ID = (1 << 24) - 1  # MAVLink 2 message ids are 24 bits
+
+
+def _whole(value: float, lo: int, hi: int) -> int | None:
+    """A command parameter that must be a whole number in [lo, hi]: the int, or None (not finite, fractional,
+    out of range)."""
+    if not math.isfinite(value) or value != math.floor(value) or not lo <= value <= hi:
+        return None
+    return int(value)
+
 
 _EVENT_SEVERITY = {
     "failsafe": mavlink2.MAV_SEVERITY_WARNING,
@@ -130,11 +161,12 @@ class FakePx4:
         rates: TelemetryRates = DEFAULT_RATES,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
-        if loop_hz <= 0:
-            raise ValueError(f"loop_hz must be > 0, got {loop_hz}")
+        if not (math.isfinite(loop_hz) and loop_hz > 0):
+            raise ValueError(f"loop_hz must be a finite number > 0, got {loop_hz}")
         self.vehicle = vehicle
         self.url: MavlinkUrl = parse_mavlink_url(url)
         self.faults = faults
+        self._took_over = False
         self.realtime = realtime
         self.loop_period_s = 1.0 / loop_hz
         self.lock = threading.RLock()
@@ -289,8 +321,25 @@ class FakePx4:
         assert link is not None
         self.iterations += 1
         for data, addr in link.receive(now_s):
-            for msg in self._rx.parse_buffer(data) or []:
-                self._handle(msg, addr, now_s)
+            try:
+                msgs = self._rx.parse_buffer(data) or []
+            except Exception as exc:  # noqa: BLE001 - a hostile datagram must not end the loop
+                self._malformed("datagram", exc, now_s)
+                msgs = []
+            if self._rx.buf_len() > 0:
+                # Over UDP every datagram holds whole frames: a partial one is garbage, and kept it would
+                # swallow the start of the next datagram.
+                self.counters["partial_frames_dropped"] += 1
+                self._reset_parser()
+            for msg in msgs:
+                try:
+                    self._handle(msg, addr, now_s)
+                except Exception as exc:  # noqa: BLE001 - last line of defence: drop this message only
+                    self._malformed(msg.get_type(), exc, now_s)
+        takeover = self.faults.takeover_at_s
+        if takeover is not None and now_s >= takeover and not self._took_over:
+            self._took_over = True
+            self.vehicle.pilot_takeover()
         self.vehicle.advance_to(now_s)
         self._mark_consumed()
         self._forward_events(now_s)
@@ -403,14 +452,36 @@ class FakePx4:
             self._warn_once("attitude", "fake PX4: SET_ATTITUDE_TARGET is not flown; use position/velocity",
                             now_s)
 
+    def _reset_parser(self) -> None:
+        rx = self._rx
+        rx.buf = bytearray()
+        rx.buf_index = 0
+        rx.expected_length = mavlink2.HEADER_LEN_V1 + 2
+        rx.have_prefix_error = False
+
+    def _malformed(self, kind: str, exc: Exception, now_s: float) -> None:
+        """A message that raised while handled: count it; warn once per message type (STATUSTEXT + stderr)."""
+        self.counters["malformed"] += 1
+        key = f"malformed:{kind}"
+        if key not in self._warned:
+            detail = str(exc).splitlines()[0] if str(exc) else ""
+            print(f"fake PX4: ignored a malformed {kind} ({type(exc).__name__}: {detail}); "
+                  f"further ones are only counted", file=sys.stderr, flush=True)
+            self._warn_once(key, f"fake PX4: ignored malformed {kind}", now_s)
+
     def _warn_once(self, key: str, text: str, now_s: float) -> None:
         if key not in self._warned:
             self._warned.add(key)
             self._statustext(mavlink2.MAV_SEVERITY_WARNING, text, now_s)
 
     def _on_position_target(self, msg: Any, now_s: float) -> None:
-        sp = codec.setpoint_from_target(msg.type_mask, msg.coordinate_frame, (msg.x, msg.y, msg.z),
-                                        (msg.vx, msg.vy, msg.vz), (msg.afx, msg.afy, msg.afz), msg.yaw,
+        pos, vel, acc = (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz), (msg.afx, msg.afy, msg.afz)
+        problem = codec.setpoint_problem(msg.type_mask, pos, vel, acc, msg.yaw, msg.yaw_rate)
+        if problem is not None:  # PX4 does not fly an invalid setpoint; the stream does not count it either
+            self.counters["setpoints_invalid"] += 1
+            self._warn_once("setpoint_invalid", f"fake PX4: setpoint ignored: {problem}", now_s)
+            return
+        sp = codec.setpoint_from_target(msg.type_mask, msg.coordinate_frame, pos, vel, acc, msg.yaw,
                                         msg.yaw_rate)
         if sp is None:
             self.counters["setpoints_ignored"] += 1
@@ -444,32 +515,52 @@ class FakePx4:
         accepted, denied = mavlink2.MAV_RESULT_ACCEPTED, mavlink2.MAV_RESULT_DENIED
         unsupported = mavlink2.MAV_RESULT_UNSUPPORTED
         if command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
-            force = abs(p[1] - codec.FORCE_ARM_MAGIC) < 0.5
-            res = v.arm() if p[0] >= 0.5 else v.disarm(force=force)
+            # PX4 rounds param1 and accepts 0 (disarm) or 1 (arm) only; param2 21196 forces (NaN: not forced).
+            action = round(p[0]) if math.isfinite(p[0]) else None
+            if action not in (0, 1):
+                return denied, f"arm/disarm param1 {p[0]:g}: expected 0 or 1", None
+            force = math.isfinite(p[1]) and round(p[1]) == codec.FORCE_ARM_MAGIC
+            res = v.arm() if action == 1 else v.disarm(force=force)
         elif command == mavlink2.MAV_CMD_DO_SET_MODE:
-            if not int(p[0]) & mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            base, main = _whole(p[0], 0, 255), _whole(p[1], 0, 255)
+            sub = 0 if math.isnan(p[2]) else _whole(p[2], 0, 255)  # NaN sub mode: none (main modes without one)
+            if base is None or main is None or sub is None:
+                return denied, f"mode {p[0]:g}/{p[1]:g}/{p[2]:g}: expected whole numbers 0..255", None
+            if not base & mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 return denied, "only PX4 custom modes are supported", None
-            mode = FlightMode.from_px4(int(p[1]), int(p[2]))
+            mode = FlightMode.from_px4(main, sub)
             if mode is None:
-                return denied, f"mode {int(p[1])}/{int(p[2])} not simulated", None
+                return denied, f"mode {main}/{sub} not simulated", None
             res = v.set_mode(mode)
         elif command == mavlink2.MAV_CMD_NAV_TAKEOFF:
-            # param7 is the AMSL altitude; NaN (MAVSDK's default) means MIS_TAKEOFF_ALT.
-            rel_m = p[6] - v.home_alt_m if math.isfinite(p[6]) else None
+            # param7 is the AMSL altitude; NaN (MAVSDK's default) means MIS_TAKEOFF_ALT. At or below home,
+            # PX4 climbs to MIS_TAKEOFF_ALT too; above its range, or ±inf, the command is denied.
+            rel_m = None
+            if not math.isnan(p[6]):
+                top_m = PARAM_RANGES["MIS_TAKEOFF_ALT"][1]
+                if not math.isfinite(p[6]) or p[6] - v.home_alt_m > top_m:
+                    return denied, f"takeoff altitude {p[6]:g} m: expected NaN or ≤ {top_m:g} m above home", None
+                rel_m = p[6] - v.home_alt_m
             res = v.takeoff(rel_m)
         elif command == mavlink2.MAV_CMD_NAV_LAND:
             res = v.land()
         elif command == mavlink2.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             res = v.rtl()
         elif command in (mavlink2.MAV_CMD_REQUEST_MESSAGE, mavlink2.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
-            msg_id = int(p[0]) if command == mavlink2.MAV_CMD_REQUEST_MESSAGE else \
+            msg_id = _whole(p[0], 0, _MAX_MSG_ID) if command == mavlink2.MAV_CMD_REQUEST_MESSAGE else \
                 mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION
+            if msg_id is None:
+                return denied, f"message id {p[0]:g}: expected a whole number 0..{_MAX_MSG_ID}", None
             msg = self._build(msg_id, self._now_s)
             if msg is None:
                 return unsupported, "", None  # e.g. COMPONENT_METADATA: MAVSDK then stops asking
             return accepted, "", msg
         elif command == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL:
-            return self._set_interval(int(p[0]), p[1]), "", None
+            msg_id = _whole(p[0], 0, _MAX_MSG_ID)
+            if msg_id is None or not math.isfinite(p[1]):
+                return denied, f"message interval {p[0]:g}/{p[1]:g} us: expected a message id and a finite " \
+                               "interval", None
+            return self._set_interval(msg_id, p[1]), "", None
         else:
             return unsupported, "", None
         return (accepted, "", None) if res.accepted else (denied, res.reason, None)
@@ -520,9 +611,14 @@ class FakePx4:
         _, ptype = self._param(name)  # the stored type decides the decoding, as PX4
         value = codec.decode_param(msg.param_value, ptype)
         if name in self._int_params:
-            self._int_params[name] = int(value)
-        elif not self.vehicle.set_param(name, value):
-            self.counters["param_set_refused"] += 1
+            self._int_params[name] = int(value)  # INT32 travels bytewise: every bit pattern is an int
+        else:
+            lo, hi = PARAM_RANGES.get(name, (-math.inf, math.inf))
+            if not (math.isfinite(value) and lo <= value <= hi and self.vehicle.set_param(name, value)):
+                self.counters["param_set_refused"] += 1
+                bounds = f" in {lo:g}..{hi:g}" if name in PARAM_RANGES else ""
+                self._statustext(mavlink2.MAV_SEVERITY_WARNING,
+                                 f"{name}: {value:g} refused (finite{bounds})", now_s)
         self._send_param(names.index(name), now_s, addr)  # the current value: echo on success, old on refusal
 
 
@@ -561,6 +657,10 @@ def run_sitl(
     try:
         if noise not in NOISE_LEVELS:
             raise ValueError(f"noise {noise!r}: expected one of {', '.join(NOISE_LEVELS)}")
+        if isinstance(camera_port, bool) or not isinstance(camera_port, int) or not -1 <= camera_port <= 65535:
+            raise ValueError(f"camera port {camera_port!r}: expected -1 (off), 0 (ephemeral) or 1..65535")
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise ValueError(f"seed {seed!r}: expected a non-negative integer")
         vehicle = SimVehicle(load_track(track), seed=seed)
         fake = FakePx4(vehicle, mavlink_url, faults).open()
     except (ValueError, TrackError, OSError) as exc:  # PortInUseError is an OSError

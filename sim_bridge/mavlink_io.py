@@ -1,6 +1,6 @@
 """The fake PX4's UDP edge: MAVSDK-style URLs, one non-blocking socket, and injected link faults.
 
-URLs (as MAVSDK spells them, DESIGN §7):
+URLs (as MAVSDK 4.1 spells them; `udp://` is deprecated there):
 
     udpin://IP:PORT    the fake binds IP:PORT and replies to whoever sent last (PORT 0 = ephemeral)
     udpout://HOST:PORT the fake sends to HOST:PORT and listens on an ephemeral loopback port
@@ -71,6 +71,10 @@ def parse_mavlink_url(url: str) -> MavlinkUrl:
     return MavlinkUrl(mode, host.strip("[]"), port)
 
 
+MAX_LATENCY_MS = 60_000.0  # one minute one way: beyond that no client is still connected
+MAX_FAULT_TIME_S = 1e6  # fault onsets, seconds (about 11 days)
+
+
 @dataclass(frozen=True)
 class FaultConfig:
     """Link and autopilot faults for the fake PX4 (all off by default).
@@ -92,19 +96,30 @@ class FaultConfig:
     freeze_telemetry_at_s: float | None = None
     freeze_telemetry_s: float = math.inf
     freeze_mode: str = "stale"
+    takeover_at_s: float | None = None  # the pilot switches to POSCTL at this time (fake clock)
     seed: int = 0
 
     def __post_init__(self) -> None:
-        if not 0.0 <= self.packet_loss_pct <= 100.0:
-            raise ValueError(f"packet_loss_pct must be in [0, 100], got {self.packet_loss_pct}")
-        if self.latency_ms < 0.0 or not math.isfinite(self.latency_ms):
-            raise ValueError(f"latency_ms must be a finite number ≥ 0, got {self.latency_ms}")
-        if self.link_drop_s < 0.0:
-            raise ValueError(f"link_drop_s must be ≥ 0, got {self.link_drop_s}")
+        def number(name: str, lo: float, hi: float, optional: bool = False) -> None:
+            value = getattr(self, name)
+            if optional and value is None:
+                return
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not lo <= value <= hi:
+                raise ValueError(f"{name} must be a number in [{lo:g}, {hi:g}], got {value!r}")
+
+        number("packet_loss_pct", 0.0, 100.0)
+        number("latency_ms", 0.0, MAX_LATENCY_MS)
+        number("link_drop_at_s", 0.0, MAX_FAULT_TIME_S, optional=True)
+        number("link_drop_s", 0.0, math.inf)  # inf: for ever
+        number("freeze_telemetry_at_s", 0.0, MAX_FAULT_TIME_S, optional=True)
+        number("freeze_telemetry_s", 0.0, math.inf)
+        number("takeover_at_s", 0.0, MAX_FAULT_TIME_S, optional=True)
         if self.freeze_mode not in ("stale", "silent"):
             raise ValueError(f"freeze_mode must be 'stale' or 'silent', got {self.freeze_mode!r}")
-        if self.freeze_telemetry_s < 0.0:
-            raise ValueError(f"freeze_telemetry_s must be ≥ 0, got {self.freeze_telemetry_s}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
+        if any(isinstance(c, bool) or not isinstance(c, int) for c in self.reject_command_ids):
+            raise ValueError(f"reject_command_ids must be integers, got {self.reject_command_ids!r}")
 
     def link_down(self, now_s: float) -> bool:
         if self.link_drop_at_s is None:

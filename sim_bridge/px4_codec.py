@@ -1,6 +1,6 @@
 """Pure MAVLink ⇄ simulator translations for the fake PX4: no sockets, no clocks, no state.
 
-What MAVSDK 4.1 reads from each message (measured, DESIGN §6, and MAVSDK's
+What MAVSDK 4.1 reads from each message (measured against mavsdk 4.1.0, and MAVSDK's
 telemetry_impl.cpp):
 
 - HEARTBEAT (compid 1): armed = base_mode & SAFETY_ARMED; flight mode from
@@ -77,6 +77,43 @@ _LANDED_TO_MAV = {
 # ---------------------------------------------------------------------------- setpoints
 
 
+# Bounds on a setpoint's set fields; beyond them the whole setpoint is invalid. PX4's controller clamps
+# velocity and tilt but flies any finite target; the fake refuses targets no flight can mean.
+SETPOINT_LIMITS = {"position": 10_000.0, "velocity": 100.0, "acceleration": 100.0, "yaw_rate": 100.0}
+_POS_NAMES, _VEL_NAMES, _ACC_NAMES = ("x", "y", "z"), ("vx", "vy", "vz"), ("afx", "afy", "afz")
+
+
+def setpoint_problem(
+    type_mask: int,
+    pos_ned_m: tuple[float, float, float],
+    vel_ned_m_s: tuple[float, float, float],
+    acc_ned_m_s2: tuple[float, float, float],
+    yaw_rad: float,
+    yaw_rate_rad_s: float,
+) -> str | None:
+    """Why a SET_POSITION_TARGET_LOCAL_NED must be ignored as a whole, or None when it may be flown.
+
+    Only fields whose ignore bit is clear count. NaN there is allowed: it means "not controlled" on
+    that component, as in PX4's trajectory setpoint. ±inf, or a finite value beyond SETPOINT_LIMITS
+    (10 km, 100 m/s, 100 m/s², 100 rad/s), makes the setpoint invalid and it is dropped: it neither
+    moves the vehicle nor keeps the offboard stream alive.
+    """
+    groups = [(pos_ned_m, _POS_IGNORE, _POS_NAMES, SETPOINT_LIMITS["position"], "m"),
+              (vel_ned_m_s, _VEL_IGNORE, _VEL_NAMES, SETPOINT_LIMITS["velocity"], "m/s")]
+    if not type_mask & _FORCE_SET:
+        groups.append((acc_ned_m_s2, _ACC_IGNORE, _ACC_NAMES, SETPOINT_LIMITS["acceleration"], "m/s²"))
+    groups.append(((yaw_rate_rad_s,), (_YAW_RATE_IGNORE,), ("yaw_rate",), SETPOINT_LIMITS["yaw_rate"], "rad/s"))
+    for values, bits, names, limit, unit in groups:
+        for value, bit, name in zip(values, bits, names, strict=True):
+            if type_mask & bit or math.isnan(value):
+                continue
+            if not math.isfinite(value) or abs(value) > limit:
+                return f"{name} = {value:g} (set fields must be NaN or finite within ±{limit:g} {unit})"
+    if not type_mask & _YAW_IGNORE and math.isinf(yaw_rad):
+        return f"yaw = {yaw_rad:g} (must be NaN or finite)"
+    return None
+
+
 def setpoint_from_target(
     type_mask: int,
     frame: int,
@@ -88,14 +125,15 @@ def setpoint_from_target(
 ) -> Setpoint | None:
     """SET_POSITION_TARGET_LOCAL_NED → Setpoint, or None when it carries nothing the fake flies.
 
-    Only MAV_FRAME_LOCAL_NED (1) is accepted. A component is unset when its
-    ignore bit is set or its value is not finite (PX4 treats NaN as "not
-    controlled"). Unset position components become NaN (the vehicle fills them
-    from its state: no position control on that axis); unset velocity or
-    acceleration components of a partly set vector become 0 feed-forward.
-    With FORCE_SET, afx/afy/afz are forces, which PX4 does not fly: they are ignored.
+    Only MAV_FRAME_LOCAL_NED (1) is accepted, and only valid setpoints (see `setpoint_problem`).
+    A component is unset when its ignore bit is set or its value is NaN (PX4 treats NaN as "not
+    controlled"). Unset position components become NaN (the vehicle fills them from its state: no
+    position control on that axis); unset velocity or acceleration components of a partly set vector
+    become 0 feed-forward. With FORCE_SET, afx/afy/afz are forces, which PX4 does not fly: they are ignored.
     """
     if frame != mavlink2.MAV_FRAME_LOCAL_NED:
+        return None
+    if setpoint_problem(type_mask, pos_ned_m, vel_ned_m_s, acc_ned_m_s2, yaw_rad, yaw_rate_rad_s) is not None:
         return None
 
     def vector(values: tuple[float, float, float], bits: tuple[int, int, int],

@@ -1,6 +1,6 @@
 """Gate courses: the track file format, the built-in `paper` course and a seeded generator.
 
-Track file (JSON or TOML, DESIGN §8):
+Track file (JSON or TOML; `--track` takes a built-in name or such a file):
 
     {"name": "paper",
      "gates": [{"position_ned_m": [n, e, d], "yaw_rad": y}, ...],   # passage order
@@ -8,7 +8,12 @@ Track file (JSON or TOML, DESIGN §8):
 
 A gate's frame has its x axis along the direction of passage, y to the right,
 z down (like FRD). The opening is a 1.6 m square; the frame bars are 0.15 m
-thick (paper §IV-B, DESIGN §3).
+thick (paper §IV-B).
+
+A track file is untrusted input: every number must be finite and in bounds
+(positions within ±10 km of home, yaw in radians within ±2π, 1 to 1000 gates,
+the file at most 1 MiB). Anything else is a TrackError whose one-line message
+names the file and the key, e.g. `course.json: gates[2].position_ned_m[0]: …`.
 """
 
 from __future__ import annotations
@@ -32,6 +37,12 @@ GATE_OPENING_M = 1.6
 GATE_BAR_M = 0.15
 GATE_OUTER_M = GATE_OPENING_M + 2 * GATE_BAR_M
 MIN_GATE_HEIGHT_M = 1.0  # the bottom bar (0.95 m below the centre) stays above ground
+MAX_COORD_M = 10_000.0  # every position coordinate within ±10 km of home
+MAX_YAW_RAD = 2 * math.pi  # radians; a larger magnitude is almost always degrees by mistake
+MAX_GATES = 1000
+MAX_NAME_CHARS = 200
+MAX_TRACK_FILE_BYTES = 1 << 20
+MAX_RANDOM_SEED = 2**64 - 1
 
 
 class TrackError(ValueError):
@@ -115,16 +126,31 @@ def default_geofence(gates: tuple[Gate, ...], start: StartPose, margin_m: float 
 # ---------------------------------------------------------------------------- parsing
 
 
-def _number(value: Any, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise TrackError(f"{where}: expected a finite number, got {value!r}")
-    return float(value)
+def _short(value: Any, limit: int = 60) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit] + "…"
+
+
+def _number(value: Any, where: str, limit: float, unit: str) -> float:
+    """A finite number within ±limit; an int too large for a float counts as out of range."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise TrackError(f"{where}: expected a number, got {_short(value)}")
+    try:
+        x = float(value)
+    except OverflowError:
+        raise TrackError(f"{where}: number too large (limit ±{limit:g} {unit})") from None
+    if not math.isfinite(x):
+        hint = " (a number beyond ±1.8e308 reads as inf)" if math.isinf(x) else ""
+        raise TrackError(f"{where}: expected a finite number, got {x!r}{hint}")
+    if abs(x) > limit:
+        raise TrackError(f"{where}: {x:g} is out of range (limit ±{limit:g} {unit})")
+    return x
 
 
 def _vec3(value: Any, where: str) -> tuple[float, float, float]:
     if not isinstance(value, (list, tuple)) or len(value) != 3:
-        raise TrackError(f"{where}: expected [n, e, d] (3 numbers), got {value!r}")
-    n, e, d = (_number(v, f"{where}[{i}]") for i, v in enumerate(value))
+        raise TrackError(f"{where}: expected [n, e, d] (3 numbers), got {_short(value)}")
+    n, e, d = (_number(v, f"{where}[{i}]", MAX_COORD_M, "m") for i, v in enumerate(value))
     return (n, e, d)
 
 
@@ -134,18 +160,22 @@ def _pose(obj: Any, where: str) -> tuple[tuple[float, float, float], float]:
     for key in ("position_ned_m", "yaw_rad"):
         if key not in obj:
             raise TrackError(f"{where}.{key}: missing")
-    return _vec3(obj["position_ned_m"], f"{where}.position_ned_m"), _number(obj["yaw_rad"], f"{where}.yaw_rad")
+    return (_vec3(obj["position_ned_m"], f"{where}.position_ned_m"),
+            _number(obj["yaw_rad"], f"{where}.yaw_rad", MAX_YAW_RAD, "rad"))
 
 
 def track_from_dict(data: Any, source: str = "track") -> Track:
     if not isinstance(data, dict):
         raise TrackError(f"{source}: expected an object at the top level")
     name = data.get("name", Path(source).stem)
-    if not isinstance(name, str) or not name:
-        raise TrackError(f"{source}: name: expected a non-empty string")
+    if not isinstance(name, str) or not name or len(name) > MAX_NAME_CHARS or not name.isprintable():
+        raise TrackError(f"{source}: name: expected a non-empty printable string of at most "
+                         f"{MAX_NAME_CHARS} characters")
     gates_raw = data.get("gates")
     if not isinstance(gates_raw, list) or len(gates_raw) == 0:
         raise TrackError(f"{source}: gates: expected a non-empty list")
+    if len(gates_raw) > MAX_GATES:
+        raise TrackError(f"{source}: gates: {len(gates_raw)} gates, at most {MAX_GATES}")
     gates = []
     for i, g in enumerate(gates_raw):
         pos, yaw = _pose(g, f"{source}: gates[{i}]")
@@ -168,19 +198,30 @@ def load_track(name_or_path: str | Path) -> Track:
         return BUILTIN_TRACKS[text]()
     if text.startswith("random:"):
         seed_txt = text.split(":", 1)[1]
-        if not seed_txt.isdigit():
-            raise TrackError(f"track {text!r}: expected random:SEED with a non-negative integer seed")
+        if not (seed_txt.isascii() and seed_txt.isdigit()) or len(seed_txt) > 20 or int(seed_txt) > MAX_RANDOM_SEED:
+            raise TrackError(f"track {_short(text)}: expected random:SEED with an integer seed 0..{MAX_RANDOM_SEED}")
         return random_track(int(seed_txt))
     path = Path(text)
-    if not path.exists():
-        known = ", ".join(sorted(BUILTIN_TRACKS))
-        raise TrackError(f"track {text!r}: no such file, and not a built-in ({known}, random:SEED)")
+    known = ", ".join(sorted(BUILTIN_TRACKS))
+    try:
+        if not path.exists():
+            raise TrackError(f"track {_short(text)}: no such file, and not a built-in ({known}, random:SEED)")
+        if not path.is_file():
+            raise TrackError(f"track {_short(text)}: not a file")
+        with path.open("rb") as fh:
+            raw = fh.read(MAX_TRACK_FILE_BYTES + 1)
+    except OSError as exc:
+        raise TrackError(f"track {_short(text)}: cannot read: {exc.strerror or exc}") from None
+    if len(raw) > MAX_TRACK_FILE_BYTES:
+        raise TrackError(f"{path}: larger than {MAX_TRACK_FILE_BYTES} bytes; not a track file")
     is_toml = path.suffix.lower() == ".toml"
     try:
-        raw = path.read_bytes()
         data = tomllib.loads(raw.decode()) if is_toml else json.loads(raw)
     except (json.JSONDecodeError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise TrackError(f"{path}: not valid {'TOML' if is_toml else 'JSON'}: {exc}") from None
+        detail = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise TrackError(f"{path}: not valid {'TOML' if is_toml else 'JSON'}: {detail}") from None
+    except RecursionError:
+        raise TrackError(f"{path}: nested too deeply; not a track file") from None
     return track_from_dict(data, str(path))
 
 

@@ -246,6 +246,8 @@ class SimVehicle:
         self._event("disarmed", why)
 
     def set_mode(self, mode: FlightMode) -> CommandResult:
+        if mode is FlightMode.POSCTL:  # PX4 refuses a manual mode without manual control input (no RC here)
+            return CommandResult(False, "position control needs the RC sticks")
         if mode is FlightMode.OFFBOARD and not self._stream.ready(self.t_s):
             return CommandResult(False, "no offboard signal: stream setpoints > 2 Hz for > 1 s first")
         if mode is FlightMode.TAKEOFF:
