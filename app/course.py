@@ -213,13 +213,14 @@ BUILTIN_COURSES = {"paper": paper_track}
 Course = Track  # the flight program's name for it
 
 
-def load_course(name_or_path: str | Path) -> Track:
-    """A built-in name (`paper`) or a .json/.toml file."""
+def load_course(name_or_path: str | Path, other_names: str = "") -> Track:
+    """A built-in name (`paper`) or a .json/.toml file; `other_names` lists more names the caller takes
+    (for the not-found message)."""
     text = str(name_or_path)
     if text in BUILTIN_COURSES:
         return BUILTIN_COURSES[text]()
     path = Path(text)
-    known = ", ".join(sorted(BUILTIN_COURSES))
+    known = ", ".join(sorted(BUILTIN_COURSES) + ([other_names] if other_names else []))
     try:
         if not path.exists():
             raise TrackError(f"track {_short(text)}: no such file, and not a built-in ({known})")
