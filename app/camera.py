@@ -71,6 +71,9 @@ class FrameSource(Protocol):
     def read_latest(self) -> Frame | None:
         """The newest frame received since the previous call, or None if there is none."""
 
+    def wait_latest(self, timeout_s: float) -> Frame | None:
+        """Like read_latest, but waits up to timeout_s for a frame (None on timeout, close or end)."""
+
     def close(self) -> None:
         """Stop delivering frames and join background threads. Idempotent."""
 

@@ -131,6 +131,14 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         print_planner(presult)
         emit(presult, args)
         return 0
+    if args.what == "runtime":
+        from sim_bridge.bench_runtime import print_bench as print_runtime
+        from sim_bridge.bench_runtime import run_bench_runtime
+
+        rt = run_bench_runtime(track=args.track, noise=args.noise, planner=args.planner)
+        print_runtime(rt)
+        emit(rt, args)
+        return 0
     if args.what == "perception":
         from models.training.bench_perception import print_bench, run_bench_perception
 
@@ -241,11 +249,14 @@ def build_parser() -> argparse.ArgumentParser:
     t.set_defaults(func=_cmd_sitl)
 
     b = sub.add_parser("bench", help="benchmarks that print figures")
-    b.add_argument("what", choices=("sim", "perception", "planner", "race"))
+    b.add_argument("what", choices=("sim", "perception", "planner", "race", "runtime"))
     b.add_argument("--seconds", type=_float_in(0.0, 3600.0, above=True), default=3.0,
                    help="duration of each timed section")
     b.add_argument("--flights", type=_int_in(1, 100_000), default=40)
     b.add_argument("--planners", default=",".join(PLANNERS))
+    b.add_argument("--planner", choices=[p for p in PLANNERS if p != "oracle"], default="uds",
+                   help="runtime: the planner the timed flight uses")
+    b.add_argument("--track", default="paper", help="runtime: the course of the timed flight")
     b.add_argument("--seed0", type=_int_in(0, MAX_SEED - 100_000), default=1_000_000)
     b.add_argument("--jobs", type=_int_in(1, 256), default=2)
     b.add_argument("--noise", choices=NOISE, default="paper", help="race: disturbance preset")

@@ -6,8 +6,9 @@ with failures handled where they happen. While flying, four things run at once:
 - the camera's reader thread (`app.camera`), which keeps only the newest frame;
 - the perception tick (15 Hz): the newest frame, `FlightCore.perception_tick` in a one-thread executor
   (inference never runs on the event loop), frames that are too old are not used;
-- the setpoint streamer (50 Hz): `FlightCore.control` at monotonic "now", then the setpoint or the
-  mission's command (HOLD, LAND, STOP) — commands are awaited in their own tasks, never in the streamer;
+- the setpoint streamer (50 Hz, and at once when a tick has made a new plan): `FlightCore.control` at
+  monotonic "now", then the setpoint or the mission's command (HOLD, LAND, STOP) — commands are awaited in
+  their own tasks, never in the streamer;
 - a telemetry task that logs the vehicle's state at 10 Hz;
 
 plus the watchdog thread, which asks the autopilot for HOLD itself if the streamer or the perception tick
@@ -39,6 +40,7 @@ from app.watchdog import Watchdog
 from firmware_interface.protocol import Autopilot, AutopilotError, NedSetpoint
 
 STATE_LOG_PERIOD_S = 0.1
+FRESH_FRAME_S = 0.005  # a frame this young is used at once
 
 
 @dataclass(frozen=True)
@@ -120,6 +122,7 @@ class Flight:
             if cfg.log.record and log.path is not None else None
         self._commands: set[asyncio.Task[None]] = set()
         self._done = asyncio.Event()
+        self._new_plan = asyncio.Event()
 
     # ------------------------------------------------------------------ the flight, top to bottom
     async def run(self, stop: asyncio.Event) -> FlightResult:
@@ -129,6 +132,7 @@ class Flight:
             await self.ap.connect(cfg.link.url, timeout_s=cfg.link.connect_timeout_s)
             self._command_log("connect", "ok")
             await self.ap.wait_healthy(timeout_s=cfg.link.health_timeout_s)
+            self._command_log("health", "ok")  # ready: connected, healthy, models loaded
         except AutopilotError as exc:
             return self._preflight_end(Reason.LINK_LOST, f"{exc}")
         if not await wait_for_start(cfg.mission.start, stop):
@@ -207,12 +211,13 @@ class Flight:
             if self.core.mission.done:
                 self._done.set()
                 return
-            next_t += period
-            delay = next_t - self.clock()
-            if delay < -period:  # late by more than a period: don't burst to catch up
+            if self.clock() >= next_t:  # this was the scheduled send, not an extra one for a new plan
+                next_t += period
+            if next_t < self.clock() - period:  # late by more than a period: don't burst to catch up
                 next_t = self.clock()
-                delay = 0.0
-            await asyncio.sleep(max(0.0, delay))
+            with contextlib.suppress(asyncio.TimeoutError):
+                await asyncio.wait_for(self._new_plan.wait(), max(0.0, next_t - self.clock()))
+            self._new_plan.clear()
 
     def _spawn_command(self, command: Command) -> None:
         call: Callable[[], Awaitable[None]] = self.ap.hold if command is Command.HOLD else self.ap.land
@@ -231,7 +236,14 @@ class Flight:
 
     # ------------------------------------------------------------------ 15 Hz
     def _tick_job(self, now: float) -> None:
+        # Plan on a frame that has just arrived: the tick and camera clocks keep a fixed phase, so without this
+        # every tick of a flight would start on a frame up to one frame period (33 ms at 30 Hz) old. A frame
+        # older than FRESH_FRAME_S is replaced by the next one if it comes within a frame period.
         frame = self.camera.read_latest()
+        period = 1.0 / self.cfg.camera.fps
+        if frame is None or self.clock() - frame.t_s > FRESH_FRAME_S:
+            frame = self.camera.wait_latest(1.2 * period) or frame
+        now = self.clock()
         if frame is not None:
             self._frame = frame
             if self._recorder is not None:
@@ -255,6 +267,7 @@ class Flight:
             if racing:
                 await loop.run_in_executor(self._executor, self._tick_job, self.clock())
                 self.watchdog.kick("perception")
+                self._new_plan.set()  # the streamer sends the new plan now, not at its next slot
             next_t += period
             delay = next_t - self.clock()
             if delay < 0:  # a late tick is dropped, never queued

@@ -25,6 +25,7 @@ from app.camera import CameraSourceConfig, open_camera
 from app.config import FlyConfig
 from app.course import Course, load_course
 from app.flight import Flight, FlightResult
+from app.flight_core import FlightCore
 from app.flight_log import FlightLog
 from app.pipeline import Selector
 from models.perception import Perception
@@ -45,7 +46,8 @@ def log_path_for(cfg: FlyConfig, clock: Callable[[], float] = time.time) -> Path
 async def fly_once(cfg: FlyConfig, course: Course, perception: Perception, selector: Selector, log: FlightLog,
                    stop: asyncio.Event | None = None,
                    priors: list[tuple[np.ndarray, float]] | None = None,
-                   on_setpoint: Callable[[float], None] | None = None) -> FlightResult:
+                   on_setpoint: Callable[[float], None] | None = None,
+                   on_core: Callable[[FlightCore], None] | None = None) -> FlightResult:
     """Open the camera and the autopilot the config names, fly, close both. SIGINT/SIGTERM set `stop`."""
     from firmware_interface.mavsdk_link import MavsdkAutopilot
 
@@ -62,6 +64,8 @@ async def fly_once(cfg: FlyConfig, course: Course, perception: Perception, selec
     ap = MavsdkAutopilot(command_timeout_s=cfg.link.command_timeout_s)
     try:
         core = build_core(cfg, course, perception, selector, log, priors=priors)
+        if on_core is not None:
+            on_core(core)
         return await Flight(cfg, ap, camera, core, log, on_setpoint=on_setpoint).run(stop)
     finally:
         await ap.close()

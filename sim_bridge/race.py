@@ -99,10 +99,14 @@ def fly_lockstep(track: Track, cfg: FlyConfig, perception: Perception, selector:
                                  math.nan if frame is None else frame.t_s, -1 if frame is None else frame.seq,
                                  sim.telemetry())
             next_tick += tick_dt
-        if t >= next_sp - eps:
+            fresh_plan = True  # as in flight: the new plan is sent at once, not at the next 50 Hz slot
+        else:
+            fresh_plan = False
+        if t >= next_sp - eps or fresh_plan:
             ctl = core.control(t, sim.telemetry())
             _execute(sim, core, t, ctl.command, ctl.setpoint)
-            next_sp += sp_dt
+            if t >= next_sp - eps:
+                next_sp += sp_dt
         if stop_at_landing and core.phase in (Phase.LANDING, Phase.LANDED):
             break
         outcome = sim.vehicle.outcome

@@ -94,3 +94,16 @@ def test_lockstep_and_mavlink_fly_the_same_program() -> None:
     assert abs(mav.lap_time_s - lock.lap_time_s) <= 0.15 * lock.lap_time_s
     assert max(lock.planner_share, key=lock.planner_share.__getitem__) == \
         max(mav.planner_share, key=mav.planner_share.__getitem__)
+
+
+def test_bench_runtime_reports_every_figure(tmp_path: Path) -> None:
+    from sim_bridge.bench_runtime import run_bench_runtime
+
+    track = tmp_path / "two.json"
+    track.write_text(json.dumps(TWO_GATES))
+    r = run_bench_runtime(track=str(track), noise="none", planner="min-jerk")
+    assert r["flight"]["exit_code"] == 0
+    for key in ("frame_to_setpoint_ms", "setpoint_period_ms", "perception_ms", "pipeline_ms"):
+        assert r[key]["n"] > 5 and 0 < r[key]["median"] <= r[key]["p99"] <= r[key]["max"], key
+    # start → ready counts from the process's start: inside a test session that is the session's start
+    assert 0 < r["cpu_pct"] < 200 and r["rss_peak_mb"] > 50 and r["start_to_ready_s"] > 0
