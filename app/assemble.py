@@ -7,7 +7,6 @@ all build their pipeline, selector, limits and mission rules here, so they fly t
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -75,22 +74,12 @@ def mission_rules(cfg: FlyConfig) -> MissionRules:
                         land_after_loss_s=s.land_after_loss_s, battery_land_pct=s.battery_land_pct)
 
 
-@dataclass(frozen=True)
-class CourseKnowledge:
-    """What the flight program knows of the course: the organisers' gate positions (a prior, not truth)."""
-
-    gates: list[tuple[np.ndarray, float]]
-
-    @classmethod
-    def from_course(cls, course: Course, laps: int = 1) -> CourseKnowledge:
-        return cls([(g.pos, float(g.yaw_rad)) for g in course.gates] * laps)
-
-
 def build_core(cfg: FlyConfig, course: Course, perception: Perception, selector: Selector, log: FlightLog,
                priors: list[tuple[np.ndarray, float]] | None = None) -> FlightCore:
     """The flight core for one flight. `priors` replaces the course file's gate positions (the simulator
     passes the organisers' approximate positions, perturbed from the truth)."""
-    gates = priors if priors is not None else CourseKnowledge.from_course(course, cfg.course.laps).gates
+    gates = priors if priors is not None else \
+        [(g.pos, float(g.yaw_rad)) for g in course.gates] * cfg.course.laps  # laps: the gates again, in order
     perception.reset()
     pipe = Pipeline(perception, selector, gates, PipelineConfig(use_filter=cfg.planner.use_filter))
     return FlightCore(pipe, mission_rules(cfg), limits_for(cfg.safety, course), log,

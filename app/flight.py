@@ -25,7 +25,7 @@ import signal
 import time
 from collections.abc import Awaitable, Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -293,6 +293,4 @@ def _yaw_of(quat_wxyz: Any) -> float:
 
 
 def _config_json(cfg: FlyConfig) -> dict[str, Any]:
-    from dataclasses import asdict
-
     return asdict(cfg)

@@ -26,7 +26,7 @@ from sim_bridge.camera_sim import StreamedCamera
 from sim_bridge.fake_px4 import FakePx4
 from sim_bridge.lockstep_flight import approximate_gates
 from sim_bridge.mavlink_io import NO_FAULTS, FaultConfig
-from sim_bridge.race import RESULT_EVENTS, SimResult
+from sim_bridge.race import RESULT_EVENTS, SimResult, crash_of
 from sim_bridge.tracks import Track
 from sim_bridge.vehicle import SimVehicle
 
@@ -106,10 +106,8 @@ def fly_mavlink(track: Track, cfg: FlyConfig, perception: Perception, selector: 
         fake.close()
     snap = fake.snapshot()
     outcome = snap.outcome
-    crash = None if outcome in (None, "success") else outcome
     ended = getattr(result, "reason", None)
-    if outcome is None:
-        crash = "timeout" if ended in (None, "time_limit") else "failsafe"
+    crash = crash_of(outcome, ended)
     return SimResult(
         success=outcome == "success", lap_time_s=vehicle.lap_time_s, gates_passed=snap.gates_passed,
         gates_total=snap.gates_total, crash=crash, planner_share=planner_share(log.records),

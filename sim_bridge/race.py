@@ -58,6 +58,14 @@ class SimResult:
         return out
 
 
+def crash_of(outcome: str | None, ended: str | None) -> str | None:
+    """The result's `crash`: the referee's verdict, or — when it has none, because the program stopped racing on
+    its own — `timeout` (time limit, or no ending) or `failsafe` (any other fault)."""
+    if outcome is not None:
+        return None if outcome == "success" else outcome
+    return "timeout" if ended in (None, "time_limit") else "failsafe"
+
+
 def _execute(sim: LockstepSim, core: FlightCore, t_s: float, cmd: Command, sp: Any) -> None:
     if cmd is Command.STREAM and sp is not None:
         sim.set_position_velocity_acceleration_ned(sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2, sp.yaw_rad)
@@ -122,14 +130,13 @@ def fly_lockstep(track: Track, cfg: FlyConfig, perception: Perception, selector:
     core.end_record(sim.t_s)
     v = sim.vehicle
     outcome = v.outcome
-    crash = None if outcome in (None, "success") else outcome
-    if outcome is None:
-        crash = "timeout" if core.mission.reason is None or core.mission.reason.value == "time_limit" else "failsafe"
     m = core.mission
+    ended = None if m.reason is None else m.reason.value
+    crash = crash_of(outcome, ended)
     return SimResult(
         success=outcome == "success", lap_time_s=v.lap_time_s, gates_passed=v.gates_passed,
         gates_total=v.gates_total, crash=crash, planner_share=planner_share(log.records) if log.records else {},
         sim_time_s=v.t_s, wall_time_s=time.perf_counter() - t_wall,
-        ended=None if m.reason is None else m.reason.value, exit_code=m.exit_code if m.done else None,
+        ended=ended, exit_code=m.exit_code if m.done else None,
         extra={"phase": m.phase.value, "gates_counted": core.pipeline.target})
 
