@@ -116,7 +116,7 @@ class TorchBackend:
         if cck.get("dronet_sha256") != d_sha:
             raise PerceptionLoadError(f"{covnet_path}: trained on another DroNet than {dronet_path} "
                                       f"(sha256 {str(cck.get('dronet_sha256'))[:12]}… vs {d_sha[:12]}…)")
-        self._dronet = self._dronet.to(memory_format=torch.channels_last)
+        self._dronet = self._dronet.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
         self._torch = torch
         self.meta = PerceptionMeta(norm.mean, norm.std, d_sha, file_sha256(covnet_path), str(cck.get("loss")))
 

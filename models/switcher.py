@@ -84,13 +84,13 @@ def export_switcher_npz(pt_path: str | Path, npz_path: str | Path) -> Path:
     w, ckpt = load_switcher(pt_path)
     meta = {k: v for k, v in ckpt.items() if k not in ("state_dict", "config")}
     meta["source_sha256"] = file_sha256(pt_path)
-    arrays = {"feature_mean": w.mean, "feature_std": w.std,
+    arrays: dict[str, NDArray[Any]] = {"feature_mean": w.mean, "feature_std": w.std,
               "meta_json": np.frombuffer(json.dumps(meta, default=str).encode(), np.uint8)}
     for k, (wk, bk) in enumerate(w.layers):
         arrays[f"w{k}"], arrays[f"b{k}"] = wk.astype(np.float32), bk.astype(np.float32)  # trained in float32: exact
     out = Path(npz_path)
     with out.open("wb") as fh:  # a file handle: np.savez would append ".npz" to another suffix
-        np.savez(fh, **arrays)
+        np.savez(fh, **arrays)  # type: ignore[arg-type]  # the stub reads every keyword as allow_pickle
     return out
 
 
