@@ -86,24 +86,25 @@ def run_bench_race(flights: int, planners: list[str], seed0: int = 1_000_000, no
                       "lap_time_std_s": None if len(ok) < 2 else round(math.sqrt(
                           sum((x - mean) ** 2 for x in ok) / (len(ok) - 1)), 3),  # type: ignore[operator]
                       "crashes": dict(Counter(r["crash"] for r in rs if r["crash"])),
+                      "crash_causes": dict(Counter(r["anatomy"]["cause"] for r in rs if r.get("anatomy"))),
                       "planner_share": {k: round(v, 4) for k, v in sorted(share.items())},
                       "gates_passed_mean": round(sum(r["gates_passed"] for r in rs) / max(1, len(rs)), 2)}
     return {"flights": flights, "noise": noise, "seed0": seed0, "filter": use_filter, "switcher": switcher,
             "wall_time_s": round(time.perf_counter() - t0, 1), "methods": methods,
-            "runs": [{k: r[k] for k in ("planner", "seed", "success", "lap_time_s", "gates_passed", "crash")}
-                     for r in runs]}
+            "runs": [{k: r.get(k) for k in ("planner", "seed", "success", "lap_time_s", "gates_passed", "crash",
+                                            "anatomy")} for r in runs]}
 
 
 def table_md(result: dict[str, Any]) -> str:
     lines = [f"Race benchmark: {result['flights']} paired flights per method, noise `{result['noise']}`, seeds "
              f"{result['seed0']}…, filter {'on' if result['filter'] else 'off'}", "",
-             "| method | success | 95 % CI | lap time (s) | crashes | planner share |",
-             "| --- | --- | --- | --- | --- | --- |"]
+             "| method | success | 95 % CI | lap time (s) | crashes | crash causes | planner share |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
     for name, m in result["methods"].items():
         lap = "—" if m["lap_time_mean_s"] is None else (
             f"{m['lap_time_mean_s']:.2f}" + ("" if m["lap_time_std_s"] is None else f" ± {m['lap_time_std_s']:.2f}"))
         lines.append(f"| {name} | {m['success_rate']:.2f} | {m['success_ci95'][0]:.2f}–{m['success_ci95'][1]:.2f} "
-                     f"| {lap} | {m['crashes'] or '—'} | {m['planner_share']} |")
+                     f"| {lap} | {m['crashes'] or '—'} | {m.get('crash_causes') or '—'} | {m['planner_share']} |")
     return "\n".join(lines) + "\n"
 
 

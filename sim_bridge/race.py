@@ -17,6 +17,8 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from app.assemble import build_core
 from app.config import FlyConfig
 from app.flight_core import FlightCore
@@ -25,6 +27,7 @@ from app.mission import Command, Phase
 from app.pipeline import Selector
 from firmware_interface.protocol import NedSetpoint
 from models.perception import Perception
+from sim_bridge.crash_anatomy import crash_anatomy
 from sim_bridge.lockstep import LockstepConfig, LockstepSim
 from sim_bridge.lockstep_flight import approximate_gates
 from sim_bridge.tracks import Track
@@ -66,6 +69,15 @@ def crash_of(outcome: str | None, ended: str | None) -> str | None:
     return "timeout" if ended in (None, "time_limit") else "failsafe"
 
 
+def _anatomy(sim: LockstepSim, track: Track, log: FlightLog, truth: list[np.ndarray],
+             outcome: str) -> dict[str, Any]:
+    events = sim.vehicle.events
+    crash_t = next((e.t_s for e in reversed(events) if e.kind == outcome), sim.t_s)
+    ticks = [r for r in log.records if r["kind"] == "tick"]
+    return crash_anatomy(ticks, truth, [g.pos for g in track.gates],
+                         [e.t_s for e in events if e.kind == "gate_passed"], crash_t).to_json()
+
+
 def _execute(sim: LockstepSim, core: FlightCore, t_s: float, cmd: Command, sp: Any) -> None:
     if cmd is Command.STREAM and sp is not None:
         sim.set_position_velocity_acceleration_ned(sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2, sp.yaw_rad)
@@ -96,6 +108,7 @@ def fly_lockstep(track: Track, cfg: FlyConfig, perception: Perception, selector:
     sim.start_offboard(NedSetpoint(tel.pos_ned_m, track.start.yaw_rad))
     core.start(sim.t_s, sim.telemetry())
     next_tick = next_sp = sim.t_s
+    truth: list[np.ndarray] = []
     verdict_t: float | None = None
     hard_end = sim.t_s + cfg.mission.time_limit_s + cfg.mission.land_timeout_s + 30.0
     eps = 0.5 * sim.vehicle.dt_s  # physics moves in whole ticks: an event is due within half a tick
@@ -103,9 +116,10 @@ def fly_lockstep(track: Track, cfg: FlyConfig, perception: Perception, selector:
         t = sim.t_s
         if t >= next_tick - eps:
             frame = sim.latest_frame()
-            core.perception_tick(t, None if frame is None else frame.image_rgb,
-                                 math.nan if frame is None else frame.t_s, -1 if frame is None else frame.seq,
-                                 sim.telemetry())
+            if core.perception_tick(t, None if frame is None else frame.image_rgb,
+                                    math.nan if frame is None else frame.t_s, -1 if frame is None else frame.seq,
+                                    sim.telemetry()) is not None:
+                truth.append(sim.vehicle.state.pos_ned_m.copy())  # for the crash anatomy only
             next_tick += tick_dt
             fresh_plan = True  # as in flight: the new plan is sent at once, not at the next 50 Hz slot
         else:
@@ -138,5 +152,6 @@ def fly_lockstep(track: Track, cfg: FlyConfig, perception: Perception, selector:
         gates_total=v.gates_total, crash=crash, planner_share=planner_share(log.records) if log.records else {},
         sim_time_s=v.t_s, wall_time_s=time.perf_counter() - t_wall,
         ended=ended, exit_code=m.exit_code if m.done else None,
-        extra={"phase": m.phase.value, "gates_counted": core.pipeline.target})
+        extra={"phase": m.phase.value, "gates_counted": core.pipeline.target,
+               "anatomy": None if crash is None or outcome is None else _anatomy(sim, track, log, truth, outcome)})
 
