@@ -121,7 +121,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         if args.out:
             write_outputs(rresult, Path(args.out))
         if args.json:
-            print(json.dumps({k: v for k, v in rresult.items() if k != "runs"}))
+            print(json.dumps({k: v for k, v in rresult.items() if k not in ("runs", "traces")}))
+        print(f"uds bench race: {len(rresult['runs'])} flights in {rresult['wall_time_s']} s", file=sys.stderr)
         return 0
     if args.what == "planner":
         from models.training.bench_labels import run_bench_planner

@@ -118,8 +118,10 @@ def rollout_costs(sim: LockstepSim, pipe: Pipeline, horizon_s: float, exit_s: fl
 
 
 def fly_oracle(sim: LockstepSim, pipe: Pipeline, time_limit_s: float, decision_ticks: int = DECISION_TICKS,
-               horizon_s: float = HORIZON_S) -> Counter[str]:
-    """The hindsight oracle (benchmarks only): at every decision, branch all 5 strategies and fly the cheapest."""
+               horizon_s: float = HORIZON_S,
+               on_tick: Callable[[TickOutput], None] | None = None) -> Counter[str]:
+    """The hindsight oracle (benchmarks only): at every decision, branch all 5 strategies and fly the cheapest.
+    `on_tick(out)` after each tick the flight itself flies (not the branches')."""
     shares: Counter[str] = Counter()
     t_end = sim.t_s + time_limit_s
     out: TickOutput | None = None
@@ -127,6 +129,8 @@ def fly_oracle(sim: LockstepSim, pipe: Pipeline, time_limit_s: float, decision_t
 
     def count(o: TickOutput) -> None:
         shares[o.strategy.value] += 1
+        if on_tick is not None:
+            on_tick(o)
 
     while sim.vehicle.outcome is None and not pipe.done and sim.t_s < t_end:
         if out is not None and out.reason is TickReason.TRACK and sim.vehicle.gates_passed < len(sim.cfg.track.gates):

@@ -19,12 +19,12 @@ from typing import Any
 from app.assemble import make_selector as assemble_selector
 from app.config import SELECTORS, FlyConfig, parse_config
 from app.flight_log import FlightLog
-from app.pipeline import FixedSelector, Pipeline, PipelineConfig, Selector
+from app.pipeline import FixedSelector, Pipeline, PipelineConfig, Selector, TickOutput
 from app.planners import Strategy
 from models.perception import Perception
 from sim_bridge.lockstep import LockstepConfig, LockstepSim
 from sim_bridge.lockstep_flight import TICK_HZ, approximate_gates, climb, land
-from sim_bridge.race import RESULT_EVENTS, fly_lockstep
+from sim_bridge.race import RESULT_EVENTS, Trace, fly_lockstep
 from sim_bridge.tracks import Track
 
 
@@ -95,12 +95,20 @@ def _run_oracle(track: Track, sel: Selector, perception: Perception, cfg: RunCon
     perception.reset()
     pipe = Pipeline(perception, sel, approximate_gates(track, cfg.seed), PipelineConfig(use_filter=cfg.use_filter))
     climb(sim, track)
-    shares = fly_oracle(sim, pipe, cfg.time_limit_s)
+    trace = Trace()
+
+    def on_tick(out: TickOutput) -> None:
+        # The truth just after the tick's streaming (which stops at the referee's verdict, ending the race).
+        trace.add(sim.t_s, out, sim.vehicle.state.pos_ned_m)
+
+    shares = fly_oracle(sim, pipe, cfg.time_limit_s, on_tick=on_tick)
+    end_pos = sim.vehicle.state.pos_ned_m.copy()  # before the landing: where a crash happened
     if verbose:
         _Printer()(sim)
     land(sim)
     total = sum(shares.values()) or 1
     result = sim.result(time.perf_counter() - t_wall, {k: round(v / total, 4) for k, v in sorted(shares.items())})
+    result.update({"mean_speed_m_s": trace.mean_speed_m_s(), "trace": trace.to_json(end_pos)})
     if result["crash"] is None and not result["success"]:
         result["crash"] = "timeout"
     return result

@@ -24,7 +24,7 @@ from app.config import FlyConfig
 from app.flight_core import FlightCore
 from app.flight_log import FlightLog, planner_share
 from app.mission import Command, Phase
-from app.pipeline import Selector
+from app.pipeline import Selector, TickOutput
 from firmware_interface.protocol import NedSetpoint
 from models.perception import Perception
 from sim_bridge.crash_anatomy import crash_anatomy
@@ -38,7 +38,8 @@ POST_RESULT_S = 5.0  # after the referee's verdict, the program gets this long (
 
 @dataclass(frozen=True)
 class SimResult:
-    """One simulated race, scored by the referee; `ended`/`exit_code` are the flight program's own view."""
+    """One simulated race, scored by the referee; `ended`/`exit_code` are the flight program's own view.
+    `extra` carries the crash anatomy, the mean ground speed and the per-tick `Trace` (for the benchmark)."""
 
     success: bool
     lap_time_s: float | None
@@ -78,6 +79,41 @@ def _anatomy(sim: LockstepSim, track: Track, log: FlightLog, truth: list[np.ndar
                          [e.t_s for e in events if e.kind == "gate_passed"], crash_t).to_json()
 
 
+class Trace:
+    """A compact per-tick record of one race for the benchmark's plots: for each race tick until the referee's
+    verdict, the time, σ²_sum (CovNet's four variances summed; None while it warms up or on a fault), the
+    strategy flown and the true horizontal position; plus the true position where the flight ended."""
+
+    def __init__(self) -> None:
+        self.t_s: list[float] = []
+        self.sigma2_sum: list[float | None] = []
+        self.strategy: list[str] = []
+        self.north_m: list[float] = []
+        self.east_m: list[float] = []
+
+    def add(self, t_s: float, out: TickOutput, pos_ned_m: np.ndarray) -> None:
+        est = out.estimate
+        warm = est is not None and est.var is not None and est.fault is None
+        self.t_s.append(round(float(t_s), 3))
+        self.sigma2_sum.append(round(float(out.features[16]), 5) if warm else None)
+        self.strategy.append(out.strategy.value)
+        self.north_m.append(round(float(pos_ned_m[0]), 3))
+        self.east_m.append(round(float(pos_ned_m[1]), 3))
+
+    def mean_speed_m_s(self) -> float | None:
+        """Horizontal path length of the true trajectory (sampled at the ticks) over the race's duration."""
+        if len(self.t_s) < 2 or self.t_s[-1] <= self.t_s[0]:
+            return None
+        ne = np.column_stack([self.north_m, self.east_m])
+        path = float(np.linalg.norm(np.diff(ne, axis=0), axis=1).sum())
+        return round(path / (self.t_s[-1] - self.t_s[0]), 3)
+
+    def to_json(self, end_pos_ned_m: np.ndarray) -> dict[str, Any]:
+        return {"t_s": self.t_s, "sigma2_sum": self.sigma2_sum, "strategy": self.strategy,
+                "north_m": self.north_m, "east_m": self.east_m,
+                "end_ne_m": [round(float(end_pos_ned_m[0]), 3), round(float(end_pos_ned_m[1]), 3)]}
+
+
 def _execute(sim: LockstepSim, core: FlightCore, t_s: float, cmd: Command, sp: Any) -> None:
     if cmd is Command.STREAM and sp is not None:
         sim.set_position_velocity_acceleration_ned(sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2, sp.yaw_rad)
@@ -109,6 +145,7 @@ def fly_lockstep(track: Track, cfg: FlyConfig, perception: Perception, selector:
     core.start(sim.t_s, sim.telemetry())
     next_tick = next_sp = sim.t_s
     truth: list[np.ndarray] = []
+    trace = Trace()
     verdict_t: float | None = None
     hard_end = sim.t_s + cfg.mission.time_limit_s + cfg.mission.land_timeout_s + 30.0
     eps = 0.5 * sim.vehicle.dt_s  # physics moves in whole ticks: an event is due within half a tick
@@ -116,10 +153,14 @@ def fly_lockstep(track: Track, cfg: FlyConfig, perception: Perception, selector:
         t = sim.t_s
         if t >= next_tick - eps:
             frame = sim.latest_frame()
-            if core.perception_tick(t, None if frame is None else frame.image_rgb,
-                                    math.nan if frame is None else frame.t_s, -1 if frame is None else frame.seq,
-                                    sim.telemetry()) is not None:
-                truth.append(sim.vehicle.state.pos_ned_m.copy())  # for the crash anatomy only
+            racing = core.phase is Phase.RACE and sim.vehicle.outcome is None  # not the finish hover
+            out = core.perception_tick(t, None if frame is None else frame.image_rgb,
+                                       math.nan if frame is None else frame.t_s, -1 if frame is None else frame.seq,
+                                       sim.telemetry())
+            if out is not None:
+                truth.append(sim.vehicle.state.pos_ned_m.copy())  # for the crash anatomy
+                if racing:
+                    trace.add(t, out, truth[-1])
             next_tick += tick_dt
             fresh_plan = True  # as in flight: the new plan is sent at once, not at the next 50 Hz slot
         else:
@@ -153,5 +194,6 @@ def fly_lockstep(track: Track, cfg: FlyConfig, perception: Perception, selector:
         sim_time_s=v.t_s, wall_time_s=time.perf_counter() - t_wall,
         ended=ended, exit_code=m.exit_code if m.done else None,
         extra={"phase": m.phase.value, "gates_counted": core.pipeline.target,
-               "anatomy": None if crash is None or outcome is None else _anatomy(sim, track, log, truth, outcome)})
+               "anatomy": None if crash is None or outcome is None else _anatomy(sim, track, log, truth, outcome),
+               "mean_speed_m_s": trace.mean_speed_m_s(), "trace": trace.to_json(v.state.pos_ned_m)})
 
