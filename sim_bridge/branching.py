@@ -20,6 +20,7 @@ from __future__ import annotations
 import copy
 from collections import Counter
 from collections.abc import Callable
+from dataclasses import dataclass
 from enum import Enum
 from typing import Any
 
@@ -54,6 +55,21 @@ class RolloutOutcome(str, Enum):
 _OUTCOME_ORDER = tuple(RolloutOutcome)
 
 
+@dataclass(frozen=True)
+class Branches:
+    """The 5 switcher classes rolled forward from one snapshot (arrays in `SWITCHER_CLASSES` order, each the
+    mean over the realizations): the paper's cost L (+ the crash penalty), how each ended, the rollout's
+    length until the gate pass or the end, the share of realizations that crashed or missed, and the
+    distance left to the target gate (0 once passed). The last three let a label recipe be re-costed offline
+    (e.g. with a time-to-go term) without flying again."""
+
+    costs: NDArray[np.float64]
+    outcomes: list[RolloutOutcome]
+    arrival_s: NDArray[np.float64]
+    crash_frac: NDArray[np.float64]
+    dist_m: NDArray[np.float64]
+
+
 def run_ticks(sim: LockstepSim, pipe: Pipeline, out: TickOutput | None, n_ticks: int | None,
               stop_gate: int | None, limit_s: float,
               on_tick: Callable[[TickOutput], None] | None = None) -> tuple[TickOutput | None, float]:
@@ -82,16 +98,17 @@ def snapshot(sim: LockstepSim, pipe: Pipeline) -> tuple[LockstepSim, Pipeline, l
 
 
 def rollout_costs(sim: LockstepSim, pipe: Pipeline, horizon_s: float, exit_s: float = EXIT_S,
-                  realizations: int = 1) -> tuple[NDArray[np.float64], list[RolloutOutcome]]:
+                  realizations: int = 1) -> Branches:
     """Cost of each switcher class from this state (mean over `realizations` sensor-noise draws, the first
     being the flight's own); the state itself is left untouched. Every strategy sees the same draws."""
     gate_index = sim.vehicle.gates_passed
     gate = sim.cfg.track.gates[gate_index]
     buffer = pipe.perception.snapshot()
-    costs = np.zeros(len(SWITCHER_CLASSES))
+    n = len(SWITCHER_CLASSES)
+    costs, arrival_s, crash_frac, dist_m = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
     outcomes: list[RolloutOutcome] = []
     for k, strategy in enumerate(SWITCHER_CLASSES):
-        total, crashes, arrivals = 0.0, 0, 0
+        total, crashes, arrivals, t_sum, d_sum = 0.0, 0, 0, 0.0, 0.0
         for r in range(realizations):
             s, p, _ = snapshot(sim, pipe)
             if r > 0 and s.camera is not None:
@@ -110,11 +127,14 @@ def rollout_costs(sim: LockstepSim, pipe: Pipeline, horizon_s: float, exit_s: fl
             total += cost(dpos, float(wrap_pi(gate.yaw_rad - yaw)), max(elapsed, 1.0 / TICK_HZ), crashed)
             crashes += crashed
             arrivals += arrived
+            t_sum += elapsed
+            d_sum += float(np.linalg.norm(dpos))
         costs[k] = total / realizations
+        arrival_s[k], crash_frac[k], dist_m[k] = t_sum / realizations, crashes / realizations, d_sum / realizations
         outcomes.append(RolloutOutcome.CRASH if crashes else RolloutOutcome.ARRIVED if arrivals == realizations
                         else RolloutOutcome.HORIZON)
     pipe.perception.restore(buffer)
-    return costs, outcomes
+    return Branches(costs, outcomes, arrival_s, crash_frac, dist_m)
 
 
 def fly_oracle(sim: LockstepSim, pipe: Pipeline, time_limit_s: float, decision_ticks: int = DECISION_TICKS,
@@ -134,7 +154,7 @@ def fly_oracle(sim: LockstepSim, pipe: Pipeline, time_limit_s: float, decision_t
 
     while sim.vehicle.outcome is None and not pipe.done and sim.t_s < t_end:
         if out is not None and out.reason is TickReason.TRACK and sim.vehicle.gates_passed < len(sim.cfg.track.gates):
-            c, _ = rollout_costs(sim, pipe, horizon_s)
+            c = rollout_costs(sim, pipe, horizon_s).costs
             pipe.selector = FixedSelector(SWITCHER_CLASSES[int(np.argmin(c))])
         out, _ = run_ticks(sim, pipe, out, decision_ticks, None, time_limit_s, count)
     return shares

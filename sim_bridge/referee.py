@@ -115,6 +115,12 @@ class Referee:
         self.gate_times_s: list[float] = []
         self.outcome: Outcome | None = None
         self.outcome_t_s: float | None = None
+        # Per gate: centre and the squared horizontal radius beyond which no bar can be touched. A rotation
+        # keeps x² + y², and |x| ≤ a, |y| ≤ b imply x² + y² ≤ a² + b²: the reject is exact (with a margin for
+        # rounding), and saves the frame transform for the gates far away — nearly all of them, every step.
+        reach2 = ((DRONE_RADIUS_M + _H_BAR) ** 2 + (DRONE_RADIUS_M + _H_OUT) ** 2) * (1.0 + 1e-9) + 1e-9
+        self._near = [(g, float(g.position_ned_m[0]), float(g.position_ned_m[1]), float(g.position_ned_m[2]),
+                       reach2) for g in gates]
 
     @property
     def finished(self) -> bool:
@@ -139,7 +145,12 @@ class Referee:
                race_time_s: float) -> list[RefereeEvent]:
         if self.finished:
             return []
-        for gate in self.gates:
+        pn, pe, pd = float(pos_ned_m[0]), float(pos_ned_m[1]), float(pos_ned_m[2])
+        z_reach = DRONE_RADIUS_M + _H_OUT
+        for gate, gn, ge, gd, reach2 in self._near:
+            dn, de = pn - gn, pe - ge
+            if abs(pd - gd) > z_reach or dn * dn + de * de > reach2:
+                continue  # as hits_gate's first test, without the transform
             if hits_gate(pos_ned_m, gate):
                 return [self._end(Outcome.GATE_COLLISION, t_s)]
         if not self._in_fence(pos_ned_m):

@@ -95,3 +95,14 @@ def test_referee_geofence_and_timeout() -> None:
     ref2 = Referee(track.gates, track.geofence.contains)
     far = np.array([0.0, 0.0, -40.0])
     assert ref2.update(p, far, 1.0, 1.0)[0].kind == "geofence"
+
+
+@given(yaws, st.floats(-4.0, 4.0), st.floats(-4.0, 4.0), st.floats(-4.0, 4.0))
+def test_collision_prefilter_agrees_with_the_full_test(yaw: float, n: float, e: float, d: float) -> None:
+    """The referee skips gates too far to touch before transforming into their frame: it must call a
+    collision exactly when hits_gate does, including points on the edge of the reach."""
+    gate = Gate(np.array([1.0, -2.0, -1.5]), yaw)
+    pos = gate.pos + np.array([n, e, d])
+    ref = Referee((gate,), lambda p: True)
+    events = ref.update(pos, pos, 0.0, 0.0)
+    assert (bool(events) and events[0].kind == Outcome.GATE_COLLISION.value) == hits_gate(pos, gate)

@@ -103,6 +103,35 @@ def test_label_generation_and_training_smoke(tmp_path: Path, capsys: pytest.Capt
     assert (tmp_path / "card" / "switcher.md").stat().st_size > 200
     assert res["test"]["size"] == 0 or set(res["permutation_importance_test"]) >= {"none", "variances", "dpos"}
     assert (tmp_path / "w" / "switcher.npz").is_file()
+    with np.load(data / "samples.npz") as z:  # what a label recipe needs to re-cost offline
+        assert z["arrival_s"].shape == z["crash_frac"].shape == z["dist_m"].shape == (meta["samples"], 5)
+        assert np.all((z["crash_frac"] >= 0) & (z["crash_frac"] <= 1)) and np.all(z["dist_m"] >= 0)
+    # The risk-aware recipe: time to the gate + a crash penalty, each class's cost regressed.
+    assert main(["train", "switcher", "--data", str(data), "--out", str(tmp_path / "r"), "--epochs", "2",
+                 "--objective", "regress", "--label-cost", "time", "--quiet"]) == 0
+    capsys.readouterr()
+    assert main(["eval", "switcher", "--data", str(data), "--switcher", str(tmp_path / "r" / "switcher.pt"),
+                 "--json"]) == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert res["label_cost"] == "time"
+    assert res["test"]["size"] == 0 or set(res["test_crash_rate"]) >= {"uds", "oracle", "min-acc"}
+    # On-policy data: the trained switcher flies while the labels are made.
+    assert main(["data", "planner", "--flights", "1", "--seed0", "900100", "--flight-limit", "4", "--horizon",
+                 "0.6", "--workers", "1", "--behaviour", str(tmp_path / "r" / "switcher.npz"),
+                 "--out", str(tmp_path / "onp"), "--quiet", "--json"]) == 0
+    onp = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert onp["config"]["behaviour"] == str(tmp_path / "r" / "switcher.npz")
+
+
+def test_time_label_cost_charges_hovering_and_crashes() -> None:
+    """A rollout that stops short of the gate pays the distance left; a crash pays the penalty."""
+    from models.training.train_switcher import TTG_SPEED_M_S, label_costs
+
+    data = {"costs": np.ones((1, 5)), "arrival_s": np.array([[1.0, 1.0, 2.0, 2.0, 2.0]]),
+            "dist_m": np.array([[0.0, 0.0, 0.0, 0.0, 3.0]]), "crash_frac": np.array([[0.0, 0.5, 0.0, 0.0, 0.0]])}
+    c = label_costs(data, "time", 30.0)
+    assert c[0].tolist() == [1.0, 16.0, 2.0, 2.0, 2.0 + 3.0 / TTG_SPEED_M_S]
+    assert np.array_equal(label_costs(data, "paper", 30.0), data["costs"])
 
 
 def test_missing_planner_data_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -25,7 +25,7 @@ def _cmd_data(args: argparse.Namespace) -> int:
 
         pcfg = PlannerDataConfig(flights=args.flights, seed0=args.seed0, workers=args.workers,
                                  horizon_s=args.horizon, flight_limit_s=args.flight_limit,
-                                 realizations=args.realizations)
+                                 realizations=args.realizations, behaviour=args.behaviour, epsilon=args.epsilon)
         meta = generate_planner_data(pcfg, Path(args.out or "data/planner"), weights_dir=args.weights,
                                      progress=not args.quiet)
         print(f"uds data planner: {meta['samples']} samples from {meta['flights']} flights in {meta['wall_time_s']} s "
@@ -59,7 +59,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
         from models.training.train_switcher import SwitcherTrainConfig, train_switcher
 
         res = train_switcher(Path(args.data or "data/planner"), Path(args.out), SwitcherTrainConfig(
-            epochs=args.epochs or 60, seed=args.seed, max_steps=args.max_steps, objective=args.objective),
+            epochs=args.epochs or 60, seed=args.seed, max_steps=args.max_steps, objective=args.objective,
+            label_cost=args.label_cost, crash_penalty_s=args.crash_penalty),
             progress=not args.quiet)
         print(f"uds train switcher: best val loss {res['best_val_loss']:.4f} -> {res['weights']}", flush=True)
         if args.json:
@@ -175,6 +176,10 @@ def add_model_commands(sub: Any, outputs: Outputs) -> None:
     d.add_argument("--flight-limit", type=float, default=60.0, help="planner: seconds of each behaviour flight")
     d.add_argument("--realizations", type=int, default=1, help="planner: sensor-noise draws per strategy and "
                    "snapshot; > 1 labels by the mean cost")
+    d.add_argument("--behaviour", default=None, metavar="SWITCHER", help="planner: fly this switcher file while "
+                   "collecting (on-policy data); default: random strategies held 1-6 decisions")
+    d.add_argument("--epsilon", type=float, default=0.25, help="planner: with --behaviour, the share of decisions "
+                   "flown by a random strategy instead")
     d.add_argument("--weights", default=None, help="planner: folder with dronet.onnx and covnet.onnx "
                    "(default: the shipped models/weights)")
     d.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -199,8 +204,13 @@ def add_model_commands(sub: Any, outputs: Outputs) -> None:
     t.add_argument("--resume", action="store_true", help="dronet: continue from OUT/dronet_last.pt")
     t.add_argument("--loss", choices=("nll", "mse"), default="nll",
                    help="covnet: Gaussian NLL on the error, or the paper's MSE on the squared error (Eq. 7)")
-    t.add_argument("--objective", choices=("ce", "cost"), default="ce",
-                   help="switcher: cross-entropy on the cheapest class (paper) or the expected realised cost")
+    t.add_argument("--objective", choices=("ce", "cost", "regress"), default="ce",
+                   help="switcher: cross-entropy on the cheapest class (paper), the expected realised cost, or "
+                   "a regression of each class's cost (the lowest expected cost flies)")
+    t.add_argument("--label-cost", choices=("paper", "time"), default="paper",
+                   help="switcher: the paper's L (+1000 on a crash) or time to the gate (+ --crash-penalty s)")
+    t.add_argument("--crash-penalty", type=float, default=30.0,
+                   help="switcher, --label-cost time: the seconds a crash or miss costs")
     t.add_argument("--dronet", default=None, help="covnet: DroNet checkpoint that labels the sequences")
     t.add_argument("--quiet", action="store_true")
     t.add_argument("--json", action="store_true")

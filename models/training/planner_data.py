@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.features import CRASH_PENALTY, N_FEATURES
-from app.pipeline import FixedSelector, Pipeline, PipelineConfig, TickOutput, TickReason
+from app.pipeline import FixedSelector, Pipeline, PipelineConfig, Selector, TickOutput, TickReason
 from app.planners import SWITCHER_CLASSES, Strategy
 from models.perception import Perception
 from sim_bridge.branching import DECISION_TICKS, HORIZON_S, RolloutOutcome, rollout_costs, run_ticks
@@ -56,12 +56,16 @@ class PlannerDataConfig:
     use_filter: bool = True
     flight_limit_s: float = FLIGHT_LIMIT_S
     realizations: int = 1  # sensor-noise draws per strategy; > 1 labels by the mean cost (risk-aware)
+    behaviour: str | None = None  # a switcher file: fly it (on-policy data, DAgger); None: random strategies
+    epsilon: float = 0.25  # with a behaviour switcher: the share of decision windows flown by a random strategy
 
     def __post_init__(self) -> None:
         if self.flights < 1 or self.workers < 1:
             raise ValueError("flights and workers must be ≥ 1")
         if not (PLANNER_SEED0 <= self.seed0 and self.seed0 + self.flights <= PLANNER_SEED_END):
             raise ValueError(f"planner seeds must lie in [{PLANNER_SEED0}, {PLANNER_SEED_END})")
+        if not 0.0 <= self.epsilon <= 1.0:
+            raise ValueError("epsilon must lie in [0, 1]")
 
 
 _WORKER: dict[str, Any] = {}
@@ -78,7 +82,16 @@ def _init(weights_dir: str | None) -> None:
     _WORKER["perception"] = load_perception("onnx", d, c, threads=1)
 
 
+def _behaviour_selector(cfg: PlannerDataConfig) -> Selector | None:
+    if cfg.behaviour is None:
+        return None
+    from models.switcher import SwitcherSelector, load_switcher
+
+    return SwitcherSelector(load_switcher(cfg.behaviour)[0])
+
+
 def flight_samples(seed: int, perception: Perception, cfg: PlannerDataConfig) -> dict[str, NDArray[Any]]:
+    learned = _behaviour_selector(cfg)
     rng = np.random.default_rng(np.random.SeedSequence([seed, 11]))
     preset = PRESETS[int(rng.integers(len(PRESETS)))]
     track = random_track(seed)
@@ -88,14 +101,15 @@ def flight_samples(seed: int, perception: Perception, cfg: PlannerDataConfig) ->
     pipe = Pipeline(perception, FixedSelector(Strategy.MIN_VEL), approximate_gates(track, seed),
                     PipelineConfig(use_filter=cfg.use_filter))
     climb(sim, track)
-    feats, costs, outcomes, ts = [], [], [], []
+    feats, costs, outcomes, ts, arrival, crash, dist = [], [], [], [], [], [], []
     out: TickOutput | None = None
     behaviour_p = np.array([0.22, 0.22, 0.22, 0.22, 0.12])
     hold = 0
     t_end = sim.t_s + cfg.flight_limit_s
     while sim.vehicle.outcome is None and not pipe.done and sim.t_s < t_end:
         if out is not None and out.reason is TickReason.TRACK and sim.vehicle.gates_passed < len(track.gates):
-            c, o = rollout_costs(sim, pipe, cfg.horizon_s, realizations=cfg.realizations)
+            b = rollout_costs(sim, pipe, cfg.horizon_s, realizations=cfg.realizations)
+            c = b.costs
         else:
             c = None
         # A snapshot one tick before the commit distance flies the committed trajectory whatever the class:
@@ -103,19 +117,36 @@ def flight_samples(seed: int, perception: Perception, cfg: PlannerDataConfig) ->
         if c is not None and float(np.ptp(c)) > 1e-9 * max(1.0, float(np.max(np.abs(c)))):
             feats.append(out.features.astype(np.float32))
             costs.append(c)
-            outcomes.append([x.code for x in o])
+            outcomes.append([x.code for x in b.outcomes])
             ts.append(sim.t_s)
-        if hold <= 0:  # sticky: a strategy is kept 1–6 windows, so sustained fast flight is sampled too
-            pipe.selector = FixedSelector(SWITCHER_CLASSES[int(rng.choice(len(SWITCHER_CLASSES), p=behaviour_p))])
-            hold = int(rng.integers(1, 7))
-        hold -= 1
+            arrival.append(b.arrival_s)
+            crash.append(b.crash_frac)
+            dist.append(b.dist_m)
+        if learned is None:
+            if hold <= 0:  # sticky: a strategy is kept 1–6 windows, so sustained fast flight is sampled too
+                pipe.selector = FixedSelector(SWITCHER_CLASSES[int(rng.choice(len(SWITCHER_CLASSES),
+                                                                               p=behaviour_p))])
+                hold = int(rng.integers(1, 7))
+            hold -= 1
+        elif hold <= 0:  # on-policy: the switcher flies, with sticky random windows so its mistakes are visited
+            if rng.random() < cfg.epsilon:
+                pipe.selector = FixedSelector(SWITCHER_CLASSES[int(rng.choice(len(SWITCHER_CLASSES),
+                                                                               p=behaviour_p))])
+                hold = int(rng.integers(1, 3))
+            else:
+                pipe.selector, hold = learned, 1
+        if learned is not None:
+            hold -= 1
         out, _ = run_ticks(sim, pipe, out, cfg.decision_ticks, None, cfg.flight_limit_s)
     n = len(feats)
     return {"seed": np.full(n, seed, np.int32), "t_s": np.asarray(ts, np.float32).reshape(n),
             "features": np.asarray(feats, np.float32).reshape(n, N_FEATURES),
             "costs": np.asarray(costs, np.float64).reshape(n, len(SWITCHER_CLASSES)),
             "outcomes": np.asarray(outcomes, np.int8).reshape(n, len(SWITCHER_CLASSES)),
-            "preset": np.full(n, PRESETS.index(preset), np.int8)}
+            "preset": np.full(n, PRESETS.index(preset), np.int8),
+            "arrival_s": np.asarray(arrival, np.float64).reshape(n, len(SWITCHER_CLASSES)),
+            "crash_frac": np.asarray(crash, np.float64).reshape(n, len(SWITCHER_CLASSES)),
+            "dist_m": np.asarray(dist, np.float64).reshape(n, len(SWITCHER_CLASSES))}
 
 
 def _job(seed: int) -> tuple[int, dict[str, NDArray[Any]]]:
@@ -130,7 +161,7 @@ def _init_job(weights_dir: str | None, cfg: PlannerDataConfig) -> None:
 def _write(out_dir: Path, cfg: PlannerDataConfig, parts: dict[int, dict[str, NDArray[Any]]], wall: float,
            complete: bool) -> dict[str, Any]:
     seeds = sorted(parts)
-    keys = ("seed", "t_s", "features", "costs", "outcomes", "preset")
+    keys = ("seed", "t_s", "features", "costs", "outcomes", "preset", "arrival_s", "crash_frac", "dist_m")
     data = {k: np.concatenate([parts[s][k] for s in seeds]) for k in keys}
     labels = np.argmin(data["costs"], axis=1).astype(np.int8)
     counts = np.bincount(labels, minlength=len(SWITCHER_CLASSES))

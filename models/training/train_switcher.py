@@ -40,11 +40,39 @@ class SwitcherTrainConfig:
     lr: float = 1e-3
     weight_decay: float = 1e-4
     max_steps: int | None = None
-    objective: str = "ce"  # "ce": cross-entropy on the argmin label (paper); "cost": expected realised cost
+    objective: str = "ce"  # "ce": cross-entropy on the argmin label (paper); "cost": expected realised cost;
+    # "regress": the 5 outputs regress −cost, so the argmax is the class with the lowest expected cost
+    label_cost: str = "paper"  # "paper": L + the crash penalty; "time": time to the gate + a crash penalty in s
+    crash_penalty_s: float = 30.0  # label_cost "time": seconds a crash or miss costs
 
     def __post_init__(self) -> None:
-        if self.objective not in ("ce", "cost"):
-            raise ValueError(f"switcher objective must be ce or cost, got {self.objective!r}")
+        if self.objective not in OBJECTIVES:
+            raise ValueError(f"switcher objective must be one of {', '.join(OBJECTIVES)}, got {self.objective!r}")
+        if self.label_cost not in LABEL_COSTS:
+            raise ValueError(f"label cost must be one of {', '.join(LABEL_COSTS)}, got {self.label_cost!r}")
+        if not (math.isfinite(self.crash_penalty_s) and self.crash_penalty_s >= 0.0):
+            raise ValueError("crash penalty must be a finite number ≥ 0")
+
+
+OBJECTIVES = ("ce", "cost", "regress")
+LABEL_COSTS = ("paper", "time")
+TTG_SPEED_M_S = 3.0  # label cost "time": the distance left at the horizon is flown at this speed
+
+
+def label_costs(data: dict[str, NDArray[Any]], label_cost: str, crash_penalty_s: float) -> NDArray[np.float64]:
+    """Per-sample, per-class cost under a label recipe.
+
+    paper: the rollouts' own L·T (+ 1000 on a crash), as recorded.
+    time:  T_arrival + d_left / 3 m/s + P·crash_share — the time to reach the gate, so that hovering short of
+           it costs the time it still needs (never free), and a crash costs P seconds.
+    """
+    if label_cost == "paper":
+        return np.asarray(data["costs"], np.float64)
+    if not {"arrival_s", "dist_m", "crash_frac"} <= set(data):
+        raise DataError("label cost 'time' needs arrival_s, dist_m and crash_frac (data made before they were "
+                        "recorded has only the paper's cost)")
+    return (data["arrival_s"] + data["dist_m"] / TTG_SPEED_M_S + crash_penalty_s * data["crash_frac"]).astype(
+        np.float64)
 
 
 def load_samples(data_dir: str | Path) -> dict[str, NDArray[Any]]:
@@ -80,6 +108,7 @@ def split_by_flight(seeds: NDArray[np.int32], seed: int) -> dict[str, NDArray[np
 
 
 COST_SCALE = 100.0  # realised costs are ~1–30, a crash adds 1000: scaled for the optimiser only
+TIME_SCALE = 10.0  # label cost "time": ~1–5 s, a crash adds tens of seconds
 
 
 def _loss(logits: Any, labels: Any, costs_scaled: Any, objective: str) -> Any:
@@ -89,6 +118,8 @@ def _loss(logits: Any, labels: Any, costs_scaled: Any, objective: str) -> Any:
 
     if objective == "ce":
         return torch.nn.functional.cross_entropy(logits, labels)
+    if objective == "regress":  # E[−cost | features]: the noisy single-draw costs average to the risk
+        return torch.nn.functional.smooth_l1_loss(logits, -costs_scaled, beta=0.1)
     return (torch.softmax(logits, dim=1) * costs_scaled).sum(dim=1).mean()
 
 
@@ -124,13 +155,14 @@ def train_switcher(data_dir: Path, out_dir: Path, cfg: SwitcherTrainConfig = Swi
     data = load_samples(data_dir)
     masks = split_by_flight(data["seed"], cfg.seed)
     x = data["features"].astype(np.float64)
-    y = data["labels"].astype(np.int64)
+    costs = label_costs(data, cfg.label_cost, cfg.crash_penalty_s)
+    scale = COST_SCALE if cfg.label_cost == "paper" else TIME_SCALE
+    y = np.argmin(costs, axis=1).astype(np.int64)
     mean = x[masks["train"]].mean(axis=0)
     std = np.maximum(x[masks["train"]].std(axis=0), 1e-6)
     xn = torch.from_numpy(((x - mean) / std).astype(np.float32))
     yt = torch.from_numpy(y)
-    costs = data["costs"]
-    ct = torch.from_numpy((costs / COST_SCALE).astype(np.float32))
+    ct = torch.from_numpy((costs / scale).astype(np.float32))
     model = build_mlp()
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     tr_idx = np.flatnonzero(masks["train"])
@@ -139,7 +171,7 @@ def train_switcher(data_dir: Path, out_dir: Path, cfg: SwitcherTrainConfig = Swi
     log = out_dir / "switcher_log.jsonl"
     log.unlink(missing_ok=True)
     best, step, t0 = math.inf, 0, time.perf_counter()
-    threshold = tune_threshold(x[va_idx], data["costs"][va_idx])
+    threshold = tune_threshold(x[va_idx], costs[va_idx])
     for epoch in range(cfg.epochs):
         model.train()
         perm = np.random.default_rng([cfg.seed, epoch]).permutation(tr_idx)
@@ -166,7 +198,9 @@ def train_switcher(data_dir: Path, out_dir: Path, cfg: SwitcherTrainConfig = Swi
             save_checkpoint(out_dir / "switcher.pt", ARCH_SWITCHER, _Arch(), {k: v.clone() for k, v in
                                                                                 model.state_dict().items()},
                             {"feature_mean": mean.tolist(), "feature_std": std.tolist(), "threshold": threshold,
-                             "objective": cfg.objective,
+                             "objective": cfg.objective, "label_cost": cfg.label_cost,
+                             "crash_penalty_s": cfg.crash_penalty_s if cfg.label_cost == "time" else None,
+                             "cost_scale": scale,
                              "train_config": asdict(cfg), "epoch": epoch + 1, "params": count_params(model),
                              "split_seed": cfg.seed, "data_meta": _meta(data_dir)})
         if cfg.max_steps is not None and step >= cfg.max_steps:
@@ -199,8 +233,8 @@ def eval_switcher(data_dir: str | Path, weights: str | Path, figure: str | Path 
     w, ckpt = load_switcher(weights)
     masks = split_by_flight(data["seed"], int(ckpt.get("split_seed", 0)))
     x = data["features"].astype(np.float64)
-    y = data["labels"].astype(np.int64)
-    costs = data["costs"]
+    costs = label_costs(data, str(ckpt.get("label_cost") or "paper"), float(ckpt.get("crash_penalty_s") or 30.0))
+    y = np.argmin(costs, axis=1).astype(np.int64)
     probs = w.probs(x)
     pred = probs.argmax(axis=1)
     majority = int(np.bincount(y[masks["train"]], minlength=len(SWITCHER_CLASSES)).argmax())
@@ -222,6 +256,16 @@ def eval_switcher(data_dir: str | Path, weights: str | Path, figure: str | Path 
                           "uds": float(costs[rows[test], pred[test]].mean()),
                           "oracle": float(costs[test].min(axis=1).mean())})
     result["test_mean_cost"] = {k: round(c, 3) for k, c in mean_cost.items()}
+    result["label_cost"] = str(ckpt.get("label_cost") or "paper")
+    if test.any() and "crash_frac" in data:
+        # Recipe-free figures, comparable across label recipes: how often the chosen class crashed in its
+        # rollout, and how long it took to reach the gate (or the horizon).
+        choice = {s.value: np.full(len(y), k) for k, s in enumerate(SWITCHER_CLASSES)}
+        choice.update({"threshold": th_choice, "uds": pred, "oracle": np.argmin(costs, axis=1)})
+        result["test_crash_rate"] = {k: round(float(data["crash_frac"][rows[test], c[test]].mean()), 4)
+                                     for k, c in choice.items()}
+        result["test_arrival_s"] = {k: round(float(data["arrival_s"][rows[test], c[test]].mean()), 3)
+                                    for k, c in choice.items()}
     result["threshold"] = th
     if test.any():
         result["permutation_importance_test"] = permutation_importance(w, x[test], y[test], costs[test])
