@@ -1,6 +1,8 @@
 """`uds bench race`: paired lock-step races, every method on the same (course, initial state, noise schedule)
 per flight seed, with the learned perception in the loop. Seeds start at 1,000,000, disjoint
 from every training seed; flight k flies course `random:(seed0 + k)` with simulator seed seed0 + k.
+Seeds 990,000–999,999 are the validation races: no training data uses them either, and choosing between
+switcher variants (or tuning any knob) is done on them, never on the benchmark's.
 
 Per method: success rate with a 95 % Wilson interval, lap time mean / std over successful flights, mean
 ground speed, crash reasons and causes, planner share, and how often an agile strategy (min-acc, min-jerk)
@@ -123,6 +125,9 @@ def summarize(rs: list[dict[str, Any]]) -> dict[str, Any]:
             "gates_passed_mean": round(sum(r["gates_passed"] for r in rs) / max(1, n), 2)}
 
 
+VALIDATION_SEED0 = 990_000  # [990,000, 1,000,000): validation races; from 1,000,000: the benchmark
+
+
 def run_bench_race(flights: int, planners: list[str], seed0: int = 1_000_000, noise: str = "paper",
                    jobs: int = 2, use_filter: bool = True, backend: str = "onnx",
                    progress: bool = True, switcher: str | None = None) -> dict[str, Any]:
@@ -130,8 +135,9 @@ def run_bench_race(flights: int, planners: list[str], seed0: int = 1_000_000, no
     success, crash and the per-tick trace) is for the plots only; `write_outputs` leaves it out of result.json."""
     from tqdm import tqdm
 
-    if seed0 < 1_000_000:
-        raise ValueError("benchmark seeds start at 1,000,000 (training data uses the seeds below)")
+    if seed0 < VALIDATION_SEED0 or (seed0 < 1_000_000 and seed0 + flights > 1_000_000):
+        raise ValueError("race seeds are the validation races 990,000–999,999 or the benchmark's from 1,000,000 "
+                         "(training data uses the seeds below)")
     t0 = time.perf_counter()
     work = [(seed0 + k, p, noise, use_filter, switcher) for k in range(flights) for p in planners]
     runs: list[dict[str, Any]] = []

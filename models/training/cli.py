@@ -171,7 +171,7 @@ def add_model_commands(sub: Any, outputs: Outputs) -> None:
     d.add_argument("--sequences", type=int, default=None, help="CovNet sequences (default 20000 train, 2000 val/test)")
     d.add_argument("--workers", type=int, default=2)
     d.add_argument("--flights", type=int, default=400, help="planner: flights to branch (seeds from --seed0)")
-    d.add_argument("--seed0", type=int, default=900_000, help="planner: first flight seed (900,000-999,999)")
+    d.add_argument("--seed0", type=int, default=900_000, help="planner: first flight seed (900,000-989,999)")
     d.add_argument("--horizon", type=float, default=2.0, help="planner: rollout horizon in seconds")
     d.add_argument("--flight-limit", type=float, default=60.0, help="planner: seconds of each behaviour flight")
     d.add_argument("--realizations", type=int, default=1, help="planner: sensor-noise draws per strategy and "

@@ -1,7 +1,7 @@
 """`uds data planner`: switcher labels by branching the lock-step simulator (paper §III-B).
 
-One flight per seed (planner seeds 900,000–999,999: disjoint from every perception seed and below the
-benchmark's): course `random_track(seed)`, disturbance preset none / paper / heavy with probability 1/3 each,
+One flight per seed (planner seeds 900,000–989,999: disjoint from every perception seed, from the validation
+races and from the benchmark's): course `random_track(seed)`, disturbance preset none / paper / heavy with probability 1/3 each,
 the organisers' approximate gates as the prior. A behaviour policy flies the course: it draws one of the 5
 switcher classes at random and keeps it for 1–6 decision windows (so the snapshots cover the states every
 strategy leads to, sustained fast flight included),
@@ -41,7 +41,7 @@ from sim_bridge.lockstep_flight import TICK_HZ, approximate_gates, climb
 from sim_bridge.tracks import random_track
 
 PLANNER_SEED0 = 900_000
-PLANNER_SEED_END = 1_000_000
+PLANNER_SEED_END = 990_000  # 990,000–999,999: validation races; from 1,000,000: the benchmark
 FLIGHT_LIMIT_S = 60.0
 DATA_VERSION = 1
 

@@ -1,0 +1,111 @@
+"""The switcher's label recipes and objectives side by side: each trained on the same labels (seed 0),
+scored on the held-out test flights, and flown on the validation races (seeds 990,000…, never the
+benchmark's), beside the fixed planners on the same races.
+
+    python -m models.training.variants --data data/planner_r0 --out models/cards/switcher_variants
+
+Writes OUT/summary.json and OUT/summary.md; each variant's checkpoint goes to runs/variants/NAME and its
+scores to OUT/NAME/ (eval.json, the validation race's result.json and table.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+# name → (objective, label cost, crash penalty in s for the time cost)
+VARIANTS: dict[str, tuple[str, str, float]] = {
+    "paper-ce": ("ce", "paper", 30.0),  # the paper: cross-entropy on the argmin of L (+1000 per crash)
+    "paper-regress": ("regress", "paper", 30.0),
+    "time-ce": ("ce", "time", 30.0),
+    "time-regress-10": ("regress", "time", 10.0),
+    "time-regress-30": ("regress", "time", 30.0),
+    "time-regress-100": ("regress", "time", 100.0),
+}
+BASELINES = ("min-acc", "min-jerk", "min-jerk-stop")
+
+
+def run_variants(data: str, out: Path, flights: int, seed0: int, noise: str, jobs: int,
+                 names: list[str], runs_dir: Path) -> dict[str, Any]:
+    from models.training.train_switcher import SwitcherTrainConfig, eval_switcher, train_switcher
+    from sim_bridge.bench_race import run_bench_race, write_outputs
+
+    summary: dict[str, Any] = {"data": data, "flights": flights, "seed0": seed0, "noise": noise, "variants": {}}
+    base = run_bench_race(flights, list(BASELINES), seed0=seed0, noise=noise, jobs=jobs, progress=False)
+    write_outputs(base, out / "baselines")
+    summary["baselines"] = {p: _race_row(m) for p, m in base["methods"].items()}
+    for name in names:
+        objective, label_cost, penalty = VARIANTS[name]
+        w = runs_dir / name
+        train_switcher(Path(data), w, SwitcherTrainConfig(objective=objective, label_cost=label_cost,
+                                                          crash_penalty_s=penalty), progress=False)
+        ev = eval_switcher(data, w / "switcher.pt")
+        (out / name).mkdir(parents=True, exist_ok=True)
+        (out / name / "eval.json").write_text(json.dumps(ev, indent=2) + "\n")
+        race = run_bench_race(flights, ["uds", "threshold"], seed0=seed0, noise=noise, jobs=jobs, progress=False,
+                              switcher=str(w / "switcher.pt"))
+        write_outputs(race, out / name)
+        summary["variants"][name] = {
+            "objective": objective, "label_cost": label_cost,
+            "crash_penalty_s": penalty if label_cost == "time" else None,
+            "test_accuracy": ev["test"]["accuracy"],
+            "test_crash_rate": ev.get("test_crash_rate", {}).get("uds"),
+            "test_arrival_s": ev.get("test_arrival_s", {}).get("uds"),
+            "oracle_test_crash_rate": ev.get("test_crash_rate", {}).get("oracle"),
+            "race": _race_row(race["methods"]["uds"]), "threshold_race": _race_row(race["methods"]["threshold"])}
+        print(json.dumps({name: summary["variants"][name]}), flush=True)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (out / "summary.md").write_text(summary_md(summary))
+    return summary
+
+
+def _race_row(m: dict[str, Any]) -> dict[str, Any]:
+    return {k: m.get(k) for k in ("success_rate", "success_ci95", "lap_time_mean_s", "lap_time_std_s",
+                                  "planner_share", "crash_causes", "agile_share_sigma_quartiles")}
+
+
+def _fmt(r: dict[str, Any]) -> str:
+    lap = "—" if r["lap_time_mean_s"] is None else f"{r['lap_time_mean_s']:.2f}"
+    return f"{100 * r['success_rate']:.0f} % | {lap}"
+
+
+def summary_md(s: dict[str, Any]) -> str:
+    lines = [f"Switcher variants on `{s['data']}`: held-out test flights, and {s['flights']} validation races "
+             f"(seeds {s['seed0']}…, noise `{s['noise']}`).", "",
+             "| variant | objective | label cost | test accuracy | test crash rate | test time to gate (s) "
+             "| race success | race lap (s) | threshold success | threshold lap (s) |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for name, v in s["variants"].items():
+        cost = v["label_cost"] + ("" if v["crash_penalty_s"] is None else f" (crash {v['crash_penalty_s']:g} s)")
+        lines.append(f"| {name} | {v['objective']} | {cost} | {v['test_accuracy']} | {v['test_crash_rate']} | "
+                     f"{v['test_arrival_s']} | {_fmt(v['race'])} | {_fmt(v['threshold_race'])} |")
+    lines += ["", "Fixed planners on the same races:", "", "| planner | success | lap (s) |", "| --- | --- | --- |"]
+    lines += [f"| {p} | {_fmt(r)} |" for p, r in s["baselines"].items()]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m models.training.variants", description=__doc__.splitlines()[0])
+    ap.add_argument("--data", required=True)
+    ap.add_argument("--out", default="models/cards/switcher_variants")
+    ap.add_argument("--runs", default="runs/variants", help="where the variants' checkpoints go")
+    ap.add_argument("--flights", type=int, default=20)
+    ap.add_argument("--seed0", type=int, default=990_000)
+    ap.add_argument("--noise", default="paper", choices=("none", "paper", "heavy"))
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--variants", default=",".join(VARIANTS))
+    a = ap.parse_args(argv)
+    names = [n for n in a.variants.split(",") if n]
+    unknown = [n for n in names if n not in VARIANTS]
+    if unknown:
+        ap.error(f"unknown variant(s) {', '.join(unknown)}; valid: {', '.join(VARIANTS)}")
+    if a.seed0 >= 1_000_000:
+        ap.error("variants are chosen on the validation races (seeds 990,000-999,999), not the benchmark's")
+    run_variants(a.data, Path(a.out), a.flights, a.seed0, a.noise, a.jobs, names, Path(a.runs))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
