@@ -53,9 +53,9 @@ def write_switcher_card(result: dict[str, Any], weights: str | Path, data_dir: s
             "arch": ARCH_SWITCHER,
             "hidden": list(HIDDEN), "params": ckpt.get("params"), "train_config": ckpt.get("train_config"),
             "kept_epoch": ckpt.get("epoch"), "data": metas, "eval": result,
-            "reproduce": [f"uds data planner --flights {m['config']['flights']} --seed0 {m['config']['seed0']} "
-                          f"--workers 2 --out {data_dir}" for m in metas]
-            + [f"uds train switcher --data {data_dir} --out models/weights --seed {ckpt.get('split_seed', 0)}",
+            "reproduce": [_data_command(m, d) for m, d in zip(metas, str(data_dir).split(","), strict=False)]
+            + [f"uds train switcher --data {data_dir} --out models/weights --seed {ckpt.get('split_seed', 0)}"
+               + _train_flags(ckpt),
                f"uds eval switcher --data {data_dir} --json --figure models/cards/switcher_confusion.png "
                "--card models/weights"]}
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -69,7 +69,10 @@ def write_switcher_card(result: dict[str, Any], weights: str | Path, data_dir: s
              f"Data: {sum(m.get('samples', 0) for m in metas):,} samples from "
              f"{sum(m.get('flights', 0) for m in metas)} flights; class share {shares}.", "",
              f"Objective: `{ckpt.get('objective', 'ce')}` (`ce` = the paper's cross-entropy on the cheapest class; "
-             "`cost` = expected realised cost, `--objective cost`). Kept epoch "
+             "`cost` = expected realised cost; `regress` = each class's cost regressed, the lowest flies). "
+             f"Label cost: `{ckpt.get('label_cost') or 'paper'}` (`paper` = L·T + 1000 per crash; `time` = time to "
+             "the gate + the distance left at 3 m/s + "
+             f"{ckpt.get('crash_penalty_s') or 30.0:g} s per crash). Kept epoch "
              f"{ckpt.get('epoch')} (lowest validation loss); {ckpt.get('params')} parameters.", "",
              *(["**Read with care**: one class holds most labels, so an accuracy close to the majority baseline "
                 "means the switcher learned little beyond it; the mean realised cost is the figure that matters.", ""]
@@ -84,6 +87,7 @@ def write_switcher_card(result: dict[str, Any], weights: str | Path, data_dir: s
               "Mean realised cost on test (the paper's L + crash penalty; lower is better):", "",
               "| method | mean cost |", "| --- | --- |",
               *[f"| {k} | {v} |" for k, v in result["test_mean_cost"].items()], "",
+              *_risk_lines(result),
               f"Threshold baseline (tuned on validation): {result['threshold']}.", "",
               *_importance_lines(result),
               "![confusion](../cards/switcher_confusion.png)"]
@@ -109,3 +113,34 @@ def _importance_lines(result: dict[str, Any]) -> list[str]:
             lines.append(f"| {n} | {share['low_quartile']['switcher'][n]} | {share['low_quartile']['labels'][n]} | "
                          f"{share['high_quartile']['switcher'][n]} | {share['high_quartile']['labels'][n]} |")
     return lines + [""]
+
+
+def _data_command(meta: dict[str, Any], out: str) -> str:
+    c = meta["config"]
+    cmd = f"uds data planner --flights {c['flights']} --seed0 {c['seed0']} --workers 2"
+    if c.get("horizon_s", 2.0) != 2.0:
+        cmd += f" --horizon {c['horizon_s']:g}"
+    if c.get("realizations", 1) != 1:
+        cmd += f" --realizations {c['realizations']}"
+    if c.get("behaviour"):
+        cmd += f" --behaviour {c['behaviour']} --epsilon {c['epsilon']:g}"
+    return cmd + f" --out {out}"
+
+
+def _train_flags(ckpt: dict[str, Any]) -> str:
+    flags = ""
+    if ckpt.get("objective", "ce") != "ce":
+        flags += f" --objective {ckpt['objective']}"
+    if (ckpt.get("label_cost") or "paper") != "paper":
+        flags += f" --label-cost {ckpt['label_cost']} --crash-penalty {ckpt.get('crash_penalty_s') or 30.0:g}"
+    return flags
+
+
+def _risk_lines(result: dict[str, Any]) -> list[str]:
+    crash, arrival = result.get("test_crash_rate"), result.get("test_arrival_s")
+    if not crash or not arrival:
+        return []
+    return ["Per decision on test, whatever the label recipe: the share of the chosen class's rollouts that "
+            "crashed or missed, and the rollout's time to the gate (or the horizon):", "",
+            "| method | crash rate | time to gate (s) |", "| --- | --- | --- |",
+            *[f"| {k} | {crash[k]} | {arrival[k]} |" for k in crash], ""]

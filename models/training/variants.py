@@ -44,8 +44,8 @@ def run_variants(data: str, out: Path, flights: int, seed0: int, noise: str, job
         ev = eval_switcher(data, w / "switcher.pt")
         (out / name).mkdir(parents=True, exist_ok=True)
         (out / name / "eval.json").write_text(json.dumps(ev, indent=2) + "\n")
-        race = run_bench_race(flights, ["uds", "threshold"], seed0=seed0, noise=noise, jobs=jobs, progress=False,
-                              switcher=str(w / "switcher.pt"))
+        race = run_bench_race(flights, ["uds", "uds-dwell", "threshold"], seed0=seed0, noise=noise, jobs=jobs,
+                              progress=False, switcher=str(w / "switcher.pt"))
         write_outputs(race, out / name)
         summary["variants"][name] = {
             "objective": objective, "label_cost": label_cost,
@@ -54,7 +54,8 @@ def run_variants(data: str, out: Path, flights: int, seed0: int, noise: str, job
             "test_crash_rate": ev.get("test_crash_rate", {}).get("uds"),
             "test_arrival_s": ev.get("test_arrival_s", {}).get("uds"),
             "oracle_test_crash_rate": ev.get("test_crash_rate", {}).get("oracle"),
-            "race": _race_row(race["methods"]["uds"]), "threshold_race": _race_row(race["methods"]["threshold"])}
+            "race": _race_row(race["methods"]["uds"]), "dwell_race": _race_row(race["methods"]["uds-dwell"]),
+            "threshold_race": _race_row(race["methods"]["threshold"])}
         print(json.dumps({name: summary["variants"][name]}), flush=True)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     (out / "summary.md").write_text(summary_md(summary))
@@ -75,12 +76,14 @@ def summary_md(s: dict[str, Any]) -> str:
     lines = [f"Switcher variants on `{s['data']}`: held-out test flights, and {s['flights']} validation races "
              f"(seeds {s['seed0']}…, noise `{s['noise']}`).", "",
              "| variant | objective | label cost | test accuracy | test crash rate | test time to gate (s) "
-             "| race success | race lap (s) | threshold success | threshold lap (s) |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "| uds success | uds lap (s) | uds-dwell success | uds-dwell lap (s) | threshold success "
+             "| threshold lap (s) |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for name, v in s["variants"].items():
         cost = v["label_cost"] + ("" if v["crash_penalty_s"] is None else f" (crash {v['crash_penalty_s']:g} s)")
         lines.append(f"| {name} | {v['objective']} | {cost} | {v['test_accuracy']} | {v['test_crash_rate']} | "
-                     f"{v['test_arrival_s']} | {_fmt(v['race'])} | {_fmt(v['threshold_race'])} |")
+                     f"{v['test_arrival_s']} | {_fmt(v['race'])} | {_fmt(v['dwell_race'])} | "
+                     f"{_fmt(v['threshold_race'])} |")
     lines += ["", "Fixed planners on the same races:", "", "| planner | success | lap (s) |", "| --- | --- | --- |"]
     lines += [f"| {p} | {_fmt(r)} |" for p, r in s["baselines"].items()]
     return "\n".join(lines) + "\n"
