@@ -44,6 +44,7 @@ def _cmd_sim(args: argparse.Namespace) -> int:
         result = run_lockstep(course, args.planner, perception,
                               RunConfig(seed=args.seed, noise=args.noise, use_filter=not args.no_filter),
                               verbose=not args.quiet, switcher_path=args.switcher or _weights_switcher(args))
+        result.pop("trace", None)  # per-tick, for the benchmark's plots; the flight log has it all
         emit(result, args)
         return 0 if result["success"] else 1
     from sim_bridge.demo import run_demo
