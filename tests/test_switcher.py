@@ -115,6 +115,12 @@ def test_label_generation_and_training_smoke(tmp_path: Path, capsys: pytest.Capt
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert res["label_cost"] == "time"
     assert res["test"]["size"] == 0 or set(res["test_crash_rate"]) >= {"uds", "oracle", "min-acc"}
+    # Restricted to two classes: the others can never win the argmax, on the torch-free copy too.
+    assert main(["train", "switcher", "--data", str(data), "--out", str(tmp_path / "a"), "--epochs", "2",
+                 "--objective", "regress", "--label-cost", "time", "--classes", "min-acc,min-jerk", "--quiet"]) == 0
+    w2, _ = load_switcher(tmp_path / "a" / "switcher.npz")
+    probe = np.random.default_rng(0).normal(size=(64, 17)) * w2.std + w2.mean
+    assert set(w2.probs(probe).argmax(axis=1).tolist()) <= {1, 2}
     # On-policy data: the trained switcher flies while the labels are made.
     assert main(["data", "planner", "--flights", "1", "--seed0", "900100", "--flight-limit", "4", "--horizon",
                  "0.6", "--workers", "1", "--behaviour", str(tmp_path / "r" / "switcher.npz"),

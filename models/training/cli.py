@@ -60,7 +60,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
         res = train_switcher(Path(args.data or "data/planner"), Path(args.out), SwitcherTrainConfig(
             epochs=args.epochs or 60, seed=args.seed, max_steps=args.max_steps, objective=args.objective,
-            label_cost=args.label_cost, crash_penalty_s=args.crash_penalty),
+            label_cost=args.label_cost, crash_penalty_s=args.crash_penalty,
+            classes=tuple(c for c in args.classes.split(",") if c) if args.classes else None),
             progress=not args.quiet)
         print(f"uds train switcher: best val loss {res['best_val_loss']:.4f} -> {res['weights']}", flush=True)
         if args.json:
@@ -204,11 +205,13 @@ def add_model_commands(sub: Any, outputs: Outputs) -> None:
     t.add_argument("--resume", action="store_true", help="dronet: continue from OUT/dronet_last.pt")
     t.add_argument("--loss", choices=("nll", "mse"), default="nll",
                    help="covnet: Gaussian NLL on the error, or the paper's MSE on the squared error (Eq. 7)")
-    t.add_argument("--objective", choices=("ce", "cost", "regress"), default="ce",
+    t.add_argument("--objective", choices=("ce", "cost", "regress", "regress-l1"), default="ce",
                    help="switcher: cross-entropy on the cheapest class (paper), the expected realised cost, or "
                    "a regression of each class's cost (the lowest expected cost flies)")
     t.add_argument("--label-cost", choices=("paper", "time"), default="paper",
                    help="switcher: the paper's L (+1000 on a crash) or time to the gate (+ --crash-penalty s)")
+    t.add_argument("--classes", default=None, metavar="A,B,...", help="switcher: the classes it may choose "
+                   "(default all five; e.g. min-acc,min-jerk)")
     t.add_argument("--crash-penalty", type=float, default=30.0,
                    help="switcher, --label-cost time: the seconds a crash or miss costs")
     t.add_argument("--dronet", default=None, help="covnet: DroNet checkpoint that labels the sequences")

@@ -1,11 +1,12 @@
 """`uds data planner`: switcher labels by branching the lock-step simulator (paper §III-B).
 
 One flight per seed (planner seeds 900,000–989,999: disjoint from every perception seed, from the validation
-races and from the benchmark's): course `random_track(seed)`, disturbance preset none / paper / heavy with probability 1/3 each,
-the organisers' approximate gates as the prior. A behaviour policy flies the course: it draws one of the 5
-switcher classes at random and keeps it for 1–6 decision windows (so the snapshots cover the states every
-strategy leads to, sustained fast flight included),
-with the learned perception in the loop.
+races and from the benchmark's): course `random_track(seed)`, disturbance preset none / paper / heavy with
+probability 1/3 each, the organisers' approximate gates as the prior. A behaviour policy flies the course,
+with the learned perception in the loop: by default it draws one of the 5 switcher classes at random and
+keeps it for 1–6 decision windows (so the snapshots cover the states every strategy leads to, sustained fast
+flight included); with `behaviour` set, a trained switcher flies (on-policy data, as in DAgger) and a random
+class takes over for 1–2 windows with probability `epsilon`, so its mistakes are visited and labelled too.
 
 Every `DECISION_TICKS` ticks while the pipeline is tracking a gate, the simulator is branched
 (`sim_bridge.branching`): each of the 5 strategies is rolled forward from the same snapshot, with the same

@@ -41,9 +41,11 @@ class SwitcherTrainConfig:
     weight_decay: float = 1e-4
     max_steps: int | None = None
     objective: str = "ce"  # "ce": cross-entropy on the argmin label (paper); "cost": expected realised cost;
-    # "regress": the 5 outputs regress −cost, so the argmax is the class with the lowest expected cost
+    # "regress": the 5 outputs regress −cost (squared error), so the argmax is the class with the lowest expected
+    # cost; "regress-l1": the same with a smooth L1 loss (the median cost: rare crashes barely count)
     label_cost: str = "paper"  # "paper": L + the crash penalty; "time": time to the gate + a crash penalty in s
     crash_penalty_s: float = 30.0  # label_cost "time": seconds a crash or miss costs
+    classes: tuple[str, ...] | None = None  # the classes it may choose (None: all 5); the others never fly
 
     def __post_init__(self) -> None:
         if self.objective not in OBJECTIVES:
@@ -52,9 +54,12 @@ class SwitcherTrainConfig:
             raise ValueError(f"label cost must be one of {', '.join(LABEL_COSTS)}, got {self.label_cost!r}")
         if not (math.isfinite(self.crash_penalty_s) and self.crash_penalty_s >= 0.0):
             raise ValueError("crash penalty must be a finite number ≥ 0")
+        names = [c.value for c in SWITCHER_CLASSES]
+        if self.classes is not None and (not self.classes or any(c not in names for c in self.classes)):
+            raise ValueError(f"switcher classes must be some of {', '.join(names)}, got {self.classes!r}")
 
 
-OBJECTIVES = ("ce", "cost", "regress")
+OBJECTIVES = ("ce", "cost", "regress", "regress-l1")
 LABEL_COSTS = ("paper", "time")
 TTG_SPEED_M_S = 3.0  # label cost "time": the distance left at the horizon is flown at this speed
 
@@ -111,14 +116,23 @@ COST_SCALE = 100.0  # realised costs are ~1–30, a crash adds 1000: scaled for 
 TIME_SCALE = 10.0  # label cost "time": ~1–5 s, a crash adds tens of seconds
 
 
-def _loss(logits: Any, labels: Any, costs_scaled: Any, objective: str) -> Any:
+MASKED_LOGIT = -1.0e4  # a class left out by `classes`: its output bias gets this, so it never wins the argmax
+
+
+def _loss(logits: Any, labels: Any, costs_scaled: Any, objective: str, allowed: Any = None) -> Any:
     """ce: cross-entropy on the cheapest class (paper); cost: E_p[cost] = Σ_k softmax(z)_k c_k, which weighs
     a class by what choosing it costs (a rare crash counts 1000×, an argmin label counts it once)."""
     import torch
 
+    if allowed is not None and objective in ("regress", "regress-l1"):
+        logits, costs_scaled = logits[:, allowed], costs_scaled[:, allowed]
+    elif allowed is not None:
+        logits = logits.masked_fill(~allowed, MASKED_LOGIT)
     if objective == "ce":
         return torch.nn.functional.cross_entropy(logits, labels)
-    if objective == "regress":  # E[−cost | features]: the noisy single-draw costs average to the risk
+    if objective == "regress":  # E[−cost | features]: squared error, so the single-draw costs average to the risk
+        return torch.nn.functional.mse_loss(logits, -costs_scaled)
+    if objective == "regress-l1":  # the same with a robust loss: it fits the median, which ignores rare crashes
         return torch.nn.functional.smooth_l1_loss(logits, -costs_scaled, beta=0.1)
     return (torch.softmax(logits, dim=1) * costs_scaled).sum(dim=1).mean()
 
@@ -157,12 +171,15 @@ def train_switcher(data_dir: Path, out_dir: Path, cfg: SwitcherTrainConfig = Swi
     x = data["features"].astype(np.float64)
     costs = label_costs(data, cfg.label_cost, cfg.crash_penalty_s)
     scale = COST_SCALE if cfg.label_cost == "paper" else TIME_SCALE
-    y = np.argmin(costs, axis=1).astype(np.int64)
+    names = [c.value for c in SWITCHER_CLASSES]
+    allowed_np = np.array([cfg.classes is None or n in cfg.classes for n in names])
+    y = np.argmin(np.where(allowed_np, costs, np.inf), axis=1).astype(np.int64)
     mean = x[masks["train"]].mean(axis=0)
     std = np.maximum(x[masks["train"]].std(axis=0), 1e-6)
     xn = torch.from_numpy(((x - mean) / std).astype(np.float32))
     yt = torch.from_numpy(y)
     ct = torch.from_numpy((costs / scale).astype(np.float32))
+    allowed = None if cfg.classes is None else torch.from_numpy(allowed_np)
     model = build_mlp()
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     tr_idx = np.flatnonzero(masks["train"])
@@ -171,7 +188,7 @@ def train_switcher(data_dir: Path, out_dir: Path, cfg: SwitcherTrainConfig = Swi
     log = out_dir / "switcher_log.jsonl"
     log.unlink(missing_ok=True)
     best, step, t0 = math.inf, 0, time.perf_counter()
-    threshold = tune_threshold(x[va_idx], costs[va_idx])
+    threshold = tune_threshold(x[va_idx], np.where(allowed_np, costs, np.inf))
     for epoch in range(cfg.epochs):
         model.train()
         perm = np.random.default_rng([cfg.seed, epoch]).permutation(tr_idx)
@@ -179,7 +196,7 @@ def train_switcher(data_dir: Path, out_dir: Path, cfg: SwitcherTrainConfig = Swi
             if cfg.max_steps is not None and step >= cfg.max_steps:
                 break
             idx = torch.from_numpy(perm[b:b + cfg.batch_size])
-            loss = _loss(model(xn[idx]), yt[idx], ct[idx], cfg.objective)
+            loss = _loss(model(xn[idx]), yt[idx], ct[idx], cfg.objective, allowed)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -187,7 +204,9 @@ def train_switcher(data_dir: Path, out_dir: Path, cfg: SwitcherTrainConfig = Swi
         model.eval()
         with torch.no_grad():
             logits = model(xn[va_idx])
-            vl = float(_loss(logits, yt[va_idx], ct[va_idx], cfg.objective))
+            vl = float(_loss(logits, yt[va_idx], ct[va_idx], cfg.objective, allowed))
+            if allowed is not None:
+                logits = logits.masked_fill(~allowed, MASKED_LOGIT)
             va = float((logits.argmax(1) == yt[va_idx]).float().mean())
             vcost = float(costs[va_idx, logits.argmax(1).numpy()].mean())
         with log.open("a") as fh:
@@ -195,12 +214,11 @@ def train_switcher(data_dir: Path, out_dir: Path, cfg: SwitcherTrainConfig = Swi
                                  "val_mean_cost": vcost}) + "\n")
         if vl < best:
             best = vl
-            save_checkpoint(out_dir / "switcher.pt", ARCH_SWITCHER, _Arch(), {k: v.clone() for k, v in
-                                                                                model.state_dict().items()},
+            save_checkpoint(out_dir / "switcher.pt", ARCH_SWITCHER, _Arch(), _masked_state(model, allowed_np),
                             {"feature_mean": mean.tolist(), "feature_std": std.tolist(), "threshold": threshold,
                              "objective": cfg.objective, "label_cost": cfg.label_cost,
                              "crash_penalty_s": cfg.crash_penalty_s if cfg.label_cost == "time" else None,
-                             "cost_scale": scale,
+                             "cost_scale": scale, "classes": list(cfg.classes) if cfg.classes else None,
                              "train_config": asdict(cfg), "epoch": epoch + 1, "params": count_params(model),
                              "split_seed": cfg.seed, "data_meta": _meta(data_dir)})
         if cfg.max_steps is not None and step >= cfg.max_steps:
@@ -210,6 +228,17 @@ def train_switcher(data_dir: Path, out_dir: Path, cfg: SwitcherTrainConfig = Swi
     export_switcher_npz(out_dir / "switcher.pt", out_dir / "switcher.npz")  # the torch-free copy for the drone
     return {"steps": step, "best_val_loss": best, "train_wall_s": round(time.perf_counter() - t0, 1),
             "threshold": threshold, "weights": str(out_dir / "switcher.pt")}
+
+
+def _masked_state(model: Any, allowed: NDArray[np.bool_]) -> dict[str, Any]:
+    """The weights to save; a class left out gets MASKED_LOGIT on its output bias (and zero weights)."""
+    sd = {k: v.clone() for k, v in model.state_dict().items()}
+    if not allowed.all():
+        last = max((k.rsplit(".", 1)[0] for k in sd), key=int)
+        for k in np.flatnonzero(~allowed).tolist():
+            sd[f"{last}.weight"][k] = 0.0
+            sd[f"{last}.bias"][k] = MASKED_LOGIT
+    return sd
 
 
 @dataclass(frozen=True)
@@ -234,7 +263,9 @@ def eval_switcher(data_dir: str | Path, weights: str | Path, figure: str | Path 
     masks = split_by_flight(data["seed"], int(ckpt.get("split_seed", 0)))
     x = data["features"].astype(np.float64)
     costs = label_costs(data, str(ckpt.get("label_cost") or "paper"), float(ckpt.get("crash_penalty_s") or 30.0))
-    y = np.argmin(costs, axis=1).astype(np.int64)
+    chosen_from = ckpt.get("classes")
+    allowed = np.array([not chosen_from or s.value in chosen_from for s in SWITCHER_CLASSES])
+    y = np.argmin(np.where(allowed, costs, np.inf), axis=1).astype(np.int64)
     probs = w.probs(x)
     pred = probs.argmax(axis=1)
     majority = int(np.bincount(y[masks["train"]], minlength=len(SWITCHER_CLASSES)).argmax())

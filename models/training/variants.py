@@ -15,14 +15,23 @@ import json
 from pathlib import Path
 from typing import Any
 
-# name → (objective, label cost, crash penalty in s for the time cost)
-VARIANTS: dict[str, tuple[str, str, float]] = {
-    "paper-ce": ("ce", "paper", 30.0),  # the paper: cross-entropy on the argmin of L (+1000 per crash)
-    "paper-regress": ("regress", "paper", 30.0),
-    "time-ce": ("ce", "time", 30.0),
-    "time-regress-10": ("regress", "time", 10.0),
-    "time-regress-30": ("regress", "time", 30.0),
-    "time-regress-100": ("regress", "time", 100.0),
+# name → (objective, label cost, crash penalty in s for the time cost, classes it may choose or None for all 5)
+VARIANTS: dict[str, tuple[str, str, float, tuple[str, ...] | None]] = {
+    "paper-ce": ("ce", "paper", 30.0, None),  # the paper: cross-entropy on the argmin of L (+1000 per crash)
+    "paper-regress-l1": ("regress-l1", "paper", 30.0, None),
+    "paper-regress": ("regress", "paper", 30.0, None),
+    "time-ce": ("ce", "time", 30.0, None),
+    "time-regress-l1-10": ("regress-l1", "time", 10.0, None),  # median fits: a rare crash barely moves them
+    "time-regress-l1-30": ("regress-l1", "time", 30.0, None),
+    "time-regress-l1-100": ("regress-l1", "time", 100.0, None),
+    "time-regress-10": ("regress", "time", 10.0, None),  # mean fits (squared error): the risk counts
+    "time-regress-30": ("regress", "time", 30.0, None),
+    # Only the two planners that fly through gates at speed: hovering and min-vel's steps are not choices.
+    "agile-time-ce-30": ("ce", "time", 30.0, ("min-acc", "min-jerk")),
+    "agile-time-regress-10": ("regress", "time", 10.0, ("min-acc", "min-jerk")),
+    "agile-time-regress-30": ("regress", "time", 30.0, ("min-acc", "min-jerk")),
+    "agile-time-regress-100": ("regress", "time", 100.0, ("min-acc", "min-jerk")),
+    "agile-paper-ce": ("ce", "paper", 30.0, ("min-acc", "min-jerk")),
 }
 BASELINES = ("min-acc", "min-jerk", "min-jerk-stop")
 
@@ -37,10 +46,11 @@ def run_variants(data: str, out: Path, flights: int, seed0: int, noise: str, job
     write_outputs(base, out / "baselines")
     summary["baselines"] = {p: _race_row(m) for p, m in base["methods"].items()}
     for name in names:
-        objective, label_cost, penalty = VARIANTS[name]
+        objective, label_cost, penalty, classes = VARIANTS[name]
         w = runs_dir / name
         train_switcher(Path(data), w, SwitcherTrainConfig(objective=objective, label_cost=label_cost,
-                                                          crash_penalty_s=penalty), progress=False)
+                                                          crash_penalty_s=penalty, classes=classes),
+                       progress=False)
         ev = eval_switcher(data, w / "switcher.pt")
         (out / name).mkdir(parents=True, exist_ok=True)
         (out / name / "eval.json").write_text(json.dumps(ev, indent=2) + "\n")
@@ -48,7 +58,7 @@ def run_variants(data: str, out: Path, flights: int, seed0: int, noise: str, job
                               progress=False, switcher=str(w / "switcher.pt"))
         write_outputs(race, out / name)
         summary["variants"][name] = {
-            "objective": objective, "label_cost": label_cost,
+            "objective": objective, "label_cost": label_cost, "classes": list(classes) if classes else None,
             "crash_penalty_s": penalty if label_cost == "time" else None,
             "test_accuracy": ev["test"]["accuracy"],
             "test_crash_rate": ev.get("test_crash_rate", {}).get("uds"),
