@@ -24,11 +24,16 @@ from models.perception import Perception
 
 def make_selector(planner: str, switcher_path: str | Path | None = None) -> Selector:
     """A fixed strategy, `uds` (the switcher MLP, per tick), `uds-dwell` (the same, each choice held for a
-    minimum dwell) or `threshold` (the σ²_sum rule stored with it)."""
+    minimum dwell), `uds-hyst` (the same, changing only for a clear margin) or `threshold` (the σ²_sum rule
+    stored with it)."""
     if planner == "uds-dwell":
         from app.switching import DwellSelector
 
         return DwellSelector(make_selector("uds", switcher_path), name="uds-dwell")
+    if planner == "uds-hyst":
+        from app.switching import HysteresisSelector
+
+        return HysteresisSelector(make_selector("uds", switcher_path), name="uds-hyst")
     if planner in ("uds", "threshold"):
         from models.switcher import SwitcherSelector, ThresholdSelector, default_switcher_path, load_switcher
 

@@ -17,7 +17,8 @@ from typing import NoReturn
 
 from app.cli_util import UserError, emit
 
-PLANNERS = ("uds", "uds-dwell", "min-vel", "min-acc", "min-jerk", "min-jerk-stop", "threshold", "ruckig", "oracle")
+PLANNERS = ("uds", "uds-dwell", "uds-hyst", "min-vel", "min-acc", "min-jerk", "min-jerk-stop", "threshold", "ruckig",
+            "oracle")
 # `scripted` is the simulator's demo pilot (it knows the true gates), not UDS.
 PILOTS = ("scripted",) + PLANNERS
 NOISE = ("none", "paper", "heavy")
@@ -157,7 +158,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 def _weights_switcher(args: argparse.Namespace) -> str | None:
     """`--weights DIR`: the switcher in DIR (uds/threshold only); None: the shipped one."""
-    if args.weights is None or args.planner not in ("uds", "uds-dwell", "threshold"):
+    if args.weights is None or args.planner not in ("uds", "uds-dwell", "uds-hyst", "threshold"):
         return None
     from models.switcher import default_switcher_path
 

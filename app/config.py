@@ -27,7 +27,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib  # type: ignore[no-redef,import-not-found,unused-ignore]
 
-SELECTORS = ("uds", "uds-dwell", "threshold", "min-vel", "min-acc", "min-jerk", "min-jerk-stop", "ruckig")
+SELECTORS = ("uds", "uds-dwell", "uds-hyst", "threshold", "min-vel", "min-acc", "min-jerk", "min-jerk-stop", "ruckig")
 BACKENDS = ("onnx", "torch")
 GEOFENCE_KINDS = ("course", "box", "cylinder")
 

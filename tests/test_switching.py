@@ -59,3 +59,29 @@ def test_dwell_invariants(seq: list[Strategy], dwell: int) -> None:
 def test_dwell_must_be_positive() -> None:
     with pytest.raises(ValueError):
         DwellSelector(Script([]), 0)
+
+
+class Scored:
+    """Answers fixed class probabilities, one row per tick."""
+
+    name = "scored"
+
+    def __init__(self, rows: list[list[float]]) -> None:
+        self.rows = [np.asarray(r, float) for r in rows]
+
+    def select(self, feats: np.ndarray, est: object) -> tuple[Strategy, np.ndarray]:
+        p = self.rows.pop(0)
+        return SWITCHER_CLASSES[int(np.argmax(p))], p
+
+
+def test_hysteresis_needs_a_clear_margin() -> None:
+    from app.switching import HysteresisSelector
+
+    acc, jerk = [0.0, 0.52, 0.48, 0.0, 0.0], [0.0, 0.49, 0.51, 0.0, 0.0]
+    clear_jerk, stop = [0.0, 0.3, 0.7, 0.0, 0.0], [0.0, 0.1, 0.1, 0.0, 0.8]
+    sel = HysteresisSelector(Scored([acc, jerk, acc, clear_jerk, stop, acc]), margin=0.1)
+    out = [sel.select(np.zeros(17), None)[0] for _ in range(6)]
+    assert out == [Strategy.MIN_ACC, Strategy.MIN_ACC, Strategy.MIN_ACC, Strategy.MIN_JERK, Strategy.SAFE,
+                   Strategy.MIN_ACC]
+    assert [HysteresisSelector(Scored([acc, jerk]), margin=0.0).select(np.zeros(17), None)[0]
+            for _ in range(1)] == [Strategy.MIN_ACC]
