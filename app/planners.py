@@ -20,23 +20,17 @@ that times each segment (trapezoidal, from the current speed: `segment_time`); t
 what that acceleration reaches on the way (`pass_speed`). The strategies are made Pareto-different, so
 each is the cheapest somewhere and a switcher has something to learn:
 
-| strategy        | speed | accel | fastest when                                    | fixed, 10 `paper` races |
-|-----------------|-------|-------|-------------------------------------------------|-------------------------|
-| `min-acc`       | 4.5   | 1.5   | already fast, gate far: top speed, slow to build | 8/10, 9.5 s (fastest)   |
-| `min-jerk`      | 3.5   | 4.0   | slow start, medium range                        | 10/10, 12.3 s           |
-| `min-jerk-stop` | 3.0   | 8.0   | from (near) rest, short range; stops after gate | 10/10, 14.7 s           |
-| `min-vel`       | 2.5   | 12.0  | a short hop from a hover (velocity step)        | 7/10, 16.9 s (slowest)  |
+| strategy        | speed | accel | fastest when                                    |
+|-----------------|-------|-------|-------------------------------------------------|
+| `min-acc`       | 4.5   | 1.5   | already fast, gate far: top speed, slow to build |
+| `min-jerk`      | 3.5   | 4.0   | slow start, medium range                        |
+| `min-jerk-stop` | 3.0   | 8.0   | from (near) rest, short range; stops after gate |
+| `min-vel`       | 2.5   | 12.0  | a short hop from a hover (velocity step)        |
 
-(speed m/s, accel m/s²; races: `models/training/ship_switcher.sh`, `models/cards/race_preview/paper`.) Labels from
-this table (`uds data planner --flights 1000`): min-acc 72.7 %, min-jerk 18.4 %, min-vel 3.9 %,
-min-jerk-stop 3.3 %, safe 1.7 %. The lap-time order is the paper's but for min-jerk vs min-jerk-stop
-(within 0.2 s of each other in the paper); the safety order is not: `min-vel`'s velocity steps track
-worst, and it is the least safe here, where the paper has it the safest.
-
-History: v1 (min-acc 3.0, min-jerk 2.5 m/s) made min-acc the fastest and as safe as the others;
-v2 (min-vel 1.2/1.5, min-acc 4.0/6.0, min-jerk 3.0/4.5, stop 2.2/3.5) had min-acc highest in *both*
-speed and acceleration, and every polynomial ended at its nominal speed however short the segment:
-min-acc was fastest from every state, 94 % of the labels. v3 is this table with the `pass_speed` cap.
+(speed m/s, accel m/s².) The pass-speed cap matters: without it every polynomial ends at its nominal speed
+however short the segment, and the strategy with the highest speed is the fastest from every state.
+`min-vel`'s velocity steps are tracked worst by the PX4-like controller: it is the least safe strategy
+in this simulator, where the paper has it the safest. The race figures are in the README.
 """
 
 from __future__ import annotations

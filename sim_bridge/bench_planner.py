@@ -67,3 +67,6 @@ def print_bench(result: dict[str, Any]) -> None:
     else:
         print(f"label generation: {lab['samples']} samples in {lab['wall_s']} s = "
               f"{lab['samples_per_min_one_core']} samples/min on one core")
+        if "time_share" in lab:
+            print(f"  simulator during labelling: {lab['real_time_factor']}x real time; time spent: "
+                  + ", ".join(f"{k} {100 * v:.0f} %" for k, v in lab["time_share"].items()))

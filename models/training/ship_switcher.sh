@@ -1,29 +1,56 @@
 #!/bin/bash
-# Usage: models/training/ship_switcher.sh DATA[,DATA...]  — train the switcher on `uds data planner` output (seed 0), evaluate it on the
-# held-out flights (model card, confusion matrix), and fly the race preview: 10 paired flights per method on random courses
-# (seeds 1,000,000–1,000,009), `paper` noise with the filter on and off, and `heavy` noise. Outputs under models/cards/.
+# Usage: models/training/ship_switcher.sh [labels]
+# Everything behind the shipped switcher and the race tables, in order. With `labels`, it also makes the
+# labels (about 55 + 45 min on 2 cores); without, it expects data/planner_r0 and data/planner_r1.
+#   1. labels from a random behaviour policy (500 flights), the DAgger behaviour switcher trained on them,
+#      and on-policy labels flown by that switcher (300 flights);
+#   2. the shipped switcher (time to the gate + 30 s per crash, each class's cost regressed, min-acc or
+#      min-jerk) and the paper's recipe beside it (switcher_paper.*), both on both label sets;
+#   3. the variants on the validation races (seeds 990,000…), then the race benchmark (seeds 1,000,000…).
 set -e
 cd "$(dirname "$0")/../.."
 B=.venv/bin
-DATA=$1
-$B/uds train switcher --data "$DATA" --out models/weights --seed 0
+D=data/planner_r0,data/planner_r1
+if [ "$1" = labels ]; then
+  $B/uds data planner --flights 500 --seed0 900000 --workers 2 --out data/planner_r0
+  $B/uds train switcher --data data/planner_r0 --out runs/dagger_b0 --seed 0 --objective regress-l1 \
+     --label-cost time --crash-penalty 30
+  mkdir -p models/cards/dagger && cp runs/dagger_b0/switcher.npz models/cards/dagger/behaviour_r1.npz
+  $B/uds data planner --flights 300 --seed0 900500 --workers 2 --behaviour models/cards/dagger/behaviour_r1.npz \
+     --epsilon 0.25 --out data/planner_r1
+fi
+$B/uds train switcher --data $D --out models/weights --seed 0 --objective regress --label-cost time \
+   --crash-penalty 30 --classes min-acc,min-jerk
 mkdir -p models/cards/switcher_eval
-$B/uds eval switcher --data "$DATA" --switcher models/weights/switcher.pt --json \
+$B/uds eval switcher --data $D --switcher models/weights/switcher.pt --json \
    --figure models/cards/switcher_confusion.png --card models/weights | tail -1 > models/cards/switcher_eval/result.json
-ALL=min-vel,min-acc,min-jerk,min-jerk-stop,ruckig,uds,threshold
-R=models/cards/race_preview
+$B/uds train switcher --data $D --out runs/paper_recipe --seed 0
+cp runs/paper_recipe/switcher.pt models/weights/switcher_paper.pt
+cp runs/paper_recipe/switcher.npz models/weights/switcher_paper.npz
+$B/uds eval switcher --data $D --switcher models/weights/switcher_paper.pt --json | tail -1 \
+   > models/cards/switcher_eval/paper_recipe.json
+V=models/cards/switcher_variants
+$B/python -m models.training.variants --data data/planner_r0 --out $V/r0_paper \
+   --variants paper-ce,paper-regress-l1,time-ce,time-regress-l1-10,time-regress-l1-30,time-regress-l1-100
+$B/python -m models.training.variants --data data/planner_r0 --out $V/r0_paper_mse \
+   --variants time-regress-30,time-regress-10,paper-regress
+$B/python -m models.training.variants --data data/planner_r0 --out $V/r0_paper_agile \
+   --variants agile-time-regress-30,agile-time-ce-30,agile-time-regress-100,agile-time-regress-10,agile-paper-ce
+$B/python -m models.training.variants --data $D --out $V/r01_paper --baselines '' \
+   --variants agile-time-regress-30,agile-time-regress-100,agile-time-regress-10,paper-ce
+mkdir -p models/cards/hysteresis
+$B/python -m models.training.hysteresis --margins 0,0.005,0.01,0.02,0.05 --flights 20 --out models/cards/hysteresis/paper.json
+$B/python -m models.training.hysteresis --margins 0,0.005,0.01,0.02,0.05 --flights 20 --noise heavy \
+   --out models/cards/hysteresis/heavy.json
+R=models/cards/race
 rm -rf $R && mkdir -p $R
-$B/uds bench race --flights 10 --planners $ALL --noise paper --jobs 2 --out $R/paper
-$B/uds bench race --flights 10 --planners $ALL --noise paper --no-filter --jobs 2 --out $R/paper_raw
-$B/uds bench race --flights 10 --planners $ALL --noise heavy --jobs 2 --out $R/heavy
+$B/uds bench race --noise paper --jobs 2 --out $R/paper
+$B/uds bench race --noise heavy --jobs 2 --out $R/heavy
+$B/uds bench race --planners uds,uds-dwell,threshold --switcher models/weights/switcher_paper.pt --noise paper \
+   --jobs 2 --out $R/paper_recipe
+$B/uds bench race --planners uds,uds-dwell,threshold --switcher models/weights/switcher_paper.pt --noise heavy \
+   --jobs 2 --out $R/heavy_paper_recipe
+$B/python -m sim_bridge.bench_plots tradeoff $R/tradeoff.png $R/paper/result.json $R/heavy/result.json
+$B/python -m sim_bridge.switch_steps --flights 8 --planners uds,min-acc,min-jerk > models/cards/switch_steps.md
 $B/uds bench planner --seconds 0.5 --out models/cards/bench_planner
-# Every planner on the paper course and a random one (one line of `uds sim` result JSON each).
-S=models/cards/sim_every_planner.jsonl
-: > $S
-for TRACK in paper random:1000001; do
-  for P in min-vel min-acc min-jerk min-jerk-stop ruckig uds threshold oracle; do
-    $B/uds sim --planner $P --transport lockstep --track $TRACK --noise paper --json --quiet | tail -1 \
-      | $B/python -c "import json,sys; r=json.loads(sys.stdin.read()); r.update(planner='$P', track='$TRACK'); print(json.dumps(r))" >> $S
-  done
-done
 echo FINISH_DONE

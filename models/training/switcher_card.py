@@ -61,7 +61,12 @@ def write_switcher_card(result: dict[str, Any], weights: str | Path, data_dir: s
     out_dir.mkdir(parents=True, exist_ok=True)
     pj = out_dir / "switcher.card.json"
     pj.write_text(json.dumps(card, indent=2, default=str) + "\n")
-    shares = metas[0].get("class_share") if metas else None
+    counts: dict[str, int] = {}
+    for m in metas:
+        for k, v in (m.get("class_counts") or {}).items():
+            counts[k] = counts.get(k, 0) + int(v)
+    total = sum(counts.values())
+    shares = {k: round(v / total, 4) for k, v in counts.items()} if total else None
     lines = ["# UDS switcher (MLP 17 → 64 → 64 → 5) — `models/weights/switcher.pt`", "",
              "Written by `uds eval switcher --card`; `switcher.card.json` holds every figure below. "
              "`switcher.npz` holds the same weights for the torch-free flight path (loaded by default).", "",
@@ -84,7 +89,7 @@ def write_switcher_card(result: dict[str, Any], weights: str | Path, data_dir: s
         lines.append(f"| {split} | {r['size']:,} | {r['accuracy']} | {r['loss']} |")
     lines += ["", f"Majority-class baseline (`{result['majority_class']}` always) on test: "
               f"{result['majority_baseline_accuracy']}.", "",
-              "Mean realised cost on test (the paper's L + crash penalty; lower is better):", "",
+              "Mean realised cost on test under the label recipe above (lower is better):", "",
               "| method | mean cost |", "| --- | --- |",
               *[f"| {k} | {v} |" for k, v in result["test_mean_cost"].items()], "",
               *_risk_lines(result),
@@ -133,6 +138,8 @@ def _train_flags(ckpt: dict[str, Any]) -> str:
         flags += f" --objective {ckpt['objective']}"
     if (ckpt.get("label_cost") or "paper") != "paper":
         flags += f" --label-cost {ckpt['label_cost']} --crash-penalty {ckpt.get('crash_penalty_s') or 30.0:g}"
+    if ckpt.get("classes"):
+        flags += f" --classes {','.join(ckpt['classes'])}"
     return flags
 
 

@@ -37,14 +37,16 @@ BASELINES = ("min-acc", "min-jerk", "min-jerk-stop")
 
 
 def run_variants(data: str, out: Path, flights: int, seed0: int, noise: str, jobs: int,
-                 names: list[str], runs_dir: Path) -> dict[str, Any]:
+                 names: list[str], runs_dir: Path, baselines: tuple[str, ...] = BASELINES) -> dict[str, Any]:
     from models.training.train_switcher import SwitcherTrainConfig, eval_switcher, train_switcher
     from sim_bridge.bench_race import run_bench_race, write_outputs
 
     summary: dict[str, Any] = {"data": data, "flights": flights, "seed0": seed0, "noise": noise, "variants": {}}
-    base = run_bench_race(flights, list(BASELINES), seed0=seed0, noise=noise, jobs=jobs, progress=False)
-    write_outputs(base, out / "baselines")
-    summary["baselines"] = {p: _race_row(m) for p, m in base["methods"].items()}
+    summary["baselines"] = {}
+    if baselines:
+        base = run_bench_race(flights, list(baselines), seed0=seed0, noise=noise, jobs=jobs, progress=False)
+        write_outputs(base, out / "baselines")
+        summary["baselines"] = {p: _race_row(m) for p, m in base["methods"].items()}
     for name in names:
         objective, label_cost, penalty, classes = VARIANTS[name]
         w = runs_dir / name
@@ -109,6 +111,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--noise", default="paper", choices=("none", "paper", "heavy"))
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--variants", default=",".join(VARIANTS))
+    ap.add_argument("--baselines", default=",".join(BASELINES), help="fixed planners flown on the same races "
+                    "('' for none: they do not depend on the labels)")
     a = ap.parse_args(argv)
     names = [n for n in a.variants.split(",") if n]
     unknown = [n for n in names if n not in VARIANTS]
@@ -116,7 +120,8 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"unknown variant(s) {', '.join(unknown)}; valid: {', '.join(VARIANTS)}")
     if a.seed0 >= 1_000_000:
         ap.error("variants are chosen on the validation races (seeds 990,000-999,999), not the benchmark's")
-    run_variants(a.data, Path(a.out), a.flights, a.seed0, a.noise, a.jobs, names, Path(a.runs))
+    run_variants(a.data, Path(a.out), a.flights, a.seed0, a.noise, a.jobs, names, Path(a.runs),
+                 tuple(b for b in a.baselines.split(",") if b))
     return 0
 
 
