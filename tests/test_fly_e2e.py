@@ -92,8 +92,12 @@ def test_lockstep_and_mavlink_fly_the_same_program() -> None:
     assert lock.ended == mav.ended == "course_done" and lock.exit_code == mav.exit_code == 0
     assert lock.lap_time_s is not None and mav.lap_time_s is not None
     assert abs(mav.lap_time_s - lock.lap_time_s) <= 0.15 * lock.lap_time_s
-    assert max(lock.planner_share, key=lock.planner_share.__getitem__) == \
-        max(mav.planner_share, key=mav.planner_share.__getitem__)
+    # The same program: the same strategies fly, in similar shares (real-time jitter moves single ticks,
+    # and the shipped switcher splits its time nearly evenly between two of them).
+    names = set(lock.planner_share) | set(mav.planner_share)
+    tv = 0.5 * sum(abs(lock.planner_share.get(n, 0.0) - mav.planner_share.get(n, 0.0)) for n in names)
+    assert tv <= 0.25, (lock.planner_share, mav.planner_share)
+    assert {n for n, v in lock.planner_share.items() if v > 0.1} == {n for n, v in mav.planner_share.items() if v > 0.1}
 
 
 def test_bench_runtime_reports_every_figure(tmp_path: Path) -> None:
