@@ -83,5 +83,6 @@ def test_hysteresis_needs_a_clear_margin() -> None:
     out = [sel.select(np.zeros(17), None)[0] for _ in range(6)]
     assert out == [Strategy.MIN_ACC, Strategy.MIN_ACC, Strategy.MIN_ACC, Strategy.MIN_JERK, Strategy.SAFE,
                    Strategy.MIN_ACC]
-    assert [HysteresisSelector(Scored([acc, jerk]), margin=0.0).select(np.zeros(17), None)[0]
-            for _ in range(1)] == [Strategy.MIN_ACC]
+    plain = HysteresisSelector(Scored([acc, jerk, acc]), margin=0.0)  # no margin: the paper's per-tick argmax
+    assert [plain.select(np.zeros(17), None)[0] for _ in range(3)] == [Strategy.MIN_ACC, Strategy.MIN_JERK,
+                                                                       Strategy.MIN_ACC]

@@ -22,6 +22,7 @@ def label_throughput(flight_s: float) -> dict[str, Any]:
     """Labels per minute on one core for one behaviour flight, and where its time went: the camera (render +
     disturbances), perception (DroNet + CovNet), physics (vehicle, controller, referee), the snapshot copies,
     the pipeline's own tick (perception excluded), and the rest (planning inside the tick is in `pipeline`)."""
+    import app.pipeline as pipeline_mod
     from models.perception import Perception, load_perception
     from models.training.planner_data import PlannerDataConfig, flight_samples
     from sim_bridge import branching
@@ -30,11 +31,10 @@ def label_throughput(flight_s: float) -> dict[str, Any]:
 
     p = load_perception("onnx", threads=1)
     spent: dict[str, float] = {"camera": 0.0, "perception": 0.0, "physics": 0.0, "snapshot": 0.0, "tick": 0.0}
+    calls: dict[str, int] = dict.fromkeys(spent, 0)
     patches = [(SimCamera, "capture", "camera"), (Perception, "step", "perception"),
-               (SimVehicle, "advance_to", "physics"), (branching, "snapshot", "snapshot")]
-    import app.pipeline as pipeline_mod
-
-    patches.append((pipeline_mod.Pipeline, "tick", "tick"))
+               (SimVehicle, "advance_to", "physics"), (branching, "snapshot", "snapshot"),
+               (pipeline_mod.Pipeline, "tick", "tick")]
     saved = [(obj, name, getattr(obj, name)) for obj, name, _ in patches]
 
     def timed(fn: Any, key: str) -> Any:
@@ -44,18 +44,11 @@ def label_throughput(flight_s: float) -> dict[str, Any]:
                 return fn(*args, **kwargs)
             finally:
                 spent[key] += time.perf_counter() - t
+                calls[key] += 1
         return wrapper
 
     for obj, name, key in patches:
         setattr(obj, name, timed(getattr(obj, name), key))
-    ticks = {"n": 0}
-    tick_fn = pipeline_mod.Pipeline.tick
-
-    def counting(*args: Any, **kwargs: Any) -> Any:
-        ticks["n"] += 1
-        return tick_fn(*args, **kwargs)
-
-    pipeline_mod.Pipeline.tick = counting  # type: ignore[method-assign]
     try:
         t0 = time.perf_counter()
         rows = flight_samples(900_000, p, PlannerDataConfig(flights=1, flight_limit_s=flight_s))
@@ -67,7 +60,7 @@ def label_throughput(flight_s: float) -> dict[str, Any]:
     spent["pipeline"] = spent.pop("tick") - spent["perception"]
     share = {k: round(v / wall, 3) for k, v in spent.items()}
     share["other"] = round(1.0 - sum(v / wall for v in spent.values()), 3)
-    sim_s = ticks["n"] / 15.0  # every tick, behaviour flight and rollouts, is 1/15 s of simulated flight
+    sim_s = calls["tick"] / 15.0  # every tick, behaviour flight and rollouts, is 1/15 s of simulated flight
     return {"samples": n, "wall_s": round(wall, 2), "samples_per_min_one_core": round(60.0 * n / wall, 1),
-            "ticks": ticks["n"], "simulated_s": round(sim_s, 1), "real_time_factor": round(sim_s / wall, 1),
+            "ticks": calls["tick"], "simulated_s": round(sim_s, 1), "real_time_factor": round(sim_s / wall, 1),
             "time_share": share}

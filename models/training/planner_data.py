@@ -123,21 +123,17 @@ def flight_samples(seed: int, perception: Perception, cfg: PlannerDataConfig) ->
             arrival.append(b.arrival_s)
             crash.append(b.crash_frac)
             dist.append(b.dist_m)
-        if learned is None:
-            if hold <= 0:  # sticky: a strategy is kept 1–6 windows, so sustained fast flight is sampled too
+        if hold <= 0:
+            # Random: a strategy kept 1–6 windows, so sustained fast flight is sampled too. On-policy: the
+            # switcher flies, and a random strategy takes 1–2 windows with probability epsilon, so the states
+            # its mistakes lead to are labelled too.
+            if learned is None or rng.random() < cfg.epsilon:
                 pipe.selector = FixedSelector(SWITCHER_CLASSES[int(rng.choice(len(SWITCHER_CLASSES),
                                                                                p=behaviour_p))])
-                hold = int(rng.integers(1, 7))
-            hold -= 1
-        elif hold <= 0:  # on-policy: the switcher flies, with sticky random windows so its mistakes are visited
-            if rng.random() < cfg.epsilon:
-                pipe.selector = FixedSelector(SWITCHER_CLASSES[int(rng.choice(len(SWITCHER_CLASSES),
-                                                                               p=behaviour_p))])
-                hold = int(rng.integers(1, 3))
+                hold = int(rng.integers(1, 7 if learned is None else 3))
             else:
                 pipe.selector, hold = learned, 1
-        if learned is not None:
-            hold -= 1
+        hold -= 1
         out, _ = run_ticks(sim, pipe, out, cfg.decision_ticks, None, cfg.flight_limit_s)
     n = len(feats)
     return {"seed": np.full(n, seed, np.int32), "t_s": np.asarray(ts, np.float32).reshape(n),
