@@ -41,6 +41,8 @@ from firmware_interface.protocol import Autopilot, AutopilotError, NedSetpoint
 
 STATE_LOG_PERIOD_S = 0.1
 FRESH_FRAME_S = 0.005  # a frame this young is used at once
+START_DISARM_TRIES = 3  # after a refused start: disarm attempts before giving up (and saying so)
+ARMED_STATE_SETTLE_S = 1.5  # PX4 reports the armed state in its 1 Hz heartbeat
 
 
 @dataclass(frozen=True)
@@ -145,14 +147,14 @@ class Flight:
             await self.ap.arm()
             self._command_log("arm", "ok")
         except AutopilotError as exc:
-            return self._preflight_end(Reason.COMMAND_FAILED, f"arming refused: {exc}")
+            left = await self._disarm_after_refused_start()  # the arm may have landed, its ack lost
+            return self._preflight_end(Reason.COMMAND_FAILED, f"arming refused: {exc}{left}")
         try:
             await self.ap.start_offboard(here)
             self._command_log("offboard", "ok")
         except AutopilotError as exc:
-            with contextlib.suppress(AutopilotError):
-                await self.ap.disarm()
-            return self._preflight_end(Reason.COMMAND_FAILED, f"offboard refused: {exc}")
+            left = await self._disarm_after_refused_start()
+            return self._preflight_end(Reason.COMMAND_FAILED, f"offboard refused: {exc}{left}")
         self.core.start(self.clock(), self.ap.telemetry())
         self.watchdog.arm("streamer")
         self.watchdog.start()
@@ -174,6 +176,30 @@ class Flight:
         m = self.core.mission
         self.core.end_record(self.clock())
         return FlightResult(m.exit_code, m.phase.value, None if m.reason is None else m.reason.value, m.detail)
+
+    async def _disarm_after_refused_start(self) -> str:
+        """Leave the vehicle disarmed after a refused start. On a lossy link a command can take effect while
+        its acknowledgement is lost, so a "refused" arm may have armed: disarm until the autopilot confirms,
+        stop early once it refuses while telemetry shows the vehicle disarmed, and log a vehicle left armed."""
+        for _ in range(START_DISARM_TRIES):
+            try:
+                await self.ap.disarm()
+                self._command_log("disarm", "ok")
+                return ""
+            except AutopilotError as exc:
+                self._command_log("disarm", f"failed: {exc}")
+            # Refused or unacknowledged: disarmed only if telemetry says so for a whole heartbeat period
+            # (an arm that did land shows at the next heartbeat); armed: try again at once.
+            end = self.clock() + ARMED_STATE_SETTLE_S
+            while not self.ap.telemetry().armed and self.clock() < end:
+                await asyncio.sleep(0.05)
+            if not self.ap.telemetry().armed:
+                return ""
+        if not self.ap.telemetry().armed:
+            return ""
+        detail = f"the vehicle is still ARMED after {START_DISARM_TRIES} disarm attempts"
+        self.log.write("safety", self.clock(), event="armed_after_refused_start", detail=detail)
+        return f"; {detail}"
 
     def _preflight_end(self, reason: Reason, detail: str, exit_code: int = 3) -> FlightResult:
         self.log.write("end", self.clock(), phase=Phase.PREFLIGHT, reason=reason, detail=detail,

@@ -504,7 +504,8 @@ class FakePx4:
         else:
             result, reason, follow_up = self._dispatch(command, p)
         ack = self._tx.command_ack_encode(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
-        self._send(ack, now_s, addr)
+        if not self.faults.loses_ack(command):
+            self._send(ack, now_s, addr)
         if result != mavlink2.MAV_RESULT_ACCEPTED and reason:
             self._statustext(mavlink2.MAV_SEVERITY_CRITICAL, f"cmd {command} denied: {reason}", now_s)
         if follow_up is not None:

@@ -93,6 +93,7 @@ class FaultConfig:
     link_drop_s: float = 0.0
     reject_commands: bool = False
     reject_command_ids: tuple[int, ...] = ()
+    lose_ack_command_ids: tuple[int, ...] = ()  # carried out, but the acknowledgement never leaves
     freeze_telemetry_at_s: float | None = None
     freeze_telemetry_s: float = math.inf
     freeze_mode: str = "stale"
@@ -118,8 +119,10 @@ class FaultConfig:
             raise ValueError(f"freeze_mode must be 'stale' or 'silent', got {self.freeze_mode!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
-        if any(isinstance(c, bool) or not isinstance(c, int) for c in self.reject_command_ids):
-            raise ValueError(f"reject_command_ids must be integers, got {self.reject_command_ids!r}")
+        for name in ("reject_command_ids", "lose_ack_command_ids"):
+            ids = getattr(self, name)
+            if any(isinstance(c, bool) or not isinstance(c, int) for c in ids):
+                raise ValueError(f"{name} must be integers, got {ids!r}")
 
     def link_down(self, now_s: float) -> bool:
         if self.link_drop_at_s is None:
@@ -133,6 +136,10 @@ class FaultConfig:
 
     def rejects(self, command_id: int) -> bool:
         return self.reject_commands or command_id in self.reject_command_ids
+
+    def loses_ack(self, command_id: int) -> bool:
+        """The lossy-link hazard in one rule: the command takes effect and its acknowledgement is lost."""
+        return command_id in self.lose_ack_command_ids
 
 
 NO_FAULTS = FaultConfig()

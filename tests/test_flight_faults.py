@@ -198,13 +198,27 @@ def test_refused_start_is_a_clear_error_and_a_disarmed_vehicle(perception: Perce
     assert probe.first("OFFBOARD") is None
 
 
+def test_arm_whose_ack_is_lost_ends_disarmed(perception: Perception, tmp_path: Path) -> None:
+    # On a lossy link the arm can take effect while every acknowledgement is lost: the program reads a
+    # refused arm, and it must not walk away from an armed vehicle.
+    probe = Probe()
+    result = fly(perception, tmp_path, probe, FaultConfig(lose_ack_command_ids=(400,)))
+    assert result.exit_code == 3 and result.extra["phase"] == "preflight"
+    assert "arming refused" in result.extra["detail"]
+    assert any(armed for _, _, armed in probe.modes)  # the arm did take effect
+    assert not result.extra["armed_at_end"]
+    commands = [r["command"] for r in read_log(tmp_path / "flight.jsonl") if r["kind"] == "command"]
+    assert "disarm" in commands
+    assert probe.first("OFFBOARD") is None
+
+
 def test_packet_loss_completes_or_ends_safe(perception: Perception, tmp_path: Path) -> None:
     probe = Probe()
     result = fly(perception, tmp_path, probe, FaultConfig(packet_loss_pct=20.0, seed=3))
     assert result.exit_code in (0, 3)
     if result.exit_code == 0:
         assert result.success
-    assert not result.extra["armed_at_end"] or result.ended == "link_lost"
+    assert not result.extra["armed_at_end"] or result.ended == "link_lost", (result.ended, result.extra)
     assert_ended_safe(result, probe)
 
 
