@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 from app.features import cost
 from app.frames import quat_to_rot, rot_to_euler, wrap_pi
 from app.pipeline import FixedSelector, Pipeline, TickOutput, TickReason
-from app.planners import SWITCHER_CLASSES
+from app.planners import SWITCHER_CLASSES, Strategy
 from sim_bridge.lockstep import LockstepSim
 from sim_bridge.lockstep_flight import TICK_HZ, step_tick
 
@@ -45,6 +45,7 @@ class RolloutOutcome(str, Enum):
     CRASH = "crash"  # any realization crashed or missed the gate
     ARRIVED = "arrived"  # every realization passed the target gate (and survived the exit)
     HORIZON = "horizon"  # otherwise: the horizon ran out before the gate
+    SKIPPED = "skipped"  # not rolled out (a label run restricted to some classes); its figures are NaN
 
     @property
     def code(self) -> int:
@@ -98,9 +99,11 @@ def snapshot(sim: LockstepSim, pipe: Pipeline) -> tuple[LockstepSim, Pipeline, l
 
 
 def rollout_costs(sim: LockstepSim, pipe: Pipeline, horizon_s: float, exit_s: float = EXIT_S,
-                  realizations: int = 1) -> Branches:
+                  realizations: int = 1, classes: tuple[Strategy, ...] | None = None) -> Branches:
     """Cost of each switcher class from this state (mean over `realizations` sensor-noise draws, the first
-    being the flight's own); the state itself is left untouched. Every strategy sees the same draws."""
+    being the flight's own); the state itself is left untouched. Every strategy sees the same draws, and each
+    rollout starts from its own copy of the state, so a class's figures do not depend on which others are
+    rolled: `classes` rolls only those (the rest are NaN and SKIPPED) and gives the same numbers for them."""
     gate_index = sim.vehicle.gates_passed
     gate = sim.cfg.track.gates[gate_index]
     buffer = pipe.perception.snapshot()
@@ -108,6 +111,10 @@ def rollout_costs(sim: LockstepSim, pipe: Pipeline, horizon_s: float, exit_s: fl
     costs, arrival_s, crash_frac, dist_m = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
     outcomes: list[RolloutOutcome] = []
     for k, strategy in enumerate(SWITCHER_CLASSES):
+        if classes is not None and strategy not in classes:
+            costs[k] = arrival_s[k] = crash_frac[k] = dist_m[k] = np.nan
+            outcomes.append(RolloutOutcome.SKIPPED)
+            continue
         total, crashes, arrivals, t_sum, d_sum = 0.0, 0, 0, 0.0, 0.0
         for r in range(realizations):
             s, p, _ = snapshot(sim, pipe)

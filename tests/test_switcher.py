@@ -144,3 +144,33 @@ def test_missing_planner_data_is_one_line(tmp_path: Path, capsys: pytest.Capture
     assert main(["train", "switcher", "--data", str(tmp_path), "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "uds data planner" in err[0]
+
+
+def test_labels_restricted_to_two_classes_match_the_full_run(tmp_path: Path,
+                                                             capsys: pytest.CaptureFixture[str]) -> None:
+    # Each class is rolled out from its own copy of the snapshot, so labelling only min-acc and min-jerk
+    # gives the very same numbers for them as labelling all five (and 2.5x fewer rollouts).
+    common = ["data", "planner", "--flights", "1", "--seed0", "900200", "--flight-limit", "4", "--horizon", "0.6",
+              "--workers", "1", "--quiet"]
+    assert main([*common, "--out", str(tmp_path / "all")]) == 0
+    assert main([*common, "--classes", "min-acc,min-jerk", "--out", str(tmp_path / "two")]) == 0
+    capsys.readouterr()
+    with np.load(tmp_path / "all" / "samples.npz") as a, np.load(tmp_path / "two" / "samples.npz") as b:
+        assert len(a["seed"]) > 0
+        keep = [k for k, s in enumerate(SWITCHER_CLASSES) if s.value in ("min-acc", "min-jerk")]
+        drop = [k for k in range(len(SWITCHER_CLASSES)) if k not in keep]
+        # A snapshot where the two tie but the others don't would be kept by one run only: none here.
+        assert np.array_equal(a["t_s"], b["t_s"]) and np.array_equal(a["features"], b["features"])
+        for key in ("costs", "arrival_s", "crash_frac", "dist_m", "outcomes"):
+            assert np.array_equal(a[key][:, keep], b[key][:, keep]), key
+        assert np.isnan(b["costs"][:, drop]).all()
+        assert np.array_equal(b["labels"], np.asarray(keep)[np.argmin(b["costs"][:, keep], axis=1)])
+    meta = json.loads((tmp_path / "two" / "meta.json").read_text())
+    assert meta["classes_labelled"] == ["min-acc", "min-jerk"] and meta["crash_share_per_class"]["safe"] is None
+    # A switcher that may choose an unlabelled class cannot train on it: one line, exit 2.
+    assert main(["train", "switcher", "--data", str(tmp_path / "two"), "--out", str(tmp_path / "w"), "--epochs",
+                 "1", "--quiet"]) == 2
+    assert "no labels for" in capsys.readouterr().err
+    assert main(["train", "switcher", "--data", str(tmp_path / "two"), "--out", str(tmp_path / "w"), "--epochs",
+                 "1", "--objective", "regress", "--label-cost", "time", "--classes", "min-acc,min-jerk",
+                 "--quiet"]) == 0

@@ -19,13 +19,18 @@ Outputs = Callable[[argparse.ArgumentParser], None]
 # ------------------------------------------------------------------------ handlers
 
 
+def _classes(text: str | None) -> tuple[str, ...] | None:
+    return tuple(c for c in text.split(",") if c) if text else None
+
+
 def _cmd_data(args: argparse.Namespace) -> int:
     if args.what == "planner":
         from models.training.planner_data import PlannerDataConfig, generate_planner_data
 
         pcfg = PlannerDataConfig(flights=args.flights, seed0=args.seed0, workers=args.workers,
                                  horizon_s=args.horizon, flight_limit_s=args.flight_limit,
-                                 realizations=args.realizations, behaviour=args.behaviour, epsilon=args.epsilon)
+                                 realizations=args.realizations, behaviour=args.behaviour, epsilon=args.epsilon,
+                                 classes=_classes(args.label_classes))
         meta = generate_planner_data(pcfg, Path(args.out or "data/planner"), weights_dir=args.weights,
                                      progress=not args.quiet)
         print(f"uds data planner: {meta['samples']} samples from {meta['flights']} flights in {meta['wall_time_s']} s "
@@ -61,7 +66,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         res = train_switcher(Path(args.data or "data/planner"), Path(args.out), SwitcherTrainConfig(
             epochs=args.epochs or 60, seed=args.seed, max_steps=args.max_steps, objective=args.objective,
             label_cost=args.label_cost, crash_penalty_s=args.crash_penalty,
-            classes=tuple(c for c in args.classes.split(",") if c) if args.classes else None),
+            classes=_classes(args.classes)),
             progress=not args.quiet)
         print(f"uds train switcher: best val loss {res['best_val_loss']:.4f} -> {res['weights']}", flush=True)
         if args.json:
@@ -181,6 +186,9 @@ def add_model_commands(sub: Any, outputs: Outputs) -> None:
                    "collecting (on-policy data); default: random strategies held 1-6 decisions")
     d.add_argument("--epsilon", type=float, default=0.25, help="planner: with --behaviour, the share of decisions "
                    "flown by a random strategy instead")
+    d.add_argument("--classes", dest="label_classes", default=None, metavar="A,B",
+                   help="planner: roll out and label only these classes (e.g. min-acc,min-jerk: 2.5x faster); "
+                   "the others are stored as NaN, so only a switcher restricted to these can train on them")
     d.add_argument("--weights", default=None, help="planner: folder with dronet.onnx and covnet.onnx "
                    "(default: the shipped models/weights)")
     d.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -59,6 +59,7 @@ class PlannerDataConfig:
     realizations: int = 1  # sensor-noise draws per strategy; > 1 labels by the mean cost (risk-aware)
     behaviour: str | None = None  # a switcher file: fly it (on-policy data, DAgger); None: random strategies
     epsilon: float = 0.25  # with a behaviour switcher: the share of decision windows flown by a random strategy
+    classes: tuple[str, ...] | None = None  # roll out (label) only these classes; the others are NaN
 
     def __post_init__(self) -> None:
         if self.flights < 1 or self.workers < 1:
@@ -67,6 +68,13 @@ class PlannerDataConfig:
             raise ValueError(f"planner seeds must lie in [{PLANNER_SEED0}, {PLANNER_SEED_END})")
         if not 0.0 <= self.epsilon <= 1.0:
             raise ValueError("epsilon must lie in [0, 1]")
+        names = [c.value for c in SWITCHER_CLASSES]
+        if self.classes is not None and (not self.classes or any(c not in names for c in self.classes)):
+            raise ValueError(f"label classes must be some of {', '.join(names)}, got {self.classes!r}")
+
+    @property
+    def strategies(self) -> tuple[Strategy, ...] | None:
+        return None if self.classes is None else tuple(s for s in SWITCHER_CLASSES if s.value in self.classes)
 
 
 _WORKER: dict[str, Any] = {}
@@ -109,13 +117,14 @@ def flight_samples(seed: int, perception: Perception, cfg: PlannerDataConfig) ->
     t_end = sim.t_s + cfg.flight_limit_s
     while sim.vehicle.outcome is None and not pipe.done and sim.t_s < t_end:
         if out is not None and out.reason is TickReason.TRACK and sim.vehicle.gates_passed < len(track.gates):
-            b = rollout_costs(sim, pipe, cfg.horizon_s, realizations=cfg.realizations)
+            b = rollout_costs(sim, pipe, cfg.horizon_s, realizations=cfg.realizations, classes=cfg.strategies)
             c = b.costs
         else:
             c = None
         # A snapshot one tick before the commit distance flies the committed trajectory whatever the class:
-        # all 5 costs tie and the label says nothing, so it is dropped.
-        if c is not None and float(np.ptp(c)) > 1e-9 * max(1.0, float(np.max(np.abs(c)))):
+        # all the costs tie and the label says nothing, so it is dropped.
+        rolled = None if c is None else c[np.isfinite(c)]
+        if rolled is not None and float(np.ptp(rolled)) > 1e-9 * max(1.0, float(np.max(np.abs(rolled)))):
             feats.append(out.features.astype(np.float32))
             costs.append(c)
             outcomes.append([x.code for x in b.outcomes])
@@ -160,15 +169,17 @@ def _write(out_dir: Path, cfg: PlannerDataConfig, parts: dict[int, dict[str, NDA
     seeds = sorted(parts)
     keys = ("seed", "t_s", "features", "costs", "outcomes", "preset", "arrival_s", "crash_frac", "dist_m")
     data = {k: np.concatenate([parts[s][k] for s in seeds]) for k in keys}
-    labels = np.argmin(data["costs"], axis=1).astype(np.int8)
+    labels = np.argmin(np.where(np.isnan(data["costs"]), np.inf, data["costs"]), axis=1).astype(np.int8)
+    rolled = [cfg.classes is None or s.value in cfg.classes for s in SWITCHER_CLASSES]
     counts = np.bincount(labels, minlength=len(SWITCHER_CLASSES))
     names = [s.value for s in SWITCHER_CLASSES]
     meta = {"version": DATA_VERSION, "config": asdict(cfg), "complete": complete, "samples": int(len(labels)),
             "flights": len(seeds), "flight_seeds": [int(s) for s in seeds], "classes": names,
             "class_counts": {n: int(c) for n, c in zip(names, counts, strict=True)},
             "class_share": {n: round(float(c) / max(1, len(labels)), 4) for n, c in zip(names, counts, strict=True)},
+            "classes_labelled": [n for n, r in zip(names, rolled, strict=True) if r],
             "crash_share_per_class": {n: round(float(np.mean(data["outcomes"][:, k] == RolloutOutcome.CRASH.code)), 4)
-                                      if len(labels) else None
+                                      if len(labels) and rolled[k] else None
                                       for k, n in enumerate(names)},
             "class_share_per_preset": {PRESETS[p]: {n: round(float(np.mean(labels[data["preset"] == p] == k)), 4)
                                                     for k, n in enumerate(names)}

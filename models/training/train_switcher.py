@@ -173,12 +173,17 @@ def train_switcher(data_dir: Path, out_dir: Path, cfg: SwitcherTrainConfig = Swi
     scale = COST_SCALE if cfg.label_cost == "paper" else TIME_SCALE
     names = [c.value for c in SWITCHER_CLASSES]
     allowed_np = np.array([cfg.classes is None or n in cfg.classes for n in names])
+    unlabelled = [n for n, a, k in zip(names, allowed_np, range(len(names)), strict=True)
+                  if a and np.isnan(costs[:, k]).any()]
+    if unlabelled:
+        raise DataError(f"{data_dir}: no labels for {', '.join(unlabelled)} (the data was made with --classes); "
+                        f"train with --classes restricted to the labelled ones")
     y = np.argmin(np.where(allowed_np, costs, np.inf), axis=1).astype(np.int64)
     mean = x[masks["train"]].mean(axis=0)
     std = np.maximum(x[masks["train"]].std(axis=0), 1e-6)
     xn = torch.from_numpy(((x - mean) / std).astype(np.float32))
     yt = torch.from_numpy(y)
-    ct = torch.from_numpy((costs / scale).astype(np.float32))
+    ct = torch.from_numpy((np.where(allowed_np, costs, 0.0) / scale).astype(np.float32))  # masked: weight 0
     allowed = None if cfg.classes is None else torch.from_numpy(allowed_np)
     model = build_mlp()
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
@@ -281,18 +286,20 @@ def eval_switcher(data_dir: str | Path, weights: str | Path, figure: str | Path 
     band = np.where(v <= th["thresholds"][0], 0, np.where(v <= th["thresholds"][1], 1, 2))
     th_choice = np.array([[s.value for s in SWITCHER_CLASSES].index(n) for n in th["strategies"]])[band]
     rows = np.arange(len(y))
-    mean_cost = {s.value: float(costs[test, k].mean()) for k, s in enumerate(SWITCHER_CLASSES)} if test.any() else {}
+    labelled = [k for k in range(len(SWITCHER_CLASSES)) if not np.isnan(costs[:, k]).any()]  # all, or --classes
+    best = np.argmin(np.where(np.isnan(costs), np.inf, costs), axis=1)
+    mean_cost = {SWITCHER_CLASSES[k].value: float(costs[test, k].mean()) for k in labelled} if test.any() else {}
     if test.any():
         mean_cost.update({"threshold": float(costs[rows[test], th_choice[test]].mean()),
                           "uds": float(costs[rows[test], pred[test]].mean()),
-                          "oracle": float(costs[test].min(axis=1).mean())})
+                          "oracle": float(costs[rows[test], best[test]].mean())})
     result["test_mean_cost"] = {k: round(c, 3) for k, c in mean_cost.items()}
     result["label_cost"] = str(ckpt.get("label_cost") or "paper")
     if test.any() and "crash_frac" in data:
         # Recipe-free figures, comparable across label recipes: how often the chosen class crashed in its
         # rollout, and how long it took to reach the gate (or the horizon).
-        choice = {s.value: np.full(len(y), k) for k, s in enumerate(SWITCHER_CLASSES)}
-        choice.update({"threshold": th_choice, "uds": pred, "oracle": np.argmin(costs, axis=1)})
+        choice = {SWITCHER_CLASSES[k].value: np.full(len(y), k) for k in labelled}
+        choice.update({"threshold": th_choice, "uds": pred, "oracle": best})
         result["test_crash_rate"] = {k: round(float(data["crash_frac"][rows[test], c[test]].mean()), 4)
                                      for k, c in choice.items()}
         result["test_arrival_s"] = {k: round(float(data["arrival_s"][rows[test], c[test]].mean()), 3)
