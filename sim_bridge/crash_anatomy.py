@@ -5,10 +5,10 @@ and the true vehicle position at each tick. Rules, in this order, over the `WIND
 
 - `lost_gate`: at least half the ticks found no gate (the pipeline was searching);
 - `exit_turn`: the referee counted a gate passed within the window: the crash came on the way out of it;
-- `switching`: the strategy that flew changed within the window;
 - `perception`: when the trajectory committed to the gate (the first `commit` tick for it, or the last tick
   if it never committed) the gate estimate was more than `ESTIMATE_TOL_M` from the true centre — more than
-  the opening's half-width minus the drone's radius, 0.8 − 0.3 m, is a miss by construction;
+  the opening's half-width minus the drone's radius, 0.8 − 0.3 m, is a miss by construction, whatever flew;
+- `switching`: the strategy that flew changed within the window (and the estimate was good);
 - `tracking`: the vehicle was more than `TRACKING_TOL_M` from its setpoint;
 - `other`.
 
@@ -25,7 +25,7 @@ import numpy as np
 WINDOW_S = 1.0
 ESTIMATE_TOL_M = 0.5
 TRACKING_TOL_M = 0.5
-CAUSES = ("lost_gate", "exit_turn", "switching", "perception", "tracking", "other")
+CAUSES = ("lost_gate", "exit_turn", "perception", "switching", "tracking", "other")
 
 
 @dataclass(frozen=True)
@@ -59,10 +59,10 @@ def crash_anatomy(ticks: list[dict[str, Any]], truth_pos_ned_m: list[np.ndarray]
         cause = "lost_gate"
     elif any(crash_t_s - WINDOW_S <= t <= crash_t_s for t in gate_passed_t_s):
         cause = "exit_turn"
-    elif len({ticks[k]["strategy"] for k in recent}) > 1:
-        cause = "switching"
     elif est_err is not None and est_err > ESTIMATE_TOL_M:
         cause = "perception"
+    elif len({ticks[k]["strategy"] for k in recent}) > 1:
+        cause = "switching"
     elif track_err is not None and track_err > TRACKING_TOL_M:
         cause = "tracking"
     else:

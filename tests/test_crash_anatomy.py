@@ -52,6 +52,9 @@ def test_switching_and_commit_estimate() -> None:
     for r in ticks[-5:]:
         r["strategy"] = "min-jerk"
     assert crash_anatomy(ticks, truth(len(ticks)), GATES, [], 1.95).cause == "switching"
+    for r in ticks:  # an estimate off by more than the opening allows is a miss whatever flew
+        r["gate_pos_ned_m"] = [6.0, 0.7, -2.0]
+    assert crash_anatomy(ticks, truth(len(ticks)), GATES, [], 1.95).cause == "perception"
     ticks = flight(est=(6.0, 0.1, -2.0))
     ticks[10]["reason"] = "commit"
     ticks[10]["gate_pos_ned_m"] = [6.0, 0.9, -2.0]  # the estimate it committed to was off, later ones were not
