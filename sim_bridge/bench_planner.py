@@ -70,3 +70,7 @@ def print_bench(result: dict[str, Any]) -> None:
         if "time_share" in lab:
             print(f"  simulator during labelling: {lab['real_time_factor']}x real time; time spent: "
                   + ", ".join(f"{k} {100 * v:.0f} %" for k, v in lab["time_share"].items()))
+    two = result.get("labels_two_classes")
+    if two is not None and "error" not in two:
+        print(f"label generation, only {' and '.join(two['classes'])} rolled out: {two['samples']} samples in "
+              f"{two['wall_s']} s = {two['samples_per_min_one_core']} samples/min on one core")

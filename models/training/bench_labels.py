@@ -13,15 +13,18 @@ def run_bench_planner(seconds: float = 1.0, label_flight_s: float = 8.0) -> dict
     result = bench_planner.run_bench_planner(seconds)
     try:
         result["labels"] = label_throughput(label_flight_s)
+        # The shipped recipe chooses between two classes; labelling only those rolls out 2 of the 5.
+        result["labels_two_classes"] = label_throughput(label_flight_s, ("min-acc", "min-jerk"))
     except Exception as exc:  # noqa: BLE001 - no shipped weights on a fresh checkout is a figure, not a crash
         result["labels"] = {"error": f"{type(exc).__name__}: {exc}"}
     return result
 
 
-def label_throughput(flight_s: float) -> dict[str, Any]:
+def label_throughput(flight_s: float, classes: tuple[str, ...] | None = None) -> dict[str, Any]:
     """Labels per minute on one core for one behaviour flight, and where its time went: the camera (render +
     disturbances), perception (DroNet + CovNet), physics (vehicle, controller, referee), the snapshot copies,
-    the pipeline's own tick (perception excluded), and the rest (planning inside the tick is in `pipeline`)."""
+    the pipeline's own tick (perception excluded), and the rest (planning inside the tick is in `pipeline`).
+    `classes`: roll out only these (`uds data planner --classes`)."""
     import app.pipeline as pipeline_mod
     from models.perception import Perception, load_perception
     from models.training.planner_data import PlannerDataConfig, flight_samples
@@ -51,7 +54,7 @@ def label_throughput(flight_s: float) -> dict[str, Any]:
         setattr(obj, name, timed(getattr(obj, name), key))
     try:
         t0 = time.perf_counter()
-        rows = flight_samples(900_000, p, PlannerDataConfig(flights=1, flight_limit_s=flight_s))
+        rows = flight_samples(900_000, p, PlannerDataConfig(flights=1, flight_limit_s=flight_s, classes=classes))
         wall = time.perf_counter() - t0
     finally:
         for obj, name, fn in saved:
@@ -61,6 +64,7 @@ def label_throughput(flight_s: float) -> dict[str, Any]:
     share = {k: round(v / wall, 3) for k, v in spent.items()}
     share["other"] = round(1.0 - sum(v / wall for v in spent.values()), 3)
     sim_s = calls["tick"] / 15.0  # every tick, behaviour flight and rollouts, is 1/15 s of simulated flight
-    return {"samples": n, "wall_s": round(wall, 2), "samples_per_min_one_core": round(60.0 * n / wall, 1),
+    return {"classes": list(classes) if classes else "all",
+            "samples": n, "wall_s": round(wall, 2), "samples_per_min_one_core": round(60.0 * n / wall, 1),
             "ticks": calls["tick"], "simulated_s": round(sim_s, 1), "real_time_factor": round(sim_s / wall, 1),
             "time_share": share}

@@ -30,7 +30,9 @@ VARIANTS: dict[str, tuple[str, str, float, tuple[str, ...] | None]] = {
     "agile-time-ce-30": ("ce", "time", 30.0, ("min-acc", "min-jerk")),
     "agile-time-regress-10": ("regress", "time", 10.0, ("min-acc", "min-jerk")),
     "agile-time-regress-30": ("regress", "time", 30.0, ("min-acc", "min-jerk")),
+    "agile-time-regress-60": ("regress", "time", 60.0, ("min-acc", "min-jerk")),
     "agile-time-regress-100": ("regress", "time", 100.0, ("min-acc", "min-jerk")),
+    "agile-time-regress-300": ("regress", "time", 300.0, ("min-acc", "min-jerk")),
     "agile-paper-ce": ("ce", "paper", 30.0, ("min-acc", "min-jerk")),
 }
 BASELINES = ("min-acc", "min-jerk", "min-jerk-stop")
