@@ -1,9 +1,12 @@
 #!/bin/bash
 # Usage: models/training/ship_switcher.sh [labels]
 # Everything behind the shipped switcher and the race tables, in order. With `labels`, it also makes the
-# labels (about 55 + 45 min on 2 cores); without, it expects data/planner_r0 and data/planner_r1.
+# labels (about 55 + 45 min on 2 cores for all five classes, then about 35 + 25 + 35 min for min-acc and
+# min-jerk only); without, it expects data/planner_r0, data/planner_r1 and data/planner2_r0..r2.
 #   1. labels from a random behaviour policy (500 flights), the DAgger behaviour switcher trained on them,
-#      and on-policy labels flown by that switcher (300 flights);
+#      and on-policy labels flown by that switcher (300 flights); the same flights again with only min-acc
+#      and min-jerk rolled out (the same numbers for those two), and a second on-policy round (300 flights)
+#      flown by the switcher those two rounds gave (models/cards/dagger/behaviour_r2.npz);
 #   2. the shipped switcher (time to the gate + 30 s per crash, each class's cost regressed, min-acc or
 #      min-jerk) and the paper's recipe beside it (switcher_paper.*), both on both label sets;
 #   3. the variants on the validation races (seeds 990,000…), then the race benchmark (seeds 1,000,000…).
@@ -18,6 +21,12 @@ if [ "$1" = labels ]; then
   mkdir -p models/cards/dagger && cp runs/dagger_b0/switcher.npz models/cards/dagger/behaviour_r1.npz
   $B/uds data planner --flights 300 --seed0 900500 --workers 2 --behaviour models/cards/dagger/behaviour_r1.npz \
      --epsilon 0.25 --out data/planner_r1
+  C=min-acc,min-jerk
+  $B/uds data planner --flights 300 --seed0 900800 --workers 2 --behaviour models/cards/dagger/behaviour_r2.npz \
+     --epsilon 0.25 --classes $C --out data/planner2_r2
+  $B/uds data planner --flights 500 --seed0 900000 --workers 2 --classes $C --out data/planner2_r0
+  $B/uds data planner --flights 300 --seed0 900500 --workers 2 --behaviour models/cards/dagger/behaviour_r1.npz \
+     --epsilon 0.25 --classes $C --out data/planner2_r1
 fi
 $B/uds train switcher --data $D --out models/weights --seed 0 --objective regress --label-cost time \
    --crash-penalty 30 --classes min-acc,min-jerk

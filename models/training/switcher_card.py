@@ -129,6 +129,8 @@ def _data_command(meta: dict[str, Any], out: str) -> str:
         cmd += f" --realizations {c['realizations']}"
     if c.get("behaviour"):
         cmd += f" --behaviour {c['behaviour']} --epsilon {c['epsilon']:g}"
+    if c.get("classes"):
+        cmd += f" --classes {','.join(c['classes'])}"
     return cmd + f" --out {out}"
 
 

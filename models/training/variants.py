@@ -38,8 +38,12 @@ VARIANTS: dict[str, tuple[str, str, float, tuple[str, ...] | None]] = {
 BASELINES = ("min-acc", "min-jerk", "min-jerk-stop")
 
 
+METHODS = ("uds", "uds-dwell", "threshold")
+
+
 def run_variants(data: str, out: Path, flights: int, seed0: int, noise: str, jobs: int,
-                 names: list[str], runs_dir: Path, baselines: tuple[str, ...] = BASELINES) -> dict[str, Any]:
+                 names: list[str], runs_dir: Path, baselines: tuple[str, ...] = BASELINES,
+                 methods: tuple[str, ...] = METHODS) -> dict[str, Any]:
     from models.training.train_switcher import SwitcherTrainConfig, eval_switcher, train_switcher
     from sim_bridge.bench_race import run_bench_race, write_outputs
 
@@ -58,7 +62,7 @@ def run_variants(data: str, out: Path, flights: int, seed0: int, noise: str, job
         ev = eval_switcher(data, w / "switcher.pt")
         (out / name).mkdir(parents=True, exist_ok=True)
         (out / name / "eval.json").write_text(json.dumps(ev, indent=2) + "\n")
-        race = run_bench_race(flights, ["uds", "uds-dwell", "threshold"], seed0=seed0, noise=noise, jobs=jobs,
+        race = run_bench_race(flights, list(methods), seed0=seed0, noise=noise, jobs=jobs,
                               progress=False, switcher=str(w / "switcher.pt"))
         write_outputs(race, out / name)
         summary["variants"][name] = {
@@ -68,20 +72,25 @@ def run_variants(data: str, out: Path, flights: int, seed0: int, noise: str, job
             "test_crash_rate": ev.get("test_crash_rate", {}).get("uds"),
             "test_arrival_s": ev.get("test_arrival_s", {}).get("uds"),
             "oracle_test_crash_rate": ev.get("test_crash_rate", {}).get("oracle"),
-            "race": _race_row(race["methods"]["uds"]), "dwell_race": _race_row(race["methods"]["uds-dwell"]),
-            "threshold_race": _race_row(race["methods"]["threshold"])}
+            "race": _race_row(race["methods"]["uds"]),
+            "dwell_race": _race_row(race["methods"].get("uds-dwell")),
+            "threshold_race": _race_row(race["methods"].get("threshold"))}
         print(json.dumps({name: summary["variants"][name]}), flush=True)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     (out / "summary.md").write_text(summary_md(summary))
     return summary
 
 
-def _race_row(m: dict[str, Any]) -> dict[str, Any]:
+def _race_row(m: dict[str, Any] | None) -> dict[str, Any] | None:
+    if m is None:  # not flown (see --methods)
+        return None
     return {k: m.get(k) for k in ("success_rate", "success_ci95", "lap_time_mean_s", "lap_time_std_s",
                                   "planner_share", "crash_causes", "agile_share_sigma_quartiles")}
 
 
-def _fmt(r: dict[str, Any]) -> str:
+def _fmt(r: dict[str, Any] | None) -> str:
+    if r is None:
+        return "— | —"
     lap = "—" if r["lap_time_mean_s"] is None else f"{r['lap_time_mean_s']:.2f}"
     return f"{100 * r['success_rate']:.0f} % | {lap}"
 
@@ -115,6 +124,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--variants", default=",".join(VARIANTS))
     ap.add_argument("--baselines", default=",".join(BASELINES), help="fixed planners flown on the same races "
                     "('' for none: they do not depend on the labels)")
+    ap.add_argument("--methods", default=",".join(METHODS), help="what each variant's file flies on the races")
     a = ap.parse_args(argv)
     names = [n for n in a.variants.split(",") if n]
     unknown = [n for n in names if n not in VARIANTS]
@@ -123,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     if a.seed0 >= 1_000_000:
         ap.error("variants are chosen on the validation races (seeds 990,000-999,999), not the benchmark's")
     run_variants(a.data, Path(a.out), a.flights, a.seed0, a.noise, a.jobs, names, Path(a.runs),
-                 tuple(b for b in a.baselines.split(",") if b))
+                 tuple(b for b in a.baselines.split(",") if b), tuple(m for m in a.methods.split(",") if m))
     return 0
 
 
