@@ -50,7 +50,7 @@ class DwellSelector:
         return self._current, probs
 
 
-HYSTERESIS_LOGIT = 0.01  # for the shipped switcher (costs in units of 10 s): 0.1 s of predicted cost
+HYSTERESIS_LOGIT = 0.02  # for the shipped switcher (costs in units of 10 s): 0.2 s of predicted cost
 
 
 class HysteresisSelector:

@@ -1,19 +1,23 @@
 #!/bin/bash
 # Usage: models/training/ship_switcher.sh [labels]
 # Everything behind the shipped switcher and the race tables, in order. With `labels`, it also makes the
-# labels (about 55 + 45 min on 2 cores for all five classes, then about 35 + 25 + 35 min for min-acc and
-# min-jerk only); without, it expects data/planner_r0, data/planner_r1 and data/planner2_r0..r2.
-#   1. labels from a random behaviour policy (500 flights), the DAgger behaviour switcher trained on them,
-#      and on-policy labels flown by that switcher (300 flights); the same flights again with only min-acc
-#      and min-jerk rolled out (the same numbers for those two), and a second on-policy round (300 flights)
-#      flown by the switcher those two rounds gave (models/cards/dagger/behaviour_r2.npz);
-#   2. the shipped switcher (time to the gate + 30 s per crash, each class's cost regressed, min-acc or
-#      min-jerk) and the paper's recipe beside it (switcher_paper.*), both on both label sets;
+# labels (about 55 + 45 min on 2 cores for the five-class rounds, 6 + 36 min for the two-class ones);
+# without, it expects data/planner_r0, data/planner_r1, data/planner2_r0_78 and data/planner2_r2.
+#   1. DAgger, all five classes labelled: a random behaviour policy (500 flights), a behaviour switcher
+#      trained on them, on-policy labels flown by it (300 flights); the switcher those two rounds give
+#      (time to the gate + 30 s per crash, min-acc or min-jerk) flies the next round
+#      (models/cards/dagger/behaviour_r2.npz: it was the shipped switcher until that round). That round labels
+#      only min-acc and min-jerk (300 flights), beside the first 78 random-policy flights labelled the same
+#      way (the same numbers for those two classes as the five-class run);
+#   2. the shipped switcher (time to the gate + 60 s per crash, each class's cost regressed, min-acc or
+#      min-jerk, on the two-class sets) and the paper's recipe beside it (switcher_paper.*, five classes);
 #   3. the variants on the validation races (seeds 990,000…), then the race benchmark (seeds 1,000,000…).
 set -e
 cd "$(dirname "$0")/../.."
 B=.venv/bin
 D=data/planner_r0,data/planner_r1
+D2=data/planner2_r0_78,data/planner2_r2
+C=min-acc,min-jerk
 if [ "$1" = labels ]; then
   $B/uds data planner --flights 500 --seed0 900000 --workers 2 --out data/planner_r0
   $B/uds train switcher --data data/planner_r0 --out runs/dagger_b0 --seed 0 --objective regress-l1 \
@@ -21,17 +25,17 @@ if [ "$1" = labels ]; then
   mkdir -p models/cards/dagger && cp runs/dagger_b0/switcher.npz models/cards/dagger/behaviour_r1.npz
   $B/uds data planner --flights 300 --seed0 900500 --workers 2 --behaviour models/cards/dagger/behaviour_r1.npz \
      --epsilon 0.25 --out data/planner_r1
-  C=min-acc,min-jerk
+  $B/uds train switcher --data $D --out runs/dagger_b1 --seed 0 --objective regress --label-cost time \
+     --crash-penalty 30 --classes $C
+  cp runs/dagger_b1/switcher.npz models/cards/dagger/behaviour_r2.npz
   $B/uds data planner --flights 300 --seed0 900800 --workers 2 --behaviour models/cards/dagger/behaviour_r2.npz \
      --epsilon 0.25 --classes $C --out data/planner2_r2
-  $B/uds data planner --flights 500 --seed0 900000 --workers 2 --classes $C --out data/planner2_r0
-  $B/uds data planner --flights 300 --seed0 900500 --workers 2 --behaviour models/cards/dagger/behaviour_r1.npz \
-     --epsilon 0.25 --classes $C --out data/planner2_r1
+  $B/uds data planner --flights 78 --seed0 900000 --workers 2 --classes $C --out data/planner2_r0_78
 fi
-$B/uds train switcher --data $D --out models/weights --seed 0 --objective regress --label-cost time \
-   --crash-penalty 30 --classes min-acc,min-jerk
+$B/uds train switcher --data $D2 --out models/weights --seed 0 --objective regress --label-cost time \
+   --crash-penalty 60 --classes $C
 mkdir -p models/cards/switcher_eval
-$B/uds eval switcher --data $D --switcher models/weights/switcher.pt --json \
+$B/uds eval switcher --data $D2 --switcher models/weights/switcher.pt --json \
    --figure models/cards/switcher_confusion.png --card models/weights | tail -1 > models/cards/switcher_eval/result.json
 $B/uds train switcher --data $D --out runs/paper_recipe --seed 0
 cp runs/paper_recipe/switcher.pt models/weights/switcher_paper.pt
@@ -47,8 +51,23 @@ $B/python -m models.training.variants --data data/planner_r0 --out $V/r0_paper_a
    --variants agile-time-regress-30,agile-time-ce-30,agile-time-regress-100,agile-time-regress-10,agile-paper-ce
 $B/python -m models.training.variants --data $D --out $V/r01_paper --baselines '' \
    --variants agile-time-regress-30,agile-time-regress-100,agile-time-regress-10,paper-ce
+# The second DAgger round: 40 validation races each, `uds` only; the round-2 behaviour switcher beside them.
+$B/python -m models.training.variants --data $D2 --out $V/r2_paper --runs runs/variants_r2 --flights 40 \
+   --baselines '' --methods uds --variants agile-time-regress-30,agile-time-regress-100
+$B/python -m models.training.variants --data data/planner2_r2 --out $V/r2only_paper --runs runs/variants_r2only \
+   --flights 40 --baselines '' --methods uds --variants agile-time-regress-30
+$B/python -m models.training.variants --data $D2 --out $V/r2_paper_b --runs runs/variants_r2 --flights 40 \
+   --baselines '' --methods uds --variants agile-time-regress-60,agile-time-regress-300
+$B/uds bench race --flights 40 --seed0 990000 --planners uds,uds-hyst,min-acc,min-jerk --noise paper --jobs 2 \
+   --switcher models/cards/dagger/behaviour_r2.npz --out $V/r2_validation/behaviour_r2_paper
+$B/uds bench race --flights 40 --seed0 990000 --planners uds,min-acc,min-jerk,min-jerk-stop --noise heavy --jobs 2 \
+   --switcher models/cards/dagger/behaviour_r2.npz --out $V/r2_validation/behaviour_r2_heavy
+for n in agile-time-regress-30 agile-time-regress-60 agile-time-regress-100; do
+  $B/uds bench race --flights 40 --seed0 990000 --planners uds --noise heavy --jobs 2 \
+     --switcher runs/variants_r2/$n/switcher.pt --out $V/r2_validation/${n}_heavy
+done
 mkdir -p models/cards/hysteresis
-$B/python -m models.training.hysteresis --margins 0,0.005,0.01,0.02,0.05 --flights 20 --out models/cards/hysteresis/paper.json
+$B/python -m models.training.hysteresis --margins 0,0.005,0.01,0.02,0.05 --flights 40 --out models/cards/hysteresis/paper.json
 $B/python -m models.training.hysteresis --margins 0,0.005,0.01,0.02,0.05 --flights 20 --noise heavy \
    --out models/cards/hysteresis/heavy.json
 R=models/cards/race
