@@ -173,8 +173,7 @@ def train_switcher(data_dir: Path, out_dir: Path, cfg: SwitcherTrainConfig = Swi
     scale = COST_SCALE if cfg.label_cost == "paper" else TIME_SCALE
     names = [c.value for c in SWITCHER_CLASSES]
     allowed_np = np.array([cfg.classes is None or n in cfg.classes for n in names])
-    unlabelled = [n for n, a, k in zip(names, allowed_np, range(len(names)), strict=True)
-                  if a and np.isnan(costs[:, k]).any()]
+    unlabelled = [n for k, n in enumerate(names) if allowed_np[k] and np.isnan(costs[:, k]).any()]
     if unlabelled:
         raise DataError(f"{data_dir}: no labels for {', '.join(unlabelled)} (the data was made with --classes); "
                         f"train with --classes restricted to the labelled ones")
