@@ -37,12 +37,12 @@ from app.flight_core import FlightCore
 from app.flight_log import FlightLog
 from app.mission import Command, Phase, Reason
 from app.watchdog import Watchdog
-from firmware_interface.protocol import Autopilot, AutopilotError, NedSetpoint
+from firmware_interface.protocol import Autopilot, AutopilotError, NedSetpoint, VehicleTelemetry
 
 STATE_LOG_PERIOD_S = 0.1
 FRESH_FRAME_S = 0.005  # a frame this young is used at once
-START_DISARM_TRIES = 3  # after a refused start: disarm attempts before giving up (and saying so)
-ARMED_STATE_SETTLE_S = 1.5  # PX4 reports the armed state in its 1 Hz heartbeat
+START_DISARM_TRIES = 3  # after a refused start: disarm (and leave-offboard) attempts before saying so
+ARMED_STATE_SETTLE_S = 1.5  # PX4 reports the armed state and mode in its 1 Hz heartbeat
 
 
 @dataclass(frozen=True)
@@ -153,7 +153,7 @@ class Flight:
             await self.ap.start_offboard(here)
             self._command_log("offboard", "ok")
         except AutopilotError as exc:
-            left = await self._disarm_after_refused_start()
+            left = await self._disarm_after_refused_start(offboard=True)
             return self._preflight_end(Reason.COMMAND_FAILED, f"offboard refused: {exc}{left}")
         self.core.start(self.clock(), self.ap.telemetry())
         self.watchdog.arm("streamer")
@@ -177,29 +177,43 @@ class Flight:
         self.core.end_record(self.clock())
         return FlightResult(m.exit_code, m.phase.value, None if m.reason is None else m.reason.value, m.detail)
 
-    async def _disarm_after_refused_start(self) -> str:
-        """Leave the vehicle disarmed after a refused start. On a lossy link a command can take effect while
-        its acknowledgement is lost, so a "refused" arm may have armed: disarm until the autopilot confirms,
-        stop early once it refuses while telemetry shows the vehicle disarmed, and log a vehicle left armed."""
+    async def _disarm_after_refused_start(self, offboard: bool = False) -> str:
+        """Leave the vehicle disarmed, and out of offboard, after a refused start. On a lossy link a command
+        can take effect while its acknowledgement is lost, so a "refused" arm may have armed and a "refused"
+        offboard switch may have switched: retry each until the autopilot confirms or telemetry agrees, and
+        say what is left if neither does."""
+        left: list[str] = []
+        if not await self._until_settled("disarm", self.ap.disarm, lambda tel: not tel.armed):
+            left.append(f"the vehicle is still ARMED after {START_DISARM_TRIES} disarm attempts")
+        # Leaving offboard also ends the setpoint stream the offboard start began; a disarmed vehicle left in
+        # OFFBOARD would take the next stream it hears as commands.
+        if offboard and not await self._until_settled("stop_offboard", self.ap.stop_offboard,
+                                                      lambda tel: tel.flight_mode != "OFFBOARD"):
+            left.append(f"the vehicle is still in OFFBOARD after {START_DISARM_TRIES} attempts to leave it")
+        if not left:
+            return ""
+        detail = "; ".join(left)
+        self.log.write("safety", self.clock(), event="unsafe_after_refused_start", detail=detail)
+        return f"; {detail}"
+
+    async def _until_settled(self, command: str, call: Callable[[], Awaitable[None]],
+                             settled: Callable[[VehicleTelemetry], bool]) -> bool:
+        """Run `call` until the autopilot confirms it, or until it fails while telemetry shows `settled` for
+        a whole heartbeat period (a command that did land shows at the next heartbeat); at most
+        START_DISARM_TRIES attempts. Returns whether the vehicle ended settled."""
         for _ in range(START_DISARM_TRIES):
             try:
-                await self.ap.disarm()
-                self._command_log("disarm", "ok")
-                return ""
+                await call()
+                self._command_log(command, "ok")
+                return True
             except AutopilotError as exc:
-                self._command_log("disarm", f"failed: {exc}")
-            # Refused or unacknowledged: disarmed only if telemetry says so for a whole heartbeat period
-            # (an arm that did land shows at the next heartbeat); armed: try again at once.
+                self._command_log(command, f"failed: {exc}")
             end = self.clock() + ARMED_STATE_SETTLE_S
-            while not self.ap.telemetry().armed and self.clock() < end:
+            while settled(self.ap.telemetry()) and self.clock() < end:
                 await asyncio.sleep(0.05)
-            if not self.ap.telemetry().armed:
-                return ""
-        if not self.ap.telemetry().armed:
-            return ""
-        detail = f"the vehicle is still ARMED after {START_DISARM_TRIES} disarm attempts"
-        self.log.write("safety", self.clock(), event="armed_after_refused_start", detail=detail)
-        return f"; {detail}"
+            if settled(self.ap.telemetry()):
+                return True
+        return settled(self.ap.telemetry())
 
     def _preflight_end(self, reason: Reason, detail: str, exit_code: int = 3) -> FlightResult:
         self.log.write("end", self.clock(), phase=Phase.PREFLIGHT, reason=reason, detail=detail,

@@ -32,6 +32,7 @@ from firmware_interface.protocol import VehicleTelemetry
 
 CLIMB_TOL_M = 0.15
 CLIMB_TOL_M_S = 0.3
+STOPPING = (Phase.HOLD, Phase.LANDING)  # phases that stream a fixed hover target while still OFFBOARD
 HOLD_DECEL_M_S2 = 3.0  # the hover target after a fault: where a 3 m/s² brake stops the drone
 
 
@@ -167,8 +168,8 @@ class FlightCore:
         cmd = self.mission.update(self._inputs(t_s, tel, watchdog_tripped, shutdown))
         if self.mission.phase is Phase.RACE and before is not Phase.RACE:
             self._race_t0 = t_s
-        if self.mission.phase is Phase.HOLD and before is not Phase.HOLD:
-            self._hold_target = self._braking_point(tel)
+        if self.mission.phase in STOPPING and before not in STOPPING:
+            self._hold_target = self._braking_point(tel)  # kept from HOLD on into LANDING
         self._log_events()
         if cmd is not Command.STREAM:
             return Control(cmd)
@@ -194,7 +195,7 @@ class FlightCore:
         zero = np.zeros(3)
         phase = self.mission.phase
         out = self._out
-        if phase is Phase.HOLD and self._hold_target is not None:
+        if phase in STOPPING and self._hold_target is not None:
             pos, vel, acc, yaw = self._hold_target, zero, zero, self._last_yaw()
         elif phase in (Phase.RACE, Phase.FINISH) and out is not None:
             k = out.setpoint(t_s)

@@ -8,8 +8,8 @@
 The asyncio shell calls `update()` at the setpoint rate on the monotonic clock; the lock-step race calls
 it on the simulator's clock. The command it returns is what the caller does this step:
 
-- STREAM: send this step's setpoint (CLIMB, RACE, FINISH; and HOLD while the autopilot is still in
-  OFFBOARD, so a lost HOLD command never leaves the vehicle on a stale target);
+- STREAM: send this step's setpoint (CLIMB, RACE, FINISH; and HOLD or LANDING while the autopilot is
+  still in OFFBOARD, so a lost HOLD or LAND command never leaves the vehicle on a stale target);
 - HOLD / LAND: send that command once (again if it did not take effect within `retry_s`);
 - STOP: stop commanding (leave offboard if the link still carries it) and never re-engage;
 - NONE: nothing.
@@ -272,5 +272,7 @@ class Mission:
             if x.flight_mode != "LAND" and t - self._last_command_t_s > r.retry_s:
                 self._last_command_t_s = t
                 return Command.LAND
+            if x.flight_mode == "OFFBOARD":
+                return Command.STREAM  # until LAND shows, as for HOLD: a fresh hover target, never a stale one
             return Command.NONE
         return Command.STREAM if self.phase in STREAMING else Command.NONE

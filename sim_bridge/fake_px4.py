@@ -498,6 +498,8 @@ class FakePx4:
         if msg.target_component not in (0, codec.COMPONENT_ID):
             return
         self.counters[f"command_{command}"] += 1
+        if self.faults.loses_first(command, self.counters[f"command_{command}"]):
+            return
         follow_up: Any | None = None
         if self.faults.rejects(command):
             result, reason = mavlink2.MAV_RESULT_DENIED, "rejected by fault injection"

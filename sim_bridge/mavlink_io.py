@@ -94,6 +94,7 @@ class FaultConfig:
     reject_commands: bool = False
     reject_command_ids: tuple[int, ...] = ()
     lose_ack_command_ids: tuple[int, ...] = ()  # carried out, but the acknowledgement never leaves
+    lose_first_command_ids: tuple[int, ...] = ()  # the first of each is lost on the way in (a retry lands)
     freeze_telemetry_at_s: float | None = None
     freeze_telemetry_s: float = math.inf
     freeze_mode: str = "stale"
@@ -119,7 +120,7 @@ class FaultConfig:
             raise ValueError(f"freeze_mode must be 'stale' or 'silent', got {self.freeze_mode!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
-        for name in ("reject_command_ids", "lose_ack_command_ids"):
+        for name in ("reject_command_ids", "lose_ack_command_ids", "lose_first_command_ids"):
             ids = getattr(self, name)
             if any(isinstance(c, bool) or not isinstance(c, int) for c in ids):
                 raise ValueError(f"{name} must be integers, got {ids!r}")
@@ -140,6 +141,10 @@ class FaultConfig:
     def loses_ack(self, command_id: int) -> bool:
         """The lossy-link hazard in one rule: the command takes effect and its acknowledgement is lost."""
         return command_id in self.lose_ack_command_ids
+
+    def loses_first(self, command_id: int, seen: int) -> bool:
+        """The other lossy-link hazard: the first send never arrives, so the client's retry is what lands."""
+        return seen == 1 and command_id in self.lose_first_command_ids
 
 
 NO_FAULTS = FaultConfig()

@@ -212,6 +212,35 @@ def test_arm_whose_ack_is_lost_ends_disarmed(perception: Perception, tmp_path: P
     assert probe.first("OFFBOARD") is None
 
 
+def test_offboard_switch_whose_ack_is_lost_ends_disarmed_and_out_of_offboard(perception: Perception,
+                                                                               tmp_path: Path) -> None:
+    # The mode switch takes effect and its acknowledgement is lost: the program reads a refused offboard
+    # start, and must leave neither an armed vehicle nor one in OFFBOARD waiting for the next stream.
+    probe = Probe()
+    result = fly(perception, tmp_path, probe, FaultConfig(lose_ack_command_ids=(176,)))
+    assert result.exit_code == 3 and result.extra["phase"] == "preflight"
+    assert "offboard refused" in result.extra["detail"]
+    assert probe.first("OFFBOARD") is not None  # the switch did take effect
+    assert not result.extra["armed_at_end"]
+    commands = [r["command"] for r in read_log(tmp_path / "flight.jsonl") if r["kind"] == "command"]
+    assert "disarm" in commands and "stop_offboard" in commands
+    assert_ended_safe(result, probe)
+
+
+def test_land_whose_first_send_is_lost_keeps_streaming_until_land_shows(perception: Perception,
+                                                                         tmp_path: Path) -> None:
+    # The vehicle stays in OFFBOARD until MAVSDK's retry of LAND gets through (about half a second): the
+    # program must keep sending a fresh hover target until then, not leave PX4 with its last race setpoint.
+    probe = Probe()
+    result = fly(perception, tmp_path, probe, FaultConfig(lose_first_command_ids=(21,)))
+    assert result.exit_code == 0 and result.success
+    landing = next(r["t_s"] for r in read_log(tmp_path / "flight.jsonl")
+                   if r["kind"] == "mission" and r["to"] == "landing")
+    shown = probe.first("LAND", after_s=landing)
+    assert shown is not None and shown - landing > STALE_S  # the lost send did delay the mode change
+    assert_ended_safe(result, probe)
+
+
 def test_packet_loss_completes_or_ends_safe(perception: Perception, tmp_path: Path) -> None:
     probe = Probe()
     result = fly(perception, tmp_path, probe, FaultConfig(packet_loss_pct=20.0, seed=3))

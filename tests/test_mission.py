@@ -42,6 +42,8 @@ def test_clean_course_ends_landed_with_exit_0() -> None:
     assert m.update(ok(6.5)) is Command.STREAM
     assert m.update(ok(7.1)) is Command.LAND
     assert m.phase is Phase.LANDING
+    # still OFFBOARD until the LAND shows: stream a fresh hover target, never a stale one
+    assert m.update(ok(7.15)) is Command.STREAM
     assert m.update(ok(7.2, flight_mode="LAND")) is Command.NONE
     assert m.update(ok(12.0, flight_mode="LAND", armed=False)) is Command.NONE
     assert m.phase is Phase.LANDED and m.done
@@ -135,6 +137,7 @@ def test_refused_hold_goes_to_landing() -> None:
     m.command_failed(2.3, Command.HOLD, "TIMEOUT")
     assert m.phase is Phase.LANDING
     assert m.update(ok(4.0, flight_mode="OFFBOARD")) is Command.LAND
+    assert m.update(ok(4.1, flight_mode="OFFBOARD")) is Command.STREAM
 
 
 def test_land_is_resent_until_it_shows_and_times_out() -> None:
