@@ -20,50 +20,14 @@ import numpy as np
 import pytest
 
 from app.assemble import make_selector
-from app.config import FlyConfig, parse_config
-from app.course import Gate, StartPose, Track
 from app.flight_log import read_log
 from models.perception import Perception, load_perception
-from sim_bridge.fake_px4 import FakePx4
+from sim_bridge.link_audit import SEED, STALE_S, TWO_GATES, ModeProbe, audit_config, safety_problems
 from sim_bridge.mavlink_io import NO_FAULTS, FaultConfig
 from sim_bridge.mavlink_race import fly_mavlink
 from sim_bridge.race import SimResult
 
 pytestmark = pytest.mark.e2e
-
-TWO_GATES = Track("two-gates", (Gate((6.0, 0.0, -2.0), 0.0), Gate((11.0, 3.0, -2.5), 0.96)),
-                  StartPose((0.0, 0.0, 0.0), 0.0))
-SEED = 1_000_123
-STALE_S = 0.35
-
-
-class Probe:
-    """The fake's mode each loop iteration, on the monotonic clock, and the program's setpoint send times."""
-
-    def __init__(self) -> None:
-        self.modes: list[tuple[float, str, bool]] = []
-        self.sent: list[float] = []
-        self._lock = threading.Lock()
-
-    def attach(self, fake: FakePx4) -> None:
-        fake.on_tick(lambda _now, v: self.modes.append((time.monotonic(), v.mode.name, v.armed)), 0.01)
-
-    def on_setpoint(self, t_s: float) -> None:
-        with self._lock:
-            self.sent.append(t_s)
-
-    def first(self, mode: str, after_s: float = 0.0) -> float | None:
-        return next((t for t, m, _ in self.modes if m == mode and t >= after_s), None)
-
-    def worst_offboard_staleness_s(self) -> float:
-        sent = np.asarray(self.sent)
-        worst = 0.0
-        for t, mode, _armed in self.modes:
-            if mode != "OFFBOARD" or len(sent) == 0 or t < sent[0]:
-                continue
-            k = int(np.searchsorted(sent, t, side="right")) - 1
-            worst = max(worst, t - float(sent[k]))
-        return worst
 
 
 @pytest.fixture(scope="module")
@@ -71,19 +35,15 @@ def perception() -> Perception:
     return load_perception("onnx")
 
 
-def config(**mission: Any) -> FlyConfig:
-    return parse_config({"planner": {"name": "min-jerk"}, "mission": {"time_limit_s": 40.0, **mission},
-                         "link": {"connect_timeout_s": 10.0, "health_timeout_s": 10.0}})
-
-
-def fly(perception: Any, tmp_path: Path, probe: Probe, faults: FaultConfig = NO_FAULTS, **kw: Any) -> SimResult:
-    cfg = kw.pop("cfg", config())
+def fly(perception: Any, tmp_path: Path, probe: ModeProbe, faults: FaultConfig = NO_FAULTS,
+        **kw: Any) -> SimResult:
+    cfg = kw.pop("cfg", audit_config())
     return fly_mavlink(TWO_GATES, cfg, perception, make_selector(cfg.planner.name), SEED, "none", faults,
                        log_path=tmp_path / "flight.jsonl", on_fake=probe.attach, on_setpoint=probe.on_setpoint,
                        **kw)
 
 
-def assert_ended_safe(result: SimResult, probe: Probe) -> None:
+def assert_ended_safe(result: SimResult, probe: ModeProbe) -> None:
     assert probe.worst_offboard_staleness_s() < STALE_S
     assert result.extra["final_mode"] != "OFFBOARD"
 
@@ -124,7 +84,7 @@ class NaNAfter:
 
 
 def test_perception_stall_holds_within_half_a_second(perception: Perception, tmp_path: Path) -> None:
-    probe = Probe()
+    probe = ModeProbe()
     stalling = StallOnce(perception, at=20, stall_s=1.0)
     result = fly(stalling, tmp_path, probe)
     assert stalling.onset is not None
@@ -140,7 +100,7 @@ def test_perception_stall_holds_within_half_a_second(perception: Perception, tmp
 def test_camera_disappears_in_flight(perception: Perception, tmp_path: Path) -> None:
     # Gone during the climb: the race starts blind, brakes and hovers (`safe`), then holds and lands.
     # (Gone at 3.5 m/s two metres before a gate, the `safe` brake at 2.5 m/s² cannot stop short of it.)
-    probe = Probe()
+    probe = ModeProbe()
     result = fly(perception, tmp_path, probe, camera_drop_at_s=3.0)
     assert result.ended == "camera_lost" and result.exit_code == 3
     assert not result.extra["armed_at_end"]
@@ -148,7 +108,7 @@ def test_camera_disappears_in_flight(perception: Perception, tmp_path: Path) -> 
 
 
 def test_model_returning_nan(perception: Perception, tmp_path: Path) -> None:
-    probe = Probe()
+    probe = ModeProbe()
     nan_perception = Perception(NaNAfter(perception.backend, at=15))
     result = fly(nan_perception, tmp_path, probe)
     assert result.ended == "perception_lost" and result.exit_code == 3
@@ -159,7 +119,7 @@ def test_model_returning_nan(perception: Perception, tmp_path: Path) -> None:
 
 
 def test_link_drop_stops_commanding_and_exits_3(perception: Perception, tmp_path: Path) -> None:
-    probe = Probe()
+    probe = ModeProbe()
     result = fly(perception, tmp_path, probe, FaultConfig(link_drop_at_s=5.0, link_drop_s=60.0))
     assert result.ended == "link_lost" and result.exit_code == 3
     drop_t = probe.modes[0][0] + 5.0
@@ -168,7 +128,7 @@ def test_link_drop_stops_commanding_and_exits_3(perception: Perception, tmp_path
 
 
 def test_sigterm_mid_race_holds_lands_and_disarms(perception: Perception, tmp_path: Path) -> None:
-    probe = Probe()
+    probe = ModeProbe()
     timer = threading.Timer(6.0, os.kill, (os.getpid(), signal.SIGTERM))
     timer.start()
     try:
@@ -190,7 +150,7 @@ def test_sigterm_mid_race_holds_lands_and_disarms(perception: Perception, tmp_pa
 ], ids=["every-command", "offboard-only"])
 def test_refused_start_is_a_clear_error_and_a_disarmed_vehicle(perception: Perception, tmp_path: Path,
                                                                faults: FaultConfig, says: str) -> None:
-    probe = Probe()
+    probe = ModeProbe()
     result = fly(perception, tmp_path, probe, faults)
     assert result.exit_code == 3 and result.extra["phase"] == "preflight"
     assert says in result.extra["detail"]
@@ -201,7 +161,7 @@ def test_refused_start_is_a_clear_error_and_a_disarmed_vehicle(perception: Perce
 def test_arm_whose_ack_is_lost_ends_disarmed(perception: Perception, tmp_path: Path) -> None:
     # On a lossy link the arm can take effect while every acknowledgement is lost: the program reads a
     # refused arm, and it must not walk away from an armed vehicle.
-    probe = Probe()
+    probe = ModeProbe()
     result = fly(perception, tmp_path, probe, FaultConfig(lose_ack_command_ids=(400,)))
     assert result.exit_code == 3 and result.extra["phase"] == "preflight"
     assert "arming refused" in result.extra["detail"]
@@ -216,7 +176,7 @@ def test_offboard_switch_whose_ack_is_lost_ends_disarmed_and_out_of_offboard(per
                                                                                tmp_path: Path) -> None:
     # The mode switch takes effect and its acknowledgement is lost: the program reads a refused offboard
     # start, and must leave neither an armed vehicle nor one in OFFBOARD waiting for the next stream.
-    probe = Probe()
+    probe = ModeProbe()
     result = fly(perception, tmp_path, probe, FaultConfig(lose_ack_command_ids=(176,)))
     assert result.exit_code == 3 and result.extra["phase"] == "preflight"
     assert "offboard refused" in result.extra["detail"]
@@ -231,7 +191,7 @@ def test_land_whose_first_send_is_lost_keeps_streaming_until_land_shows(percepti
                                                                          tmp_path: Path) -> None:
     # The vehicle stays in OFFBOARD until MAVSDK's retry of LAND gets through (about half a second): the
     # program must keep sending a fresh hover target until then, not leave PX4 with its last race setpoint.
-    probe = Probe()
+    probe = ModeProbe()
     result = fly(perception, tmp_path, probe, FaultConfig(lose_first_command_ids=(21,)))
     assert result.exit_code == 0 and result.success
     landing = next(r["t_s"] for r in read_log(tmp_path / "flight.jsonl")
@@ -242,17 +202,14 @@ def test_land_whose_first_send_is_lost_keeps_streaming_until_land_shows(percepti
 
 
 def test_packet_loss_completes_or_ends_safe(perception: Perception, tmp_path: Path) -> None:
-    probe = Probe()
+    probe = ModeProbe()
     result = fly(perception, tmp_path, probe, FaultConfig(packet_loss_pct=20.0, seed=3))
-    assert result.exit_code in (0, 3)
-    if result.exit_code == 0:
-        assert result.success
-    assert not result.extra["armed_at_end"] or result.ended == "link_lost", (result.ended, result.extra)
+    assert safety_problems(result, probe) == (), (result.ended, result.extra)
     assert_ended_safe(result, probe)
 
 
 def test_pilot_takeover_stops_commanding_and_the_app_stays_out(perception: Perception, tmp_path: Path) -> None:
-    probe = Probe()
+    probe = ModeProbe()
     result = fly(perception, tmp_path, probe, FaultConfig(takeover_at_s=5.5))
     assert result.ended == "takeover" and result.exit_code == 3
     took = probe.first("POSCTL")
