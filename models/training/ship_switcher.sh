@@ -31,6 +31,9 @@ if [ "$1" = labels ]; then
   $B/uds data planner --flights 300 --seed0 900800 --workers 2 --behaviour models/cards/dagger/behaviour_r2.npz \
      --epsilon 0.25 --classes $C --out data/planner2_r2
   $B/uds data planner --flights 78 --seed0 900000 --workers 2 --classes $C --out data/planner2_r0_78
+  # round 2 again, two classes (the same numbers for them as data/planner_r1): tried beside, not shipped
+  $B/uds data planner --flights 300 --seed0 900500 --workers 2 --behaviour models/cards/dagger/behaviour_r1.npz \
+     --epsilon 0.25 --classes $C --out data/planner2_r1
 fi
 $B/uds train switcher --data $D2 --out models/weights --seed 0 --objective regress --label-cost time \
    --crash-penalty 60 --classes $C
@@ -58,6 +61,9 @@ $B/python -m models.training.variants --data data/planner2_r2 --out $V/r2only_pa
    --flights 40 --baselines '' --methods uds --variants agile-time-regress-30
 $B/python -m models.training.variants --data $D2 --out $V/r2_paper_b --runs runs/variants_r2 --flights 40 \
    --baselines '' --methods uds --variants agile-time-regress-60,agile-time-regress-300
+$B/python -m models.training.variants --data data/planner2_r0_78,data/planner2_r1,data/planner2_r2 \
+   --out $V/r3_paper --runs runs/variants_r3 --flights 40 --baselines '' --methods uds \
+   --variants agile-time-regress-30,agile-time-regress-60,agile-time-regress-100
 $B/uds bench race --flights 40 --seed0 990000 --planners uds,uds-hyst,min-acc,min-jerk --noise paper --jobs 2 \
    --switcher models/cards/dagger/behaviour_r2.npz --out $V/r2_validation/behaviour_r2_paper
 $B/uds bench race --flights 40 --seed0 990000 --planners uds,min-acc,min-jerk,min-jerk-stop --noise heavy --jobs 2 \
