@@ -147,13 +147,13 @@ class Flight:
             await self.ap.arm()
             self._command_log("arm", "ok")
         except AutopilotError as exc:
-            left = await self._disarm_after_refused_start()  # the arm may have landed, its ack lost
+            left = await self._make_safe_after_refused_start()  # the arm may have landed, its ack lost
             return self._preflight_end(Reason.COMMAND_FAILED, f"arming refused: {exc}{left}")
         try:
             await self.ap.start_offboard(here)
             self._command_log("offboard", "ok")
         except AutopilotError as exc:
-            left = await self._disarm_after_refused_start(offboard=True)
+            left = await self._make_safe_after_refused_start(offboard=True)
             return self._preflight_end(Reason.COMMAND_FAILED, f"offboard refused: {exc}{left}")
         self.core.start(self.clock(), self.ap.telemetry())
         self.watchdog.arm("streamer")
@@ -177,7 +177,7 @@ class Flight:
         self.core.end_record(self.clock())
         return FlightResult(m.exit_code, m.phase.value, None if m.reason is None else m.reason.value, m.detail)
 
-    async def _disarm_after_refused_start(self, offboard: bool = False) -> str:
+    async def _make_safe_after_refused_start(self, offboard: bool = False) -> str:
         """Leave the vehicle disarmed, and out of offboard, after a refused start. On a lossy link a command
         can take effect while its acknowledgement is lost, so a "refused" arm may have armed and a "refused"
         offboard switch may have switched: retry each until the autopilot confirms or telemetry agrees, and
