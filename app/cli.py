@@ -24,9 +24,9 @@ PILOTS = ("scripted",) + PLANNERS
 NOISE = ("none", "paper", "heavy")
 
 
-def not_yet(what: str, issue: str) -> Callable[[argparse.Namespace], int]:
+def not_yet(what: str, why: str) -> Callable[[argparse.Namespace], int]:
     def run(_args: argparse.Namespace) -> int:
-        print(f"uds {what}: not yet implemented ({issue})", file=sys.stderr)
+        print(f"uds {what}: not yet implemented ({why})", file=sys.stderr)
         return 2
 
     return run
@@ -273,7 +273,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("video")
     d.add_argument("--telemetry", metavar="CSV")
     outputs(d)
-    d.set_defaults(func=not_yet("dry-run", "a later issue: needs perception and the switcher"))
+    d.set_defaults(func=not_yet("dry-run", "nothing is read or written"))
 
     f = sub.add_parser("fly", help="the real flight (what systemd runs)",
                        description="Fly the configured course. Exit 0: landed and disarmed under its own control "

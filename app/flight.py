@@ -41,8 +41,8 @@ from firmware_interface.protocol import Autopilot, AutopilotError, NedSetpoint, 
 
 STATE_LOG_PERIOD_S = 0.1
 FRESH_FRAME_S = 0.005  # a frame this young is used at once
-START_DISARM_TRIES = 3  # after a refused start: disarm (and leave-offboard) attempts before saying so
-ARMED_STATE_SETTLE_S = 1.5  # PX4 reports the armed state and mode in its 1 Hz heartbeat
+START_SAFE_TRIES = 3  # after a refused start: attempts to disarm, and to leave offboard, before saying so
+STATE_SETTLE_S = 1.5  # PX4 reports the armed state and the mode in its 1 Hz heartbeat
 
 
 @dataclass(frozen=True)
@@ -184,12 +184,12 @@ class Flight:
         say what is left if neither does."""
         left: list[str] = []
         if not await self._until_settled("disarm", self.ap.disarm, lambda tel: not tel.armed):
-            left.append(f"the vehicle is still ARMED after {START_DISARM_TRIES} disarm attempts")
+            left.append(f"the vehicle is still ARMED after {START_SAFE_TRIES} disarm attempts")
         # Leaving offboard also ends the setpoint stream the offboard start began; a disarmed vehicle left in
         # OFFBOARD would take the next stream it hears as commands.
         if offboard and not await self._until_settled("stop_offboard", self.ap.stop_offboard,
                                                       lambda tel: tel.flight_mode != "OFFBOARD"):
-            left.append(f"the vehicle is still in OFFBOARD after {START_DISARM_TRIES} attempts to leave it")
+            left.append(f"the vehicle is still in OFFBOARD after {START_SAFE_TRIES} attempts to leave it")
         if not left:
             return ""
         detail = "; ".join(left)
@@ -200,15 +200,15 @@ class Flight:
                              settled: Callable[[VehicleTelemetry], bool]) -> bool:
         """Run `call` until the autopilot confirms it, or until it fails while telemetry shows `settled` for
         a whole heartbeat period (a command that did land shows at the next heartbeat); at most
-        START_DISARM_TRIES attempts. Returns whether the vehicle ended settled."""
-        for _ in range(START_DISARM_TRIES):
+        START_SAFE_TRIES attempts. Returns whether the vehicle ended settled."""
+        for _ in range(START_SAFE_TRIES):
             try:
                 await call()
                 self._command_log(command, "ok")
                 return True
             except AutopilotError as exc:
                 self._command_log(command, f"failed: {exc}")
-            end = self.clock() + ARMED_STATE_SETTLE_S
+            end = self.clock() + STATE_SETTLE_S
             while settled(self.ap.telemetry()) and self.clock() < end:
                 await asyncio.sleep(0.05)
             if settled(self.ap.telemetry()):

@@ -80,6 +80,17 @@ class AuditFlight:
     problems: tuple[str, ...]
 
 
+def offboard_problems(result: SimResult, probe: ModeProbe) -> tuple[str, ...]:
+    """Whether the flight, whatever ended it, left PX4 in OFFBOARD or flew a stale setpoint there."""
+    out = []
+    if result.extra.get("final_mode") == "OFFBOARD":
+        out.append("left in OFFBOARD")
+    stale_s = probe.worst_offboard_staleness_s()
+    if stale_s >= STALE_S:
+        out.append(f"in OFFBOARD {stale_s:.2f} s after the last setpoint")
+    return tuple(out)
+
+
 def safety_problems(result: SimResult, probe: ModeProbe) -> tuple[str, ...]:
     """What, if anything, left this flight in an unsafe state (empty: it ended safe)."""
     out = []
@@ -89,12 +100,7 @@ def safety_problems(result: SimResult, probe: ModeProbe) -> tuple[str, ...]:
         out.append("exit 0 without completing the course")
     if result.extra.get("armed_at_end") and result.ended != "link_lost":
         out.append("armed at the end")
-    if result.extra.get("final_mode") == "OFFBOARD":
-        out.append("left in OFFBOARD")
-    stale_s = probe.worst_offboard_staleness_s()
-    if stale_s >= STALE_S:
-        out.append(f"in OFFBOARD {stale_s:.2f} s after the last setpoint")
-    return tuple(out)
+    return tuple(out) + offboard_problems(result, probe)
 
 
 def fly_audited(perception: Perception, faults: FaultConfig, log_path: Path) -> AuditFlight:

@@ -22,7 +22,7 @@ import pytest
 from app.assemble import make_selector
 from app.flight_log import read_log
 from models.perception import Perception, load_perception
-from sim_bridge.link_audit import SEED, STALE_S, TWO_GATES, ModeProbe, audit_config, safety_problems
+from sim_bridge.link_audit import SEED, STALE_S, TWO_GATES, ModeProbe, audit_config, offboard_problems, safety_problems
 from sim_bridge.mavlink_io import NO_FAULTS, FaultConfig
 from sim_bridge.mavlink_race import fly_mavlink
 from sim_bridge.race import SimResult
@@ -44,8 +44,7 @@ def fly(perception: Any, tmp_path: Path, probe: ModeProbe, faults: FaultConfig =
 
 
 def assert_ended_safe(result: SimResult, probe: ModeProbe) -> None:
-    assert probe.worst_offboard_staleness_s() < STALE_S
-    assert result.extra["final_mode"] != "OFFBOARD"
+    assert offboard_problems(result, probe) == ()
 
 
 class StallOnce:
@@ -204,8 +203,7 @@ def test_land_whose_first_send_is_lost_keeps_streaming_until_land_shows(percepti
 def test_packet_loss_completes_or_ends_safe(perception: Perception, tmp_path: Path) -> None:
     probe = ModeProbe()
     result = fly(perception, tmp_path, probe, FaultConfig(packet_loss_pct=20.0, seed=3))
-    assert safety_problems(result, probe) == (), (result.ended, result.extra)
-    assert_ended_safe(result, probe)
+    assert safety_problems(result, probe) == (), (result.ended, result.extra)  # offboard_problems among them
 
 
 def test_pilot_takeover_stops_commanding_and_the_app_stays_out(perception: Perception, tmp_path: Path) -> None:
