@@ -10,17 +10,23 @@
     [log]      flight-log folder, video recording
 
 Every key has a default (so a file only names what differs); an unknown key, a value of the wrong
-type, or a value out of range is refused with one line naming the key (`ConfigError`). Times are
-seconds, distances metres, angles degrees in the file (the file is for people) and radians inside.
+type, or a value out of range is refused with one line naming the key (`ConfigError`), quoting at most a
+short excerpt of the value. The file must be a regular file (never a FIFO or a device) of at most 1 MiB,
+nested at most 16 levels; `link.url` (and `uds fly --link`) must be a connection URL MAVSDK 4.1 takes
+(`check_link_url`), so a mistyped link is a config error, not a lost link. Times are seconds, distances
+metres, angles degrees in the file (the file is for people) and radians inside.
 """
 
 from __future__ import annotations
 
 import math
+import re
 import sys
 from dataclasses import dataclass, field, fields, is_dataclass, replace
 from pathlib import Path
 from typing import Any
+
+from app.files import UserFileError, excerpt, read_user_file, shown_path
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -30,6 +36,8 @@ else:  # pragma: no cover
 SELECTORS = ("uds", "uds-dwell", "uds-hyst", "threshold", "min-vel", "min-acc", "min-jerk", "min-jerk-stop", "ruckig")
 BACKENDS = ("onnx", "torch")
 GEOFENCE_KINDS = ("course", "box", "cylinder")
+MAX_CONFIG_BYTES = 1 << 20  # like a track file: a flight config is a few hundred bytes
+MAX_CONFIG_DEPTH = 16  # tables and arrays inside one another; the deepest key is 3 levels down
 
 
 class ConfigError(ValueError):
@@ -134,27 +142,38 @@ class FlyConfig:
     log: LogConfig = LogConfig()
 
 
+def _finite(number: float) -> bool:
+    """Finite as a float: an integer too large for one (TOML allows 4300 digits) is not."""
+    try:
+        return math.isfinite(number)
+    except OverflowError:
+        return False
+
+
 def _check_value(where: str, value: Any, default: Any, meta: Any) -> Any:
     if isinstance(default, bool):
         if not isinstance(value, bool):
-            raise ConfigError(f"{where}: expected true or false, got {value!r}")
+            raise ConfigError(f"{where}: expected true or false, got {excerpt(value)}")
         return value
     if isinstance(default, int):
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{where}: expected an integer, got {value!r}")
+            raise ConfigError(f"{where}: expected an integer, got {excerpt(value)}")
     elif isinstance(default, float):
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{where}: expected a number, got {value!r}")
-        value = float(value)
+            raise ConfigError(f"{where}: expected a number, got {excerpt(value)}")
+        try:
+            value = float(value)
+        except OverflowError:  # an integer too large for a float
+            raise ConfigError(f"{where}: expected a finite number, got {excerpt(value)}") from None
         if not math.isfinite(value):
-            raise ConfigError(f"{where}: expected a finite number, got {value!r}")
+            raise ConfigError(f"{where}: expected a finite number, got {excerpt(value)}")
     elif isinstance(default, str):
         if not isinstance(value, str):
-            raise ConfigError(f"{where}: expected a string, got {value!r}")
+            raise ConfigError(f"{where}: expected a string, got {excerpt(value)}")
     elif isinstance(default, tuple):
         if not isinstance(value, list) or len(value) != len(default) or \
-                any(isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) for v in value):
-            raise ConfigError(f"{where}: expected a list of {len(default)} finite numbers, got {value!r}")
+                any(isinstance(v, bool) or not isinstance(v, (int, float)) or not _finite(v) for v in value):
+            raise ConfigError(f"{where}: expected a list of {len(default)} finite numbers, got {excerpt(value)}")
         value = tuple(float(v) for v in value)
         if value[0] >= value[1]:
             raise ConfigError(f"{where}: expected [low, high] with low < high, got {list(value)}")
@@ -162,19 +181,24 @@ def _check_value(where: str, value: Any, default: Any, meta: Any) -> Any:
     if "range" in meta:
         lo, hi = meta["range"]
         if not lo <= value <= hi:
-            raise ConfigError(f"{where}: {value!r} is out of range [{lo}, {hi}]")
+            raise ConfigError(f"{where}: {excerpt(value)} is out of range [{lo}, {hi}]")
     if "choices" in meta and value not in meta["choices"]:
-        raise ConfigError(f"{where}: {value!r} is not one of {', '.join(meta['choices'])}")
+        raise ConfigError(f"{where}: {excerpt(value)} is not one of {', '.join(meta['choices'])}")
     return value
+
+
+def _key(key: str) -> str:
+    """A key as a message names it: bare when it looks like one, else a short quoted excerpt."""
+    return key if re.fullmatch(r"[A-Za-z0-9_-]{1,40}", key) else excerpt(key)
 
 
 def _build(cls: type, table: Any, where: str) -> Any:
     if not isinstance(table, dict):
-        raise ConfigError(f"{where}: expected a table, got {table!r}")
+        raise ConfigError(f"{where}: expected a table, got {excerpt(table)}")
     known = {f.name: f for f in fields(cls)}
     for key in table:
         if key not in known:
-            raise ConfigError(f"{where}.{key}: unknown key (known: {', '.join(known)})")
+            raise ConfigError(f"{where}.{_key(key)}: unknown key (known: {', '.join(known)})")
     defaults = cls()
     values: dict[str, Any] = {}
     for key, value in table.items():
@@ -191,7 +215,42 @@ def _build(cls: type, table: Any, where: str) -> Any:
 def _check_start(start: str) -> None:
     if start in ("immediately", "sigusr1") or (start.startswith("file:") and len(start) > 5):
         return
-    raise ConfigError(f"mission.start: {start!r} is not one of immediately, sigusr1, file:PATH")
+    raise ConfigError(f"mission.start: {excerpt(start)} is not one of immediately, sigusr1, file:PATH")
+
+
+LINK_FORMS = "udpin://HOST:PORT, udpout://HOST:PORT, tcpin://HOST:PORT, tcpout://HOST:PORT, serial:///dev/PATH[:BAUD]"
+_NET_URL = re.compile(r"(udpin|udpout|tcpin|tcpout)://([A-Za-z0-9._-]+):([0-9]{1,5})")
+_SERIAL_URL = re.compile(r"(serial|serial_flowcontrol)://(/dev/[A-Za-z0-9._/+-]+)(?::([0-9]{1,8}))?")
+
+
+def check_link_url(url: str, where: str = "link.url") -> None:
+    """A MAVSDK connection URL as MAVSDK 4.1 takes it; ConfigError naming `where` otherwise.
+
+    udpin/tcpin listen on HOST:PORT (0.0.0.0: every interface); udpout/tcpout send to HOST:PORT; serial
+    (or serial_flowcontrol) opens a device under /dev, at BAUD when given. udp:// and tcp:// are deprecated
+    in MAVSDK 4.1 and refused with the replacement."""
+    if not url.strip():
+        raise ConfigError(f"{where}: empty")
+    scheme = url.split("://", 1)[0] if "://" in url else ""
+    if scheme in ("udp", "tcp"):
+        raise ConfigError(f"{where}: {excerpt(url)}: {scheme}:// is deprecated in MAVSDK 4.1; use "
+                          f"{scheme}in://HOST:PORT (listen) or {scheme}out://HOST:PORT (send)")
+    if scheme in ("udpin", "udpout", "tcpin", "tcpout") and url.startswith(f"{scheme}://:"):
+        raise ConfigError(f"{where}: {excerpt(url)}: HOST required (e.g. {scheme}://"
+                          f"{'0.0.0.0' if scheme.endswith('in') else '127.0.0.1'}:14540)")
+    net, serial = _NET_URL.fullmatch(url), _SERIAL_URL.fullmatch(url)
+    if net is not None:
+        mode, host, port = net.group(1), net.group(2), int(net.group(3))
+        if not 1 <= port <= 65535:
+            raise ConfigError(f"{where}: {excerpt(url)}: port {port} is out of range 1..65535")
+        if mode.endswith("out") and host == "0.0.0.0":
+            raise ConfigError(f"{where}: {excerpt(url)}: {mode} needs the address to send to, not 0.0.0.0")
+        return
+    if serial is not None:
+        if serial.group(3) is not None and int(serial.group(3)) < 1:
+            raise ConfigError(f"{where}: {excerpt(url)}: the baud rate must be a positive integer")
+        return
+    raise ConfigError(f"{where}: {excerpt(url)} is not a MAVSDK connection URL (expected one of {LINK_FORMS})")
 
 
 def parse_config(data: dict[str, Any], base_dir: Path | None = None) -> FlyConfig:
@@ -201,8 +260,7 @@ def parse_config(data: dict[str, Any], base_dir: Path | None = None) -> FlyConfi
     except ConfigError as exc:
         raise ConfigError(str(exc).lstrip(".")) from None
     _check_start(cfg.mission.start)
-    if not cfg.link.url.strip():
-        raise ConfigError("link.url: empty")
+    check_link_url(cfg.link.url)
     if base_dir is not None:
         def rel(p: str) -> str:
             return str(base_dir / p) if p and not Path(p).is_absolute() and "://" not in p else p
@@ -216,19 +274,41 @@ def parse_config(data: dict[str, Any], base_dir: Path | None = None) -> FlyConfi
     return cfg
 
 
+def _too_deep(data: Any, limit: int) -> bool:
+    """Whether tables and arrays nest more than `limit` levels (walked without recursion)."""
+    todo: list[tuple[Any, int]] = [(data, 0)]
+    while todo:
+        value, depth = todo.pop()
+        if isinstance(value, (dict, list)):
+            if depth > limit:
+                return True
+            todo.extend((v, depth + 1) for v in (value.values() if isinstance(value, dict) else value))
+    return False
+
+
 def load_config(path: str | Path) -> FlyConfig:
-    """Read and check a flight config file; ConfigError (one line, naming the file) on any mistake."""
+    """Read and check a flight config file; ConfigError (one line, naming the file) on any mistake.
+
+    The file must be a regular file (not a FIFO or a device) of at most MAX_CONFIG_BYTES, valid UTF-8 TOML
+    nested at most MAX_CONFIG_DEPTH levels."""
     p = Path(path)
     try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ConfigError(f"{p}: cannot read: {exc.strerror or exc}") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{p}: not valid TOML: {exc}") from None
+        raw = read_user_file(p, MAX_CONFIG_BYTES, "flight config")
+    except UserFileError as exc:
+        raise ConfigError(str(exc)) from None
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except RecursionError:
+        raise ConfigError(f"{shown_path(p)}: nested too deeply; not a flight config") from None
+    except ValueError as exc:  # TOMLDecodeError, UnicodeDecodeError, an integer past the digit limit
+        detail = (str(exc).splitlines() or [type(exc).__name__])[0]
+        raise ConfigError(f"{shown_path(p)}: not valid TOML: {detail[:120]}") from None
+    if _too_deep(data, MAX_CONFIG_DEPTH):
+        raise ConfigError(f"{shown_path(p)}: nested more than {MAX_CONFIG_DEPTH} levels deep; not a flight config")
     try:
         return parse_config(data, p.parent)
     except ConfigError as exc:
-        raise ConfigError(f"{p}: {exc}") from None
+        raise ConfigError(f"{shown_path(p)}: {exc}") from None
 
 
 def with_overrides(cfg: FlyConfig, link: str | None = None, camera: str | None = None,
@@ -236,6 +316,7 @@ def with_overrides(cfg: FlyConfig, link: str | None = None, camera: str | None =
                    record: bool | None = None) -> FlyConfig:
     """The command-line overrides of `uds fly` (--link, --camera, --weights, --log-dir, --record)."""
     if link is not None:
+        check_link_url(link, "--link")
         cfg = replace(cfg, link=replace(cfg.link, url=link))
     if camera is not None:
         cfg = replace(cfg, camera=replace(cfg.camera, source=camera))

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from app.files import UserFileError, read_user_file
 from app.frames import FloatArray, rot_z
 
 if sys.version_info >= (3, 11):
@@ -224,14 +225,12 @@ def load_course(name_or_path: str | Path, other_names: str = "") -> Track:
     try:
         if not path.exists():
             raise TrackError(f"track {_short(text)}: no such file, and not a built-in ({known})")
-        if not path.is_file():
-            raise TrackError(f"track {_short(text)}: not a file")
-        with path.open("rb") as fh:
-            raw = fh.read(MAX_TRACK_FILE_BYTES + 1)
     except OSError as exc:
         raise TrackError(f"track {_short(text)}: cannot read: {exc.strerror or exc}") from None
-    if len(raw) > MAX_TRACK_FILE_BYTES:
-        raise TrackError(f"{path}: larger than {MAX_TRACK_FILE_BYTES} bytes; not a track file")
+    try:
+        raw = read_user_file(path, MAX_TRACK_FILE_BYTES, "track file")  # never a FIFO, a device or 1 GB
+    except UserFileError as exc:
+        raise TrackError(f"track {exc}") from None
     is_toml = path.suffix.lower() == ".toml"
     try:
         data = tomllib.loads(raw.decode()) if is_toml else json.loads(raw)
