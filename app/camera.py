@@ -12,6 +12,11 @@ A background reader thread grabs continuously and keeps only the newest frame,
 so the 15 Hz perception tick never reads frames that queued up in the driver,
 FFmpeg or the socket while it was busy (a plain `cap.read()` at 15 Hz on a
 30 Hz stream falls further behind every second).
+
+A camera fault is one line from UDS (`CameraError`, or `error` on the source), not FFmpeg's or OpenCV's
+log: importing this module quiets both (FFmpeg to AV_LOG_QUIET, OpenCV to errors only) unless the
+environment already sets OPENCV_FFMPEG_LOGLEVEL / OPENCV_LOG_LEVEL (set them to diagnose a camera).
+A device index outside 0..1023 is refused before OpenCV sees it.
 """
 
 from __future__ import annotations
@@ -25,11 +30,25 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal, Protocol, cast, runtime_checkable
 
-import cv2
-import numpy as np
-from numpy.typing import NDArray
+# FFmpeg prints a line per damaged packet (about 1,450 during one flight on a garbage stream). OpenCV reads
+# OPENCV_FFMPEG_LOGLEVEL when its FFmpeg backend starts (the first capture), OPENCV_LOG_LEVEL at its first
+# log line; both are set before importing cv2 all the same. -8 is AV_LOG_QUIET.
+_QUIET_OPENCV = "OPENCV_LOG_LEVEL" not in os.environ
+os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
+os.environ.setdefault("OPENCV_LOG_LEVEL", "ERROR")
+
+import cv2  # noqa: E402 - after the logging environment above
+import numpy as np  # noqa: E402
+from numpy.typing import NDArray  # noqa: E402
+
+from app.files import excerpt  # noqa: E402
 
 SourceKind = Literal["device", "pipeline", "stream", "file"]
+
+if _QUIET_OPENCV:  # in case cv2 was imported (and its logger started) before this module
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
+
+MAX_DEVICE_INDEX = 1023  # OpenCV takes a C int; V4L2 has nowhere near this many /dev/videoN
 
 # V4L2 otherwise waits 10 s per frame of a stalled camera (OpenCV has no CAP_PROP_READ_TIMEOUT_MSEC for
 # V4L2). OpenCV reads this once, at the first V4L2 read in the process, so import time is early enough.
@@ -100,12 +119,13 @@ class CameraSourceConfig:
 
 
 def classify_source(source: str | int) -> tuple[SourceKind, str | int]:
-    """Which kind of source a config string names, and the argument for VideoCapture."""
+    """Which kind of source a config string names, and the argument for VideoCapture; CameraError for a
+    device index outside 0..MAX_DEVICE_INDEX."""
     if isinstance(source, int):
-        return "device", source
+        return "device", _device_index(source, source)
     s = source.strip()
-    if s.isdigit():
-        return "device", int(s)
+    if s.isascii() and s.isdigit():
+        return "device", _device_index(int(s) if len(s) <= 6 else MAX_DEVICE_INDEX + 1, source)
     if s.startswith("/dev/video"):
         return "device", s
     if "!" in s:
@@ -113,6 +133,12 @@ def classify_source(source: str | int) -> tuple[SourceKind, str | int]:
     if "://" in s:
         return "stream", s
     return "file", s
+
+
+def _device_index(index: int, source: str | int) -> int:
+    if isinstance(index, bool) or not 0 <= index <= MAX_DEVICE_INDEX:
+        raise CameraError(f"camera source {excerpt(source)}: a device index must be 0..{MAX_DEVICE_INDEX}")
+    return index
 
 
 def _backend(kind: SourceKind) -> int:
@@ -184,7 +210,7 @@ class OpenCVCamera:
     # -- FrameSource -------------------------------------------------------
     def open(self) -> None:
         if self._thread is not None:
-            raise RuntimeError(f"camera {self.source!r} already open")
+            raise RuntimeError(f"camera {excerpt(self.source)} already open")
         self._cap = self._open_capture()  # raises CameraError
         self._connected, self._ended = True, False
         self._stop.clear()
@@ -206,7 +232,7 @@ class OpenCVCamera:
             # The reader may be inside a blocking read or a reconnect: both end within their timeouts.
             thread.join(self.open_timeout_s + self.read_timeout_s + 2.0)
             if thread.is_alive():
-                self.error = f"camera {self.source!r}: reader thread did not stop"
+                self.error = f"camera {excerpt(self.source)}: reader thread did not stop"
         elif self._cap is not None:
             self._cap.release()
             self._cap = None
@@ -247,7 +273,7 @@ class OpenCVCamera:
     def _open_capture(self) -> cv2.VideoCapture:
         api = _backend(self.kind)
         if self.kind == "file" and "%" not in str(self._target) and not os.path.isfile(str(self._target)):
-            raise CameraError(f"cannot open camera source {self.source!r}: no such file")
+            raise CameraError(f"cannot open camera source {excerpt(self.source)}: no such file")
         if self.kind == "stream":
             params = [
                 cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, int(self.open_timeout_s * 1000),
@@ -259,7 +285,7 @@ class OpenCVCamera:
         if not cap.isOpened():
             cap.release()
             backend = _api_name(api)
-            raise CameraError(f"cannot open camera source {self.source!r} ({self.kind}, backend {backend})")
+            raise CameraError(f"cannot open camera source {excerpt(self.source)} ({self.kind}, backend {backend})")
         if self.kind == "device":
             cap.set(cv2.CAP_PROP_BUFFERSIZE, 1)  # fewer driver buffers, fresher frames
             cap.set(cv2.CAP_PROP_FPS, self.fps)
@@ -284,7 +310,7 @@ class OpenCVCamera:
                         break
                     failures += 1
                     if failures >= _MAX_READ_FAILURES:
-                        self.error = f"camera {self.source!r}: {failures} failed reads, reconnecting"
+                        self.error = f"camera {excerpt(self.source)}: {failures} failed reads, reconnecting"
                         self._drop_capture()
                         failures = 0
                     else:
