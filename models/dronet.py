@@ -25,7 +25,13 @@ from typing import Any
 import torch
 from torch import nn
 
-from models.version import CHECKPOINT_FORMAT, MODEL_VERSION, ModelLoadError  # noqa: F401 - re-exported
+from app.files import excerpt
+from models.version import (  # noqa: F401 - ModelLoadError re-exported
+    CHECKPOINT_FORMAT,
+    MODEL_VERSION,
+    ModelLoadError,
+    check_weights_file,
+)
 
 ARCH_DRONET = "dronet-resnet8"
 MIN_PIXELS = 20  # regression mask: at least this many unoccluded gate pixels
@@ -121,8 +127,7 @@ def save_checkpoint(path: Path, arch: str, config: Any, state_dict: dict[str, to
 def read_checkpoint(path: str | Path, arch: str) -> dict[str, Any]:
     """The checkpoint dict after checking format, architecture and version; ModelLoadError otherwise."""
     p = Path(path)
-    if not p.is_file():
-        raise ModelLoadError(f"{p}: no such weights file")
+    check_weights_file(p)  # missing, a FIFO or a device, over 64 MiB: before torch opens it
     try:
         ckpt = torch.load(p, map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 - torch raises many types for a damaged file
@@ -130,9 +135,9 @@ def read_checkpoint(path: str | Path, arch: str) -> dict[str, Any]:
     if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
         raise ModelLoadError(f"{p}: not a UDS model checkpoint")
     if ckpt.get("arch") != arch:
-        raise ModelLoadError(f"{p}: architecture {ckpt.get('arch')!r}, expected {arch!r}")
+        raise ModelLoadError(f"{p}: architecture {excerpt(ckpt.get('arch'))}, expected {arch!r}")
     if ckpt.get("version") != MODEL_VERSION:
-        raise ModelLoadError(f"{p}: model version {ckpt.get('version')!r}, expected {MODEL_VERSION}")
+        raise ModelLoadError(f"{p}: model version {excerpt(ckpt.get('version'))}, expected {MODEL_VERSION}")
     return ckpt
 
 

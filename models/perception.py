@@ -17,7 +17,8 @@ comes back as `fault` (one line), and the caller goes to its safe state.
 
 `step` holds a lock: one instance may be shared by worker threads; calls are serialised.
 
-Weight files are untrusted. `load_perception` refuses a missing, truncated or foreign file, pose
+Weight files are untrusted. `load_perception` refuses a missing, truncated or foreign file, a FIFO or a
+device, a file over 64 MiB (before onnxruntime or torch opens it), pose
 normalisation that is not four finite numbers (std > 0), and networks that fail a self-test on fixed
 inputs: DroNet on a mid-grey 200×200 frame must return 5 finite numbers, CovNet on a 12×4 zero sequence
 4 finite positive variances. Every refusal is one PerceptionLoadError (a ModelLoadError) naming the file.
@@ -38,7 +39,8 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from models.version import ModelLoadError
+from app.files import excerpt
+from models.version import ModelLoadError, check_weights_file
 
 SEQ_LEN = 12
 IMAGE_SHAPE = (200, 200, 3)
@@ -85,6 +87,17 @@ class PerceptionBackend(Protocol):
     def covnet(self, seq_norm: NDArray[np.float32]) -> NDArray[np.float32]:
         """(12, 4) normalised predictions, oldest first → (4,) normalised variances."""
         ...
+
+
+ONNX_WHAT = "ONNX file (make it with `uds export onnx`)"
+
+
+def _check_file(path: Path, what: str) -> None:
+    """Missing, a directory, a FIFO, a device or over 64 MiB: PerceptionLoadError before any library opens it."""
+    try:
+        check_weights_file(path, what)
+    except ModelLoadError as exc:
+        raise PerceptionLoadError(str(exc)) from None
 
 
 def check_image(image_rgb: NDArray[Any]) -> None:
@@ -138,9 +151,10 @@ def _onnx_meta(session: Any, path: Path, arch: str) -> dict[str, str]:
 
     props = dict(session.get_modelmeta().custom_metadata_map)
     if props.get("uds_arch") != arch:
-        raise PerceptionLoadError(f"{path}: architecture {props.get('uds_arch')!r}, expected {arch!r}")
+        raise PerceptionLoadError(f"{path}: architecture {excerpt(props.get('uds_arch'))}, expected {arch!r}")
     if props.get("uds_version") != str(MODEL_VERSION):
-        raise PerceptionLoadError(f"{path}: model version {props.get('uds_version')!r}, expected {MODEL_VERSION}")
+        raise PerceptionLoadError(f"{path}: model version {excerpt(props.get('uds_version'))}, "
+                                  f"expected {MODEL_VERSION}")
     return props
 
 
@@ -154,8 +168,7 @@ class OnnxBackend:
         so.log_severity_level = 3
         sessions = []
         for p in (Path(dronet_path), Path(covnet_path)):
-            if not p.is_file():
-                raise PerceptionLoadError(f"{p}: no such ONNX file (make it with `uds export onnx`)")
+            _check_file(p, ONNX_WHAT)
             try:
                 sessions.append(ort.InferenceSession(str(p), so, providers=["CPUExecutionProvider"]))
             except Exception as exc:  # noqa: BLE001 - onnxruntime raises its own types for a damaged file
@@ -293,13 +306,7 @@ def load_perception(backend: str = "onnx", dronet: str | Path | None = None, cov
     d_def, c_def = default_paths(backend, weights_dir)
     d, c = Path(dronet or d_def), Path(covnet or c_def)
     for p in (d, c):
-        try:
-            ok = p.is_file()
-        except OSError as exc:
-            raise PerceptionLoadError(f"{p}: cannot read ({exc.strerror or type(exc).__name__})") from None
-        if not ok:
-            what = "ONNX file (make it with `uds export onnx`)" if backend == "onnx" else "weights file"
-            raise PerceptionLoadError(f"{p}: no such {what}")
+        _check_file(p, ONNX_WHAT if backend == "onnx" else "weights file")
     impl: PerceptionBackend = OnnxBackend(d, c, threads or 1) if backend == "onnx" else TorchBackend(d, c, threads)
     check_meta(impl.meta, d)
     self_test(impl, d, c)

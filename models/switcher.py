@@ -8,10 +8,14 @@ is plain numpy (~10 µs) and the strategy is the argmax, as in the paper.
 `ThresholdSelector`: σ²_sum ≤ t₁ → the agile strategy, ≤ t₂ → the middle one, else the careful one
 (`uds train switcher` tunes t₁ < t₂ and the three strategies on the validation split only).
 
-A weights file is untrusted: `load_switcher` checks that every array is finite, that the shapes chain
-17 → hidden… → 5, that the feature std is positive, that the threshold rule (when present) is two
+A weights file is untrusted: `load_switcher` refuses a FIFO, a device or a file over 64 MiB, reads the
+header of every array in a `.npz` before allocating it (a header may claim any shape: the array must fit
+in the bytes the member holds, under a fixed size), checks that every array is finite, that the shapes
+chain 17 → hidden… → 5, that the feature std is positive, that the threshold rule (when present) is two
 finite thresholds 0 ≤ t₁ ≤ t₂ and three known strategies, and runs a self-test (the class probabilities of
 two fixed feature vectors are finite and sum to 1). Any failure is one ModelLoadError naming the file.
+The checkpoint it returns holds either no "threshold" or a well-formed one ({"thresholds": [t₁, t₂],
+"strategies": [three names]}, floats and strings), so a caller may index it.
 """
 
 from __future__ import annotations
@@ -27,12 +31,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.features import N_FEATURES
+from app.files import excerpt
 from app.planners import SWITCHER_CLASSES, Strategy
 from models.perception import PerceptionEstimate
-from models.version import CHECKPOINT_FORMAT, MODEL_VERSION, ModelLoadError
+from models.version import CHECKPOINT_FORMAT, MODEL_VERSION, ModelLoadError, check_weights_file
 
 ARCH_SWITCHER = "switcher-mlp"
 HIDDEN = (64, 64)
+MAX_NPZ_MEMBERS = 64  # the shipped file has 9 arrays
+MAX_ARRAY_ELEMENTS = 1 << 20  # per array: a 1024×1024 layer is far beyond any switcher
+MAX_META_BYTES = 1 << 20  # the JSON metadata (meta_json)
 
 
 def build_mlp(hidden: tuple[int, ...] = HIDDEN) -> Any:
@@ -94,21 +102,60 @@ def export_switcher_npz(pt_path: str | Path, npz_path: str | Path) -> Path:
     return out
 
 
+def _check_npz_members(path: Path) -> None:
+    """Every member of the zip, before numpy allocates it: a bounded uncompressed size, and a .npy header
+    whose numeric dtype and shape fit in the member's bytes and under MAX_ARRAY_ELEMENTS."""
+    def refuse(name: str, why: str) -> ModelLoadError:
+        return ModelLoadError(f"{path}: corrupt or not a switcher .npz (array {excerpt(name)} {why})")
+
+    with zipfile.ZipFile(path) as zf:
+        infos = zf.infolist()
+        if len(infos) > MAX_NPZ_MEMBERS:
+            raise ModelLoadError(f"{path}: corrupt or not a switcher .npz ({len(infos)} members, at most "
+                                 f"{MAX_NPZ_MEMBERS})")
+        for info in infos:
+            name = info.filename.removesuffix(".npy")
+            limit = MAX_META_BYTES if name == "meta_json" else MAX_ARRAY_ELEMENTS * 8
+            if info.file_size > limit + 4096:  # the data and a .npy header
+                raise refuse(name, f"is {info.file_size} bytes, more than {limit + 4096}")
+            with zf.open(info) as fh:
+                version = np.lib.format.read_magic(fh)
+                if version == (1, 0):
+                    shape, _, dtype = np.lib.format.read_array_header_1_0(fh)
+                elif version in ((2, 0), (3, 0)):
+                    shape, _, dtype = np.lib.format.read_array_header_2_0(fh)
+                else:
+                    raise refuse(name, f"has .npy format version {version}")
+                header_bytes = fh.tell()
+            if dtype.hasobject or dtype.kind not in "biuf":
+                raise refuse(name, f"has dtype {excerpt(str(dtype))}, not a number type")
+            count = math.prod(int(n) for n in shape)
+            if count > (MAX_META_BYTES if name == "meta_json" else MAX_ARRAY_ELEMENTS):
+                raise refuse(name, f"claims shape {excerpt(tuple(shape))}: too large for a switcher")
+            if count * dtype.itemsize > info.file_size - header_bytes:
+                raise refuse(name, f"claims shape {excerpt(tuple(shape))}, more than its "
+                                   f"{info.file_size - header_bytes} bytes hold")
+
+
 def _load_npz(path: Path) -> tuple[SwitcherWeights, dict[str, Any]]:
     try:
+        _check_npz_members(path)
         with np.load(path, allow_pickle=False) as z:
             meta = json.loads(bytes(z["meta_json"]).decode())
             n = sum(1 for k in z.files if k.startswith("w"))
             layers = tuple((z[f"w{k}"].astype(np.float64), z[f"b{k}"].astype(np.float64)) for k in range(n))
             w = SwitcherWeights(z["feature_mean"].astype(np.float64), z["feature_std"].astype(np.float64), layers)
-    except (OSError, ValueError, TypeError, KeyError, EOFError, RecursionError, zipfile.BadZipFile) as exc:
+    except ModelLoadError:
+        raise
+    except (OSError, ValueError, TypeError, KeyError, EOFError, RecursionError, MemoryError, NotImplementedError,
+            zipfile.BadZipFile) as exc:
         raise ModelLoadError(f"{path}: corrupt or not a switcher .npz ({type(exc).__name__})") from None
     if not isinstance(meta, dict) or meta.get("format") != CHECKPOINT_FORMAT or meta.get("arch") != ARCH_SWITCHER:
         raise ModelLoadError(f"{path}: not a UDS switcher file")
     if meta.get("version") != MODEL_VERSION:
-        raise ModelLoadError(f"{path}: model version {meta.get('version')!r}, expected {MODEL_VERSION}")
+        raise ModelLoadError(f"{path}: model version {excerpt(meta.get('version'))}, expected {MODEL_VERSION}")
     check_switcher(path, w, meta)
-    return w, meta
+    return w, _with_threshold_rule(path, meta)
 
 
 def _check_shapes(path: str | Path, w: SwitcherWeights) -> None:
@@ -129,23 +176,45 @@ def _check_shapes(path: str | Path, w: SwitcherWeights) -> None:
                              f"expected {len(SWITCHER_CLASSES)})")
 
 
-def _check_threshold(path: str | Path, rule: Any) -> None:
-    """The threshold rule saved beside the weights: whatever of it is there must be usable."""
+def _threshold_rule(path: str | Path, rule: Any) -> dict[str, Any]:
+    """The threshold rule saved beside the weights, whole and usable: two finite thresholds 0 <= t1 <= t2 (the
+    tuning may pick t1 = t2) and three known strategies; the rule with floats and strings, ModelLoadError
+    otherwise. The keys that are there are checked first, so the message names the first bad one."""
     if not isinstance(rule, dict):
         raise ModelLoadError(f"{path}: threshold rule is not an object")
+    out = dict(rule)
     if "thresholds" in rule:
+        ts = rule["thresholds"]
+        if not isinstance(ts, (list, tuple)) or len(ts) != 2 or \
+                any(isinstance(t, bool) or not isinstance(t, (int, float)) for t in ts):
+            raise ModelLoadError(f"{path}: threshold.thresholds must be two numbers [t1, t2]")
         try:
-            t1, t2 = (float(t) for t in rule["thresholds"])
-        except (TypeError, ValueError, OverflowError):
-            raise ModelLoadError(f"{path}: threshold.thresholds must be two numbers [t1, t2]") from None
+            t1, t2 = float(ts[0]), float(ts[1])
+        except OverflowError:  # an integer too large for a float
+            raise ModelLoadError(f"{path}: threshold.thresholds must be finite numbers") from None
         if not (math.isfinite(t1) and math.isfinite(t2) and 0.0 <= t1 <= t2):
-            raise ModelLoadError(f"{path}: threshold.thresholds must be finite with 0 <= t1 <= t2, got {t1!r}, {t2!r}")
+            raise ModelLoadError(f"{path}: threshold.thresholds must be finite with 0 <= t1 <= t2, "
+                                 f"got {excerpt(t1)}, {excerpt(t2)}")
+        out["thresholds"] = [t1, t2]
     if "strategies" in rule:
         names = {s.value for s in SWITCHER_CLASSES}
         strategies = rule["strategies"]
         if not isinstance(strategies, (list, tuple)) or len(strategies) != 3 or \
                 not all(isinstance(n, str) and n in names for n in strategies):
             raise ModelLoadError(f"{path}: threshold.strategies must be three of {', '.join(sorted(names))}")
+        out["strategies"] = [str(n) for n in strategies]
+    for key in ("thresholds", "strategies"):
+        if key not in rule:
+            raise ModelLoadError(f"{path}: threshold rule without {key} (it needs thresholds [t1, t2] and "
+                                 "three strategies)")
+    return out
+
+
+def _with_threshold_rule(path: str | Path, ckpt: dict[str, Any]) -> dict[str, Any]:
+    """The checkpoint with its threshold rule (if any) in the checked form `_threshold_rule` returns."""
+    if "threshold" not in ckpt:
+        return ckpt
+    return {**ckpt, "threshold": _threshold_rule(path, ckpt["threshold"])}
 
 
 # Fixed self-test inputs: the training mean and a point three standard deviations away on every feature.
@@ -164,7 +233,7 @@ def check_switcher(path: str | Path, w: SwitcherWeights, meta: dict[str, Any]) -
     if not np.all(w.std > 0.0):
         raise ModelLoadError(f"{path}: feature_std must be positive")
     if "threshold" in meta:
-        _check_threshold(path, meta["threshold"])
+        _threshold_rule(path, meta["threshold"])
     feats = np.stack([w.mean + k * w.std for k in _SELF_TEST_OFFSETS])
     with np.errstate(all="ignore"):
         logits = w.logits(feats)
@@ -178,11 +247,7 @@ def check_switcher(path: str | Path, w: SwitcherWeights, meta: dict[str, Any]) -
 def load_switcher(path: str | Path) -> tuple[SwitcherWeights, dict[str, Any]]:
     """`switcher.pt` (torch checkpoint) or `switcher.npz` (the same, torch-free); ModelLoadError otherwise."""
     p = Path(path)
-    try:
-        if not p.is_file():
-            raise ModelLoadError(f"{p}: no such weights file")
-    except OSError as exc:  # e.g. a name too long for the file system
-        raise ModelLoadError(f"{p}: cannot read ({exc.strerror or type(exc).__name__})") from None
+    check_weights_file(p)  # missing, a directory, a FIFO or a device, over 64 MiB: one line
     if p.suffix == ".npz":
         return _load_npz(p)
     from models.dronet import read_checkpoint
@@ -198,7 +263,7 @@ def load_switcher(path: str | Path) -> tuple[SwitcherWeights, dict[str, Any]]:
         raise ModelLoadError(f"{path}: weights do not match {ARCH_SWITCHER} ({str(exc).splitlines()[0]})") \
             from None
     check_switcher(path, w, ckpt)
-    return w, ckpt
+    return w, _with_threshold_rule(path, ckpt)
 
 
 @dataclass(frozen=True)

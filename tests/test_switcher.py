@@ -20,6 +20,7 @@ from models.training.train_switcher import _Arch, split_by_flight, tune_threshol
 from models.version import ModelLoadError
 
 WEIGHTS = Path(__file__).resolve().parents[1] / "models" / "weights"
+RULE = {"thresholds": [1, 2], "strategies": ["min-vel", "min-jerk", "safe"]}  # a whole threshold rule
 
 
 def test_numpy_forward_matches_torch(tmp_path: Path) -> None:
@@ -27,7 +28,7 @@ def test_numpy_forward_matches_torch(tmp_path: Path) -> None:
     model = build_mlp()
     mean, std = np.arange(17, dtype=float), np.linspace(1, 2, 17)
     save_checkpoint(tmp_path / "s.pt", ARCH_SWITCHER, _Arch(), model.state_dict(),
-                    {"feature_mean": mean.tolist(), "feature_std": std.tolist(), "threshold": {}})
+                    {"feature_mean": mean.tolist(), "feature_std": std.tolist()})
     w, _ = load_switcher(tmp_path / "s.pt")
     x = np.random.default_rng(0).normal(size=(6, 17)) * 3
     with torch.no_grad():
@@ -38,13 +39,14 @@ def test_numpy_forward_matches_torch(tmp_path: Path) -> None:
 def test_npz_copy_matches_and_loads_without_torch(tmp_path: Path) -> None:
     torch.manual_seed(1)
     save_checkpoint(tmp_path / "s.pt", ARCH_SWITCHER, _Arch(), build_mlp().state_dict(),
-                    {"feature_mean": [0.5] * 17, "feature_std": [2.0] * 17, "threshold": {"thresholds": [1, 2]}})
+                    {"feature_mean": [0.5] * 17, "feature_std": [2.0] * 17, "threshold": RULE})
     export_switcher_npz(tmp_path / "s.pt", tmp_path / "s.npz")
     w_pt, _ = load_switcher(tmp_path / "s.pt")
     w_np, meta = load_switcher(tmp_path / "s.npz")
     x = np.random.default_rng(1).normal(size=(20, 17))
     np.testing.assert_array_equal(w_pt.probs(x), w_np.probs(x))
-    assert meta["threshold"] == {"thresholds": [1, 2]} and len(meta["source_sha256"]) == 64
+    assert meta["threshold"] == {"thresholds": [1.0, 2.0], "strategies": RULE["strategies"]}
+    assert len(meta["source_sha256"]) == 64
     code = ("import sys; from models.switcher import load_switcher; load_switcher(sys.argv[1]); "
             "assert 'torch' not in sys.modules")
     subprocess.run([sys.executable, "-c", code, str(tmp_path / "s.npz")], check=True, timeout=120)
