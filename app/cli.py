@@ -90,6 +90,17 @@ def _sim_mavlink(args: argparse.Namespace) -> int:
     return 0 if result["success"] else 1
 
 
+def _param_assignment(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    try:
+        number = float(value)
+    except ValueError:
+        number = math.nan
+    if not sep or not name.strip() or not math.isfinite(number):
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE with a finite number, got {text[:40]!r}")
+    return name.strip(), number
+
+
 def _cmd_sitl(args: argparse.Namespace) -> int:
     from sim_bridge.camera_sim import start_streamed_camera
     from sim_bridge.fake_px4 import FaultConfig, run_sitl
@@ -101,11 +112,14 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
         link_drop_s=args.link_drop_s,
         reject_commands=args.reject_commands,
         freeze_telemetry_at_s=args.freeze_telemetry_at,
+        freeze_mode=args.freeze_mode,
         takeover_at_s=args.takeover_at,
+        no_auto_disarm=args.no_auto_disarm,
         seed=args.seed,
     )
     return run_sitl(track=args.track, seed=args.seed, mavlink_url=args.mavlink, noise=args.noise,
-                    faults=faults, camera_port=args.camera_port, camera_factory=start_streamed_camera)
+                    faults=faults, camera_port=args.camera_port, camera_factory=start_streamed_camera,
+                    params=dict(args.param))
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -246,7 +260,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="drop the link at S seconds")
     t.add_argument("--link-drop-s", type=_float_in(0.0, 1e6), default=0.0, metavar="N", help="for N seconds")
     t.add_argument("--reject-commands", action="store_true", help="deny every COMMAND_LONG")
-    t.add_argument("--freeze-telemetry-at", type=_float_in(0.0, 1e6), default=None, metavar="S")
+    t.add_argument("--freeze-telemetry-at", type=_float_in(0.0, 1e6), default=None, metavar="S",
+                   help="from S seconds the state messages repeat the values of that moment")
+    t.add_argument("--freeze-mode", choices=("stale", "stamped", "silent"), default="stale",
+                   help="stale: fresh timestamps (default); stamped: timestamps frozen too; silent: none sent")
+    t.add_argument("--no-auto-disarm", action="store_true", help="stay armed on the ground after landing")
+    t.add_argument("--param", type=_param_assignment, action="append", default=[], metavar="NAME=VALUE",
+                   help="set a vehicle parameter before serving, e.g. COM_OF_LOSS_T=60 (repeatable)")
     t.add_argument("--takeover-at", type=_float_in(0.0, 1e6), default=None, metavar="S",
                    help="the pilot switches to position control (POSCTL) at S seconds")
     t.set_defaults(func=_cmd_sitl)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -73,9 +73,16 @@ class StreamedCamera:
     so the flight path has no simulator-only code.
     """
 
+    FAULTS = ("repeat", "tiny")  # from `fault_at_s`: the same frame again and again; 1×1 px frames
+
     def __init__(self, fake: FakePx4, port: int, noise: str, seed: int, host: str = "127.0.0.1",
-                 camera_hz: float = 30.0) -> None:
+                 camera_hz: float = 30.0, fault: str | None = None, fault_at_s: float = math.inf) -> None:
         from sim_bridge.camera_stream import MjpegStreamServer
+
+        if fault is not None and fault not in self.FAULTS:
+            raise ValueError(f"camera fault must be one of {', '.join(self.FAULTS)}, got {fault!r}")
+        self.fault, self.fault_at_s = fault, fault_at_s
+        self._held: Any = None
 
         if not (math.isfinite(camera_hz) and 0.0 < camera_hz <= 1000.0):
             raise ValueError(f"camera rate must be in (0, 1000] Hz, got {camera_hz!r}")
@@ -89,6 +96,14 @@ class StreamedCamera:
         return self.server.url
 
     def _tick(self, _now_s: float, vehicle: SimVehicle) -> None:
+        if self.fault is not None and vehicle.t_s >= self.fault_at_s:  # a camera that lies
+            if self.fault == "tiny":
+                self.server.publish(np.full((1, 1, 3), 128, np.uint8), vehicle.t_s)
+                return
+            if self._held is None:
+                self._held = self.camera.capture().image_rgb
+            self.server.publish(self._held, vehicle.t_s)
+            return
         frame = self.camera.capture()
         self.server.publish(frame.image_rgb, vehicle.t_s)
 

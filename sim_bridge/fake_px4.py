@@ -78,6 +78,10 @@ _FIXED_INT_PARAMS: dict[str, int] = {
     "CAL_MAG0_ID": 197388,
     "SYS_HITL": 0,
 }
+# Offboard-loss action, PX4 v1.14 `COM_OBL_RC_ACT` (0 Position, 1 Altitude, 2 Manual, 3 Return, 4 Land,
+# 5 Hold, 6 Terminate, 7 Disarm). The fake's vehicle holds, then lands after COM_FAIL_ACT_T: it says Hold.
+OBL_ACTION_HOLD = 5
+_VEHICLE_INT_PARAMS: dict[str, int] = {"COM_OBL_RC_ACT": OBL_ACTION_HOLD}
 
 # Accepted ranges of the vehicle's REAL32 params over PARAM_SET (PX4's parameter metadata, rounded; PX4 itself
 # leaves the range check to the ground station, the fake refuses out-of-range values). Others: finite only.
@@ -166,6 +170,7 @@ class FakePx4:
         self.vehicle = vehicle
         self.url: MavlinkUrl = parse_mavlink_url(url)
         self.faults = faults
+        vehicle.auto_disarm = not faults.no_auto_disarm
         self._took_over = False
         self.realtime = realtime
         self.loop_period_s = 1.0 / loop_hz
@@ -193,7 +198,7 @@ class FakePx4:
         self._frozen: codec.StateSample | None = None
         self._pending: list[tuple[SetpointReceipt, float]] = []  # with the vehicle time at receipt
         self._warned: set[str] = set()
-        self._int_params = dict(_FIXED_INT_PARAMS)
+        self._int_params = {**_FIXED_INT_PARAMS, **_VEHICLE_INT_PARAMS}
         self._snapshot = self._take_snapshot()
 
     # ------------------------------------------------------------------ lifecycle
@@ -289,6 +294,7 @@ class FakePx4:
         """Change the injected faults while running (their times stay on the fake's clock)."""
         with self.lock:
             self.faults = faults
+            self.vehicle.auto_disarm = not faults.no_auto_disarm
             if self._link is not None:
                 self._link.faults = faults
 
@@ -407,7 +413,9 @@ class FakePx4:
         if msg_id in STATE_IDS and sample is None:
             return None
         echo = self.recent_setpoints[-1].setpoint if self.recent_setpoints else None
-        return vehicle_message(self._tx, msg_id, self.vehicle, sample, echo)
+        stamp_s = sample.t_s if sample is not None and sample is self._frozen and \
+            self.faults.freeze_mode == "stamped" else None
+        return vehicle_message(self._tx, msg_id, self.vehicle, sample, echo, stamp_s)
 
     def _send_streams(self, now_s: float) -> None:
         for msg_id, period in self._period_s.items():
@@ -445,6 +453,8 @@ class FakePx4:
             self._on_param_read(msg, addr, now_s)
         elif kind == "PARAM_SET":
             self._on_param_set(msg, addr, now_s)
+        elif kind == "TIMESYNC" and msg.tc1 == 0:  # a time-sync request: PX4 answers with its boot time in ns
+            self._send(self._tx.timesync_encode(int(round(now_s * 1e9)), msg.ts1), now_s, addr)
         elif kind == "PING" and msg.target_system == 0:  # a ping request: answer to the sender, as PX4
             pong = self._tx.ping_encode(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent())
             self._send(pong, now_s, addr)
@@ -581,6 +591,17 @@ class FakePx4:
         return mavlink2.MAV_RESULT_ACCEPTED
 
     # ------------------------------------------------------------------ params
+    def set_param(self, name: str, value: float) -> None:
+        """Set one of the vehicle's parameters from outside the link (a test or `uds sitl --param`), as if
+        it had been set on the ground; ValueError for an unknown name or a refused value."""
+        with self.lock:
+            if name in self._int_params:
+                if value != math.floor(value):
+                    raise ValueError(f"{name} is an integer parameter, got {value!r}")
+                self._int_params[name] = int(value)
+            elif name not in self.vehicle.param_names() or not self.vehicle.set_param(name, float(value)):
+                raise ValueError(f"{name}: unknown parameter or refused value {value!r}")
+
     def _param_names(self) -> list[str]:
         return sorted(set(self.vehicle.param_names()) | set(self._int_params))
 
@@ -643,6 +664,7 @@ def run_sitl(
     err: TextIO | None = None,
     camera_port: int = -1,
     camera_factory: Callable[[FakePx4, int, str, int], Any] | None = None,
+    params: dict[str, float] | None = None,
 ) -> int:
     """`uds sitl`: serve one simulated vehicle until SIGINT/SIGTERM (or stop_event). Returns the exit code.
 
@@ -665,7 +687,10 @@ def run_sitl(
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
             raise ValueError(f"seed {seed!r}: expected a non-negative integer")
         vehicle = SimVehicle(load_track(track), seed=seed)
-        fake = FakePx4(vehicle, mavlink_url, faults).open()
+        fake = FakePx4(vehicle, mavlink_url, faults)
+        for name, value in (params or {}).items():
+            fake.set_param(name, value)
+        fake.open()
     except (ValueError, TrackError, OSError) as exc:  # PortInUseError is an OSError
         print(f"uds sitl: error: {exc}", file=err)
         return 2

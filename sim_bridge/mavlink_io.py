@@ -75,6 +75,9 @@ MAX_LATENCY_MS = 60_000.0  # one minute one way: beyond that no client is still 
 MAX_FAULT_TIME_S = 1e6  # fault onsets, seconds (about 11 days)
 
 
+FREEZE_MODES = ("stale", "stamped", "silent")
+
+
 @dataclass(frozen=True)
 class FaultConfig:
     """Link and autopilot faults for the fake PX4 (all off by default).
@@ -84,7 +87,7 @@ class FaultConfig:
     streaming the values captured at the onset with fresh timestamps
     (`freeze_mode="stale"`: the estimator-stuck case, which looks healthy to a
     client that only checks message age) or stop (`"silent"`). Heartbeats and
-    the rest keep flowing either way.
+    the rest keep flowing either way. `"stamped"` is `"stale"` with the timestamps frozen too.
     """
 
     packet_loss_pct: float = 0.0
@@ -99,6 +102,7 @@ class FaultConfig:
     freeze_telemetry_s: float = math.inf
     freeze_mode: str = "stale"
     takeover_at_s: float | None = None  # the pilot switches to POSCTL at this time (fake clock)
+    no_auto_disarm: bool = False  # the vehicle stays armed on the ground after landing
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -116,8 +120,8 @@ class FaultConfig:
         number("freeze_telemetry_at_s", 0.0, MAX_FAULT_TIME_S, optional=True)
         number("freeze_telemetry_s", 0.0, math.inf)
         number("takeover_at_s", 0.0, MAX_FAULT_TIME_S, optional=True)
-        if self.freeze_mode not in ("stale", "silent"):
-            raise ValueError(f"freeze_mode must be 'stale' or 'silent', got {self.freeze_mode!r}")
+        if self.freeze_mode not in FREEZE_MODES:
+            raise ValueError(f"freeze_mode must be one of {', '.join(FREEZE_MODES)}, got {self.freeze_mode!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
         for name in ("reject_command_ids", "lose_ack_command_ids", "lose_first_command_ids"):

@@ -11,6 +11,7 @@ disarm.
 from __future__ import annotations
 
 import asyncio
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -18,6 +19,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from app.config import FlyConfig
+from app.flight_core import FlightCore
 from app.flight_log import FlightLog, planner_share
 from app.fly import fly_once
 from app.pipeline import Selector
@@ -48,18 +50,23 @@ async def _watch(fake: FakePx4, vehicle: SimVehicle, stop: asyncio.Event, verbos
 def fly_mavlink(track: Track, cfg: FlyConfig, perception: Perception, selector: Selector, seed: int, noise: str,
                 faults: FaultConfig = NO_FAULTS, log_path: Path | None = None, verbose: bool = False,
                 stop_after_s: float | None = None, camera_drop_at_s: float | None = None,
+                camera_fault: tuple[str, float] | None = None,
                 on_fake: Callable[[FakePx4], None] | None = None,
-                on_setpoint: Callable[[float], None] | None = None) -> SimResult:
+                on_setpoint: Callable[[float], None] | None = None,
+                on_core: Callable[[FlightCore], None] | None = None) -> SimResult:
     """One real-time race over MAVLink.
 
     Test hooks: `stop_after_s` asks the program to stop after that many seconds (what SIGTERM does);
-    `camera_drop_at_s` shuts the camera stream down then (the camera disappears); `on_fake(fake)` runs once
+    `camera_drop_at_s` shuts the camera stream down then (the camera disappears); `camera_fault` = (kind,
+    at_s) makes the camera lie from then on (`StreamedCamera.FAULTS`); `on_fake(fake)` runs once
     the fake PX4 is up (e.g. to add `on_tick` probes); `on_setpoint(t)` gets the monotonic send time of every
     setpoint the program streams."""
     t_wall = time.perf_counter()
     vehicle = SimVehicle(track, seed=seed, time_limit_s=cfg.mission.time_limit_s + 30.0)
     fake = FakePx4(vehicle, "udpin://127.0.0.1:0", faults).open()
-    camera = StreamedCamera(fake, 0, noise, seed, camera_hz=cfg.camera.fps)
+    camera = StreamedCamera(fake, 0, noise, seed, camera_hz=cfg.camera.fps,
+                            fault=None if camera_fault is None else camera_fault[0],
+                            fault_at_s=math.inf if camera_fault is None else camera_fault[1])
     closed = threading.Event()
 
     def close_camera() -> None:
@@ -89,7 +96,7 @@ def fly_mavlink(track: Track, cfg: FlyConfig, perception: Perception, selector: 
             loop.call_later(camera_drop_at_s, close_camera)
         try:
             return await fly_once(cfg, track, perception, selector, log, stop,
-                                  priors=approximate_gates(track, seed), on_setpoint=on_setpoint)
+                                  priors=approximate_gates(track, seed), on_setpoint=on_setpoint, on_core=on_core)
         finally:
             if timer is not None:
                 timer.cancel()

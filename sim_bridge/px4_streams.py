@@ -82,15 +82,16 @@ def current_a(v: SimVehicle) -> float:
 
 
 def vehicle_message(mav: mavlink2.MAVLink, msg_id: int, v: SimVehicle, sample: codec.StateSample | None,
-                    echo: Setpoint | None) -> Any | None:
+                    echo: Setpoint | None, stamp_s: float | None = None) -> Any | None:
     """One stream message about `v`, or None when there is nothing to say (e.g. no setpoint to echo).
 
     `sample` is the state the STATE_IDS messages report (the truth, or a frozen
     copy under a fault); they carry the vehicle's own time, so a client can match
-    them to the simulator exactly.
+    them to the simulator exactly (`stamp_s` instead, when a fault freezes the timestamps too).
     """
     t_s = v.t_s
     if msg_id in STATE_IDS:
+        t_s = v.t_s if stamp_s is None else stamp_s
         assert sample is not None
         home = home_of(v)
         if msg_id == mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED:

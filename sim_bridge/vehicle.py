@@ -146,6 +146,7 @@ class SimVehicle:
         self.mode = FlightMode.HOLD
         self.landed_state = LandedState.ON_GROUND
         self.px4_params = dict(DEFAULT_PARAMS)
+        self.auto_disarm = True  # PX4 disarms itself on touchdown in LAND/RTL (a fault can turn it off)
         self.events: list[VehicleEvent] = []
         self.referee = Referee(track.gates, track.geofence.contains, time_limit_s)
         self.home_lat_deg, self.home_lon_deg, self.home_alt_m = home_lat_deg, home_lon_deg, home_alt_m
@@ -437,7 +438,7 @@ class SimVehicle:
         if self.landed_state is not LandedState.ON_GROUND and self.t_s - self._ground_since_t_s > 0.3:
             self.landed_state = LandedState.ON_GROUND
             self._event("landed")
-            if self.armed and self.mode in (FlightMode.LAND, FlightMode.RTL):
+            if self.armed and self.auto_disarm and self.mode in (FlightMode.LAND, FlightMode.RTL):
                 self._disarm("auto-disarm on touchdown")
                 self._set_mode(FlightMode.HOLD, "landed")
 
