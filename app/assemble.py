@@ -11,13 +11,15 @@ from pathlib import Path
 
 import numpy as np
 
-from app.config import FlyConfig, GeofenceConfig, SafetyConfig
+from app.config import ConfigError, FlyConfig, GeofenceConfig, SafetyConfig
 from app.course import Course
 from app.flight_core import FlightCore
 from app.flight_log import FlightLog
+from app.freshness import FreshnessRules
 from app.mission import MissionRules
 from app.pipeline import FixedSelector, Pipeline, PipelineConfig, Selector
 from app.planners import Strategy
+from app.preflight import fence_problems
 from app.safety import Fence, Limits, box_fence, course_fence, cylinder_fence
 from models.perception import Perception
 
@@ -72,6 +74,20 @@ def fence_for(cfg: GeofenceConfig, course: Course) -> Fence:
     return course_fence(pts, cfg.margin_m)
 
 
+def check_fence(cfg: FlyConfig, course: Course) -> None:
+    """ConfigError (one line) when the configured geofence cannot hold the course: nothing is armed then."""
+    problems = fence_problems(fence_for(cfg.safety.geofence, course), course.start.pos,
+                              [(g.pos, float(g.yaw_rad)) for g in course.gates], PipelineConfig().confirm_beyond_m)
+    if problems:
+        more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+        raise ConfigError(f"safety.geofence ({cfg.safety.geofence.kind}) cannot hold the course: "
+                          f"{problems[0]}{more}")
+
+
+def freshness_rules(cfg: SafetyConfig) -> FreshnessRules:
+    return FreshnessRules(frozen_s=cfg.telemetry_frozen_s, max_age_s=cfg.telemetry_max_age_s)
+
+
 def limits_for(cfg: SafetyConfig, course: Course) -> Limits:
     return Limits(fence_for(cfg.geofence, course), cfg.max_speed_m_s, math.radians(cfg.max_tilt_deg))
 
@@ -81,7 +97,8 @@ def mission_rules(cfg: FlyConfig) -> MissionRules:
     return MissionRules(climb_timeout_s=m.climb_timeout_s, time_limit_s=m.time_limit_s,
                         finish_hover_s=m.finish_hover_s, land_timeout_s=m.land_timeout_s,
                         hold_before_land_s=s.hold_before_land_s, link_loss_s=s.link_loss_s,
-                        land_after_loss_s=s.land_after_loss_s, battery_land_pct=s.battery_land_pct)
+                        land_after_loss_s=s.land_after_loss_s, battery_land_pct=s.battery_land_pct,
+                        disarm_after_s=m.disarm_after_s)
 
 
 def build_core(cfg: FlyConfig, course: Course, perception: Perception, selector: Selector, log: FlightLog,
@@ -93,4 +110,4 @@ def build_core(cfg: FlyConfig, course: Course, perception: Perception, selector:
     perception.reset()
     pipe = Pipeline(perception, selector, gates, PipelineConfig(use_filter=cfg.planner.use_filter))
     return FlightCore(pipe, mission_rules(cfg), limits_for(cfg.safety, course), log,
-                      camera_loss_s=cfg.safety.camera_loss_s)
+                      camera_loss_s=cfg.safety.camera_loss_s, freshness=freshness_rules(cfg.safety))

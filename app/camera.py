@@ -78,6 +78,7 @@ class Frame:
     t_s: float
     seq: int
     source_t_s: float | None = None
+    native_hw: tuple[int, int] | None = None  # the captured image's height and width, before resizing
 
 
 @runtime_checkable
@@ -340,7 +341,7 @@ class OpenCVCamera:
             if self._slot is not None:
                 self.frames_dropped += 1
             self._seq += 1
-            self._slot = Frame(rgb, now, self._seq, source_t_s)
+            self._slot = Frame(rgb, now, self._seq, source_t_s, (int(image.shape[0]), int(image.shape[1])))
             self._last_t_s = now
             self._cond.notify_all()
 

@@ -98,7 +98,8 @@ class MissionConfig:
     climb_timeout_s: float = field(default=8.0, metadata=_rng(1.0, 120.0))
     time_limit_s: float = field(default=120.0, metadata=_rng(1.0, 3600.0))  # racing longer than this: land
     finish_hover_s: float = field(default=1.0, metadata=_rng(0.0, 60.0))  # hover after the last gate
-    land_timeout_s: float = field(default=30.0, metadata=_rng(1.0, 600.0))  # landing → disarmed
+    land_timeout_s: float = field(default=30.0, metadata=_rng(1.0, 600.0))  # landing → disarmed, else say so
+    disarm_after_s: float = field(default=3.0, metadata=_rng(0.5, 60.0))  # on the ground, still armed: disarm
 
 
 @dataclass(frozen=True)
@@ -121,6 +122,13 @@ class SafetyConfig:
     link_loss_s: float = field(default=1.0, metadata=_rng(0.1, 30.0))  # no telemetry this long: link lost
     hold_before_land_s: float = field(default=2.0, metadata=_rng(0.0, 60.0))  # after a fault: hold, then land
     battery_land_pct: float = field(default=20.0, metadata=_rng(0.0, 100.0))
+    # Freshness: telemetry whose values or autopilot timestamps stop advancing this long, or a sample older
+    # than telemetry_max_age_s (autopilot clock, latency included): hold, then land.
+    telemetry_frozen_s: float = field(default=0.5, metadata=_rng(0.1, 10.0))
+    telemetry_max_age_s: float = field(default=0.25, metadata=_rng(0.02, 5.0))
+    link_latency_max_s: float = field(default=0.1, metadata=_rng(0.001, 5.0))  # one way: refuse to race above
+    # PX4's own offboard-loss failsafe, read before arming: COM_OF_LOSS_T must not exceed this.
+    px4_offboard_loss_max_s: float = field(default=1.0, metadata=_rng(0.1, 10.0))
     geofence: GeofenceConfig = GeofenceConfig()
 
 

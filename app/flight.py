@@ -12,8 +12,15 @@ with failures handled where they happen. While flying, four things run at once:
 - a telemetry task that logs the vehicle's state at 10 Hz;
 
 plus the watchdog thread, which asks the autopilot for HOLD itself if the streamer or the perception tick
-stops for `safety.watchdog_s`. `stop` (set on SIGTERM/SIGINT) makes the mission hold, land and disarm.
-All tasks are cancelled and awaited before `fly` returns; the autopilot is closed by the caller.
+stops for `safety.watchdog_s`. `stop` (set on SIGTERM, SIGINT, SIGHUP and SIGQUIT: `Signals`) makes the
+mission hold, land and disarm, in every phase: before arming it ends the wait at once (connect included).
+
+Nothing ends the process without a landing. The tasks are supervised: a perception or telemetry task that
+fails tells the mission (hold, then land); a streamer that fails hands the vehicle to
+`_emergency_landing` (HOLD, LAND, disarm once on the ground), which needs nothing but the autopilot.
+Before arming, the preflight checks (`app.preflight`) read PX4's offboard-loss failsafe parameters,
+measure the link's latency and check that the vehicle stands inside the geofence.
+All tasks are cancelled and awaited before `run` returns; the autopilot is closed by the caller.
 """
 
 from __future__ import annotations
@@ -35,7 +42,8 @@ from app.camera import Frame, FrameSource
 from app.config import FlyConfig
 from app.flight_core import FlightCore
 from app.flight_log import FlightLog
-from app.mission import Command, Phase, Reason
+from app.mission import PILOT_MODES, Command, Phase, Reason
+from app.preflight import PX4_PARAMS, latency_problem, position_problem, px4_param_problems
 from app.watchdog import Watchdog
 from firmware_interface.protocol import Autopilot, AutopilotError, NedSetpoint, VehicleTelemetry
 
@@ -43,6 +51,13 @@ STATE_LOG_PERIOD_S = 0.1
 FRESH_FRAME_S = 0.005  # a frame this young is used at once
 START_SAFE_TRIES = 3  # after a refused start: attempts to disarm, and to leave offboard, before saying so
 STATE_SETTLE_S = 1.5  # PX4 reports the armed state and the mode in its 1 Hz heartbeat
+LATENCY_WAIT_S = 3.0  # before arming: how long to wait for the first TIMESYNC answer
+STREAMER_ERRORS_MAX = 3  # consecutive failed streamer steps before the emergency landing takes over
+# Signals that end the flight the way SIGTERM does (hold, land, disarm, exit 0), and signals that are
+# ignored (logged) because their default action would kill or stop the process mid-flight. SIGUSR1 starts
+# the flight when it is the configured start trigger and is ignored otherwise, and after the start.
+SHUTDOWN_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
+IGNORED_SIGNALS = (signal.SIGUSR1, signal.SIGUSR2, signal.SIGALRM, signal.SIGTSTP, signal.SIGTTIN, signal.SIGTTOU)
 
 
 @dataclass(frozen=True)
@@ -84,14 +99,50 @@ class _Recorder:
             self._writer.release()
 
 
-async def wait_for_start(trigger: str, stop: asyncio.Event, poll_s: float = 0.2) -> bool:
-    """True once the start trigger fires, False if `stop` is set first."""
+class Signals:
+    """The process's signals for a whole `uds fly`: installed once on the event loop (main thread only), so
+    that no signal's default action can kill the process between phases. Each one is logged."""
+
+    def __init__(self, stop: asyncio.Event, log: FlightLog, clock: Callable[[], float] = time.monotonic) -> None:
+        self.stop = stop
+        self.log = log
+        self.clock = clock
+        self.started = asyncio.Event()
+        self.accept_start = False  # SIGUSR1 is the start trigger and the flight waits for it
+        self.received: list[str] = []
+        self._installed: list[signal.Signals] = []
+
+    def install(self, loop: asyncio.AbstractEventLoop) -> None:
+        for sig in SHUTDOWN_SIGNALS + IGNORED_SIGNALS:
+            loop.add_signal_handler(sig, self.on_signal, sig)
+            self._installed.append(sig)
+
+    def uninstall(self, loop: asyncio.AbstractEventLoop) -> None:
+        for sig in self._installed:
+            loop.remove_signal_handler(sig)
+        self._installed.clear()
+
+    def on_signal(self, sig: signal.Signals) -> None:
+        name = signal.Signals(sig).name
+        self.received.append(name)
+        if sig in SHUTDOWN_SIGNALS:
+            self.log.write("safety", self.clock(), event="signal", signal=name, detail="stop: hold, land, disarm")
+            self.stop.set()
+        elif sig == signal.SIGUSR1 and self.accept_start:
+            self.log.write("safety", self.clock(), event="signal", signal=name, detail="start trigger")
+            self.started.set()
+        else:
+            self.log.write("safety", self.clock(), event="signal_ignored", signal=name)
+
+
+async def wait_for_start(trigger: str, stop: asyncio.Event, poll_s: float = 0.2,
+                         signals: Signals | None = None) -> bool:
+    """True once the start trigger fires, False if `stop` is set first. `sigusr1` needs `signals`."""
     if trigger == "immediately":
         return not stop.is_set()
-    fired = asyncio.Event()
-    loop = asyncio.get_running_loop()
-    if trigger == "sigusr1":
-        loop.add_signal_handler(signal.SIGUSR1, fired.set)
+    fired = asyncio.Event() if signals is None else signals.started
+    if signals is not None and trigger == "sigusr1":
+        signals.accept_start = True
     try:
         while not stop.is_set() and not fired.is_set():
             if trigger.startswith("file:") and Path(trigger[5:]).exists():
@@ -100,8 +151,25 @@ async def wait_for_start(trigger: str, stop: asyncio.Event, poll_s: float = 0.2)
                 await asyncio.wait_for(fired.wait(), poll_s)
         return fired.is_set() and not stop.is_set()
     finally:
-        if trigger == "sigusr1":
-            loop.remove_signal_handler(signal.SIGUSR1)
+        if signals is not None:
+            signals.accept_start = False
+
+
+async def _unless_stopped(stop: asyncio.Event, aw: Awaitable[Any]) -> tuple[bool, Any]:
+    """(True, its result) when `aw` finishes first (its exception propagates), (False, None) when `stop` is
+    set first: `aw` is then cancelled and awaited."""
+    task = asyncio.ensure_future(aw)
+    stopper = asyncio.ensure_future(stop.wait())
+    try:
+        done, _ = await asyncio.wait({task, stopper}, return_when=asyncio.FIRST_COMPLETED)
+    finally:
+        stopper.cancel()
+    if task in done:
+        return True, task.result()
+    task.cancel()
+    with contextlib.suppress(BaseException):
+        await task
+    return False, None
 
 
 class Flight:
@@ -109,8 +177,9 @@ class Flight:
 
     def __init__(self, cfg: FlyConfig, autopilot: Autopilot, camera: FrameSource, core: FlightCore,
                  log: FlightLog, clock: Callable[[], float] = time.monotonic,
-                 on_setpoint: Callable[[float], None] | None = None) -> None:
+                 on_setpoint: Callable[[float], None] | None = None, signals: Signals | None = None) -> None:
         self.cfg = cfg
+        self.signals = signals
         self._on_setpoint = on_setpoint  # called with the send time of every setpoint (audits, benchmarks)
         self.ap = autopilot
         self.camera = camera
@@ -131,14 +200,21 @@ class Flight:
         cfg = self.cfg
         self.log.write("start", self.clock(), config=_config_json(cfg))
         try:
-            await self.ap.connect(cfg.link.url, timeout_s=cfg.link.connect_timeout_s)
-            self._command_log("connect", "ok")
-            await self.ap.wait_healthy(timeout_s=cfg.link.health_timeout_s)
-            self._command_log("health", "ok")  # ready: connected, healthy, models loaded
+            for what, step in (("connect", lambda: self.ap.connect(cfg.link.url, timeout_s=cfg.link.connect_timeout_s)),
+                               ("health", lambda: self.ap.wait_healthy(timeout_s=cfg.link.health_timeout_s))):
+                finished, _ = await _unless_stopped(stop, step())
+                if not finished:
+                    return self._preflight_end(Reason.SHUTDOWN, f"stopped during {what}", exit_code=0)
+                self._command_log(what, "ok")  # after health: connected, healthy, models loaded
         except AutopilotError as exc:
             return self._preflight_end(Reason.LINK_LOST, f"{exc}")
-        if not await wait_for_start(cfg.mission.start, stop):
+        if not await wait_for_start(cfg.mission.start, stop, signals=self.signals):
             return self._preflight_end(Reason.SHUTDOWN, "stopped before the start trigger", exit_code=0)
+        refused = await self._preflight_checks(stop)
+        if stop.is_set():
+            return self._preflight_end(Reason.SHUTDOWN, "stopped during the preflight checks", exit_code=0)
+        if refused is not None:
+            return refused
         tel = self.ap.telemetry()
         if not np.all(np.isfinite(tel.pos_ned_m)):
             return self._preflight_end(Reason.TELEMETRY_INVALID, "no valid position before arming")
@@ -149,6 +225,9 @@ class Flight:
         except AutopilotError as exc:
             left = await self._make_safe_after_refused_start()  # the arm may have landed, its ack lost
             return self._preflight_end(Reason.COMMAND_FAILED, f"arming refused: {exc}{left}")
+        if stop.is_set():  # stopped while arming: disarm, never take off
+            left = await self._make_safe_after_refused_start()
+            return self._preflight_end(Reason.SHUTDOWN, f"stopped while arming{left}", exit_code=3 if left else 0)
         try:
             await self.ap.start_offboard(here)
             self._command_log("offboard", "ok")
@@ -158,11 +237,11 @@ class Flight:
         self.core.start(self.clock(), self.ap.telemetry())
         self.watchdog.arm("streamer")
         self.watchdog.start()
-        tasks = [asyncio.create_task(self._streamer(stop), name="uds-streamer"),
-                 asyncio.create_task(self._perception(), name="uds-perception"),
+        streamer = asyncio.create_task(self._streamer(stop), name="uds-streamer")
+        tasks = [streamer, asyncio.create_task(self._perception(), name="uds-perception"),
                  asyncio.create_task(self._telemetry_log(), name="uds-telemetry")]
         try:
-            await self._done.wait()
+            await self._supervise(streamer, tasks)
         finally:
             self.watchdog.stop()
             for task in tasks:
@@ -176,6 +255,102 @@ class Flight:
         m = self.core.mission
         self.core.end_record(self.clock())
         return FlightResult(m.exit_code, m.phase.value, None if m.reason is None else m.reason.value, m.detail)
+
+    async def _preflight_checks(self, stop: asyncio.Event) -> FlightResult | None:
+        """PX4's failsafe parameters, the vehicle inside the fence (exit 2: the setup is wrong), the link's
+        latency (exit 3); None when all pass."""
+        cfg = self.cfg
+        params: dict[str, float | None] = {}
+        for name in PX4_PARAMS:
+            try:
+                finished, value = await _unless_stopped(stop, self.ap.get_param(name))
+            except AutopilotError:
+                finished, value = True, None
+            if not finished:
+                return None
+            params[name] = value
+        end = self.clock() + LATENCY_WAIT_S
+        while not math.isfinite(self.ap.telemetry().link_rtt_s) and self.clock() < end and not stop.is_set():
+            await asyncio.sleep(0.05)
+        tel = self.ap.telemetry()
+        setup = px4_param_problems(params, cfg.safety.px4_offboard_loss_max_s)
+        outside = position_problem(self.core.limits.fence, tel.pos_ned_m)
+        setup += [outside] if outside is not None else []
+        latency = latency_problem(tel.link_rtt_s, cfg.safety.link_latency_max_s)
+        self.log.write("preflight", self.clock(), params=params, link_rtt_s=tel.link_rtt_s,
+                       problems=setup + ([latency] if latency else []))
+        if setup:
+            return self._preflight_end(Reason.PREFLIGHT_REFUSED, "; ".join(setup), exit_code=2)
+        if latency is not None:
+            return self._preflight_end(Reason.PREFLIGHT_REFUSED, latency)
+        return None
+
+    async def _supervise(self, streamer: asyncio.Task[None], tasks: list[asyncio.Task[None]]) -> None:
+        """Wait for the flight to end. A task that fails is reported to the mission (hold, then land); a
+        streamer that fails is replaced by the emergency landing."""
+        done_wait = asyncio.create_task(self._done.wait())
+        pending: set[asyncio.Task[Any]] = set(tasks)
+        try:
+            while not self._done.is_set():
+                finished, _ = await asyncio.wait(pending | {done_wait}, return_when=asyncio.FIRST_COMPLETED)
+                for task in finished - {done_wait}:
+                    pending.discard(task)
+                    exc = None if task.cancelled() else task.exception()
+                    if exc is None and task is streamer and self._done.is_set():
+                        continue
+                    what = f"{task.get_name()} failed: {type(exc).__name__}: {_first_line(exc)}" if exc \
+                        else f"{task.get_name()} ended"
+                    self.core.report_fault(what)
+                    self.log.write("safety", self.clock(), event="internal_fault", detail=what)
+                    if task is streamer:
+                        await self._emergency_landing(what)
+                    elif task.get_name() == "uds-perception":
+                        self.watchdog.disarm("perception")  # the fault is known: hold and land, no trip
+        finally:
+            done_wait.cancel()
+
+    async def _emergency_landing(self, why: str) -> None:
+        """The streamer is gone, so the core cannot command: HOLD, LAND, disarm once on the ground, all
+        through the autopilot alone. Ends when the vehicle is disarmed, the link is lost or a pilot takes
+        over; never while it is armed and the program still has the link."""
+        r = self.core.mission.rules
+        m = self.core.mission
+        m.force(self.clock(), Phase.HOLD, Reason.INTERNAL_FAULT, why)
+        self.core.log_events()
+        self.ap.request_hold()
+        with contextlib.suppress(AutopilotError, asyncio.TimeoutError):
+            await asyncio.wait_for(self.ap.hold(), self.cfg.link.command_timeout_s)
+        await asyncio.sleep(r.hold_before_land_s)
+        m.force(self.clock(), Phase.LANDING, Reason.INTERNAL_FAULT, why)
+        self.core.log_events()
+        last_land = last_disarm = -math.inf
+        ground_since: float | None = None
+        while True:
+            now, tel = self.clock(), self.ap.telemetry()
+            if not tel.armed:
+                m.force(now, Phase.LANDED, Reason.DISARMED_ON_GROUND)
+                break
+            if not tel.connected:
+                m.force(now, Phase.ABORTED, Reason.LINK_LOST, "autopilot reports the link down")
+                break
+            if tel.flight_mode in PILOT_MODES:
+                m.force(now, Phase.ABORTED, Reason.TAKEOVER, f"flight mode {tel.flight_mode} while landing")
+                break
+            ground_since = (ground_since if ground_since is not None else now) \
+                if tel.landed_state == "ON_GROUND" else None
+            try:
+                if ground_since is not None and now - ground_since >= r.disarm_after_s and \
+                        now - last_disarm > r.retry_s:
+                    last_disarm = now
+                    await self.ap.disarm()
+                elif tel.flight_mode != "LAND" and ground_since is None and now - last_land > r.retry_s:
+                    last_land = now
+                    await self.ap.land()
+            except AutopilotError as exc:
+                self._command_log("emergency", f"failed: {exc}")
+            await asyncio.sleep(0.1)
+        self.core.log_events()
+        self._done.set()
 
     async def _make_safe_after_refused_start(self, offboard: bool = False) -> str:
         """Leave the vehicle disarmed, and out of offboard, after a refused start. On a lossy link a command
@@ -225,29 +400,25 @@ class Flight:
 
     # ------------------------------------------------------------------ the watchdog (its own thread)
     def _on_watchdog(self, channel: str) -> None:
-        self.ap.request_hold()
+        # The log never raises; request_hold may, and the watchdog then calls this again next period.
         self.log.write("safety", self.clock(), event="watchdog", channel=channel,
                        detail=f"{channel} silent for more than {self.cfg.safety.watchdog_s} s: HOLD requested")
+        self.ap.request_hold()
 
     # ------------------------------------------------------------------ 50 Hz
     async def _streamer(self, stop: asyncio.Event) -> None:
         period = 1.0 / self.cfg.planner.setpoint_hz
         next_t = self.clock()
+        errors = 0
         while True:
-            now = self.clock()
-            ctl = self.core.control(now, self.ap.telemetry(), self.watchdog.tripped, stop.is_set())
-            if ctl.command is Command.STREAM and ctl.setpoint is not None:
-                sp = ctl.setpoint
-                try:
-                    self.ap.set_position_velocity_acceleration_ned(sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2,
-                                                                   sp.yaw_rad)
-                    if self._on_setpoint is not None:
-                        self._on_setpoint(now)
-                except AutopilotError as exc:
-                    self.log.write("safety", now, event="setpoint_refused", detail=str(exc))
-            elif ctl.command in (Command.HOLD, Command.LAND):
-                self._spawn_command(ctl.command)
-            self.watchdog.kick("streamer")
+            try:
+                self._stream_step(stop)
+                errors = 0
+            except Exception as exc:  # noqa: BLE001 - a failed step holds and lands; repeated, the task fails
+                errors += 1
+                self.core.report_fault(f"streamer step failed: {type(exc).__name__}: {_first_line(exc)}")
+                if errors >= STREAMER_ERRORS_MAX:
+                    raise
             if self.core.mission.done:
                 self._done.set()
                 return
@@ -259,8 +430,26 @@ class Flight:
                 await asyncio.wait_for(self._new_plan.wait(), max(0.0, next_t - self.clock()))
             self._new_plan.clear()
 
+    def _stream_step(self, stop: asyncio.Event) -> None:
+        now = self.clock()
+        ctl = self.core.control(now, self.ap.telemetry(), self.watchdog.tripped, stop.is_set())
+        if ctl.command is Command.STREAM and ctl.setpoint is not None:
+            sp = ctl.setpoint
+            try:
+                self.ap.set_position_velocity_acceleration_ned(sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2,
+                                                               sp.yaw_rad)
+                if self._on_setpoint is not None:
+                    self._on_setpoint(now)
+            except AutopilotError as exc:
+                self.log.write("safety", now, event="setpoint_refused", detail=str(exc))
+        elif ctl.command in (Command.HOLD, Command.LAND, Command.DISARM):
+            self._spawn_command(ctl.command)
+        self.watchdog.kick("streamer")
+
     def _spawn_command(self, command: Command) -> None:
-        call: Callable[[], Awaitable[None]] = self.ap.hold if command is Command.HOLD else self.ap.land
+        calls: dict[Command, Callable[[], Awaitable[None]]] = {
+            Command.HOLD: self.ap.hold, Command.LAND: self.ap.land, Command.DISARM: self.ap.disarm}
+        call = calls[command]
 
         async def run() -> None:
             try:
@@ -290,7 +479,8 @@ class Flight:
                 self._recorder.write(frame)
         f = self._frame
         self.core.perception_tick(now, None if f is None else f.image_rgb, math.nan if f is None else f.t_s,
-                                  -1 if f is None else f.seq, self.ap.telemetry())
+                                  -1 if f is None else f.seq, self.ap.telemetry(),
+                                  None if f is None else getattr(f, "native_hw", None))
 
     async def _perception(self) -> None:
         loop = asyncio.get_running_loop()
@@ -324,6 +514,11 @@ class Flight:
                            landed=tel.landed_state, battery_pct=tel.battery_pct, connected=tel.connected,
                            phase=self.core.phase)
             await asyncio.sleep(STATE_LOG_PERIOD_S)
+
+
+def _first_line(exc: BaseException | None) -> str:
+    text = str(exc) if exc is not None else ""
+    return text.splitlines()[0][:200] if text else ""
 
 
 def _yaw_of(quat_wxyz: Any) -> float:

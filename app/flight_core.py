@@ -4,10 +4,13 @@ Two entry points, called by a driver that owns the clock and the autopilot:
 
 - `perception_tick(t, image, frame_t, frame_seq, telemetry)` at the tick rate (15 Hz), from a worker
   thread in flight: one pipeline tick on the newest frame (a frame older than `camera_loss_s` counts as no
-  frame, so the pipeline flies `safe`); it swaps in the new trajectory and logs one `tick` record;
+  frame, so the pipeline flies `safe`; so does one that is not a new frame: `app.freshness`); it swaps in
+  the new trajectory and logs one `tick` record;
 - `control(t, telemetry, watchdog_tripped, shutdown)` at the setpoint rate (50 Hz), on the event loop:
   the mission machine's command for this step and, when it streams, the setpoint sampled from the newest
-  trajectory at `t`, passed through `app.safety.limit_setpoint`.
+  trajectory at `t`, passed through `app.safety.limit_setpoint`. Telemetry freshness is checked here.
+
+`report_fault(detail)` (any thread) tells the mission that a task or thread of the program failed.
 
 The asyncio shell (`app.flight`) drives it on the monotonic clock; the lock-step race drives it on the
 simulator's clock. Only the trajectory reference crosses threads (one assignment, atomic in Python).
@@ -25,6 +28,7 @@ import numpy as np
 
 from app.flight_log import FlightLog
 from app.frames import FloatArray
+from app.freshness import FrameFreshness, FreshnessRules, TelemetryFreshness
 from app.mission import Command, Mission, MissionInputs, MissionRules, Phase
 from app.pipeline import Pipeline, TickOutput, VehicleState
 from app.safety import LimitedSetpoint, Limits, limit_setpoint
@@ -71,7 +75,7 @@ def vehicle_state(tel: VehicleTelemetry) -> VehicleState:
 
 class FlightCore:
     def __init__(self, pipeline: Pipeline, rules: MissionRules, limits: Limits, log: FlightLog,
-                 camera_loss_s: float = 0.5) -> None:
+                 camera_loss_s: float = 0.5, freshness: FreshnessRules | None = None) -> None:
         self.pipeline = pipeline
         self._perception = _TimedPerception(pipeline.perception)
         pipeline.perception = self._perception  # type: ignore[assignment]
@@ -93,6 +97,12 @@ class FlightCore:
         self._out_frame_t = math.nan
         self.frame_to_setpoint_s: deque[float] = deque(maxlen=10_000)  # for `uds bench runtime`
         self.ticks = 0
+        self._tel_fresh = TelemetryFreshness(freshness or FreshnessRules())
+        self._frame_fresh = FrameFreshness(freshness or FreshnessRules())
+        self._frame_problem: str | None = None
+        self._stale: str = ""
+        self._fault_detail = ""
+        self._overdue_logged = False
 
     @property
     def phase(self) -> Phase:
@@ -111,13 +121,28 @@ class FlightCore:
     def climb_setpoint(self) -> tuple[FloatArray, float]:
         return self._climb_target.copy(), self._climb_yaw
 
+    def report_fault(self, detail: str) -> None:
+        """A task or thread of the program failed: the mission holds, then lands (safe from any thread)."""
+        if not self._fault_detail:
+            self._fault_detail = detail or "internal fault"
+
     # ------------------------------------------------------------------ 15 Hz
     def perception_tick(self, t_s: float, image_rgb: np.ndarray | None, frame_t_s: float, frame_seq: int,
-                        tel: VehicleTelemetry) -> TickOutput | None:
+                        tel: VehicleTelemetry, native_hw: tuple[int, int] | None = None) -> TickOutput | None:
         if self.mission.phase not in (Phase.RACE, Phase.FINISH):
             return None
         if not _finite(tel.pos_ned_m, tel.vel_ned_m_s, tel.quat_wxyz, tel.omega_body_rad_s):
             return None  # the streamer keeps the last trajectory; the mission holds if this persists
+        if image_rgb is not None:
+            problem, content_t_s = self._frame_fresh.check(image_rgb, frame_t_s, frame_seq, native_hw)
+            if problem != self._frame_problem:
+                if problem is not None:
+                    self.log.write("safety", t_s, event="frame_rejected", detail=problem)
+                self._frame_problem = problem
+            if problem is not None:
+                image_rgb = None  # not a frame: the camera-loss rules act on it as on a missing frame
+            else:
+                frame_t_s = content_t_s  # a repeated frame is as old as its first appearance
         t0 = time.perf_counter()
         frame_age = t_s - frame_t_s if image_rgb is not None else math.inf
         fresh = image_rgb is not None and frame_age <= self.camera_loss_s
@@ -154,13 +179,24 @@ class FlightCore:
         reached = finite and abs(pos[2] - self._climb_target[2]) < CLIMB_TOL_M and \
             float(np.linalg.norm(vel)) < CLIMB_TOL_M_S
         race_t0 = self._race_t0 if math.isfinite(self._race_t0) else t_s
+        cmd = self._last_sp
+        in_air = tel.landed_state != "ON_GROUND"
+        stale = self._tel_fresh.check(t_s, pos, vel, in_air, tel.autopilot_t_s, tel.sample_age_s(t_s),
+                                      None if cmd is None else cmd.pos_ned_m,
+                                      None if cmd is None else cmd.vel_ned_m_s) or ""
+        if stale and not self._stale:
+            self.log.write("safety", t_s, event="telemetry_stale", detail=stale)
+        self._stale = stale
+        on_ground = finite and tel.landed_state == "ON_GROUND" and \
+            float(np.linalg.norm(vel)) < self.mission.rules.ground_speed_m_s
         return MissionInputs(
             t_s=t_s, connected=tel.connected, telemetry_age_s=max(0.0, age), telemetry_finite=finite,
             armed=tel.armed, flight_mode=tel.flight_mode, battery_pct=tel.battery_pct,
             in_fence=not finite or self.limits.fence.contains(pos, margin_m=1.0), climb_reached=reached,
             course_done=self.pipeline.done, frame_age_s=t_s - max(self._last_frame_t, race_t0),
             perception_age_s=t_s - max(self._last_perception_t, race_t0),
-            watchdog_tripped=watchdog_tripped, shutdown=shutdown)
+            watchdog_tripped=watchdog_tripped, shutdown=shutdown, on_ground=on_ground, telemetry_stale=stale,
+            internal_fault=self._fault_detail, log_failed=self.log.failed)
 
     def control(self, t_s: float, tel: VehicleTelemetry, watchdog_tripped: bool = False,
                 shutdown: bool = False) -> Control:
@@ -171,6 +207,11 @@ class FlightCore:
         if self.mission.phase in STOPPING and before not in STOPPING:
             self._hold_target = self._braking_point(tel)  # kept from HOLD on into LANDING
         self._log_events()
+        if self.mission.overdue and not self._overdue_logged:
+            self._overdue_logged = True
+            self.log.write("safety", t_s, event="land_timeout",
+                           detail=f"still armed {self.mission.rules.land_timeout_s:.0f} s after LAND: "
+                                  "landing kept up, disarm once on the ground")
         if cmd is not Command.STREAM:
             return Control(cmd)
         sp = self._setpoint(t_s)
@@ -207,6 +248,10 @@ class FlightCore:
 
     def _last_yaw(self) -> float:
         return self._last_sp.yaw_rad if self._last_sp is not None else self._climb_yaw
+
+    def log_events(self) -> None:
+        """Log the mission's phase changes not logged yet (the shell calls it after `Mission.force`)."""
+        self._log_events()
 
     def _log_events(self) -> None:
         for ev in self.mission.events[self._events_logged:]:

@@ -16,12 +16,19 @@ simulator seconds in the lock-step race):
 - `end`:     the ending: `phase`, `reason`, `detail`, `exit_code`.
 
 Non-finite numbers are written as null (JSON has no NaN).
+
+A log that cannot be written (a full disk, a file-size limit, a vanished folder) never stops the flight
+program: the first failure prints one line on stderr, `failed` turns true (the mission then holds and
+lands), and from then on the records that tell the flight's story (`start`, `mission`, `command`,
+`safety`, `end`) go to stderr as JSON lines; the per-tick and telemetry records are only counted
+(`dropped`).
 """
 
 from __future__ import annotations
 
 import json
 import math
+import sys
 import threading
 from collections import Counter
 from pathlib import Path
@@ -56,30 +63,74 @@ class FlightLog:
         self._keep = keep or path is None
         self._lock = threading.Lock()
         self._file: IO[str] | None = None
+        self.failure: str | None = None  # why the log stopped being written, None while it is
+        self.dropped = 0
+        self._stderr: IO[str] = sys.stderr
         if self.path is not None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._file = open(self.path, "a", buffering=1, encoding="utf-8")  # noqa: SIM115 - closed in close()
 
+    @property
+    def failed(self) -> bool:
+        return self.failure is not None
+
     def write(self, kind: str, t_s: float, **fields: Any) -> None:
+        """Append one record; never raises for a write that fails (see the module's docstring)."""
         rec = {"kind": kind, "t_s": _clean(float(t_s)), **{k: _clean(v) for k, v in fields.items()}}
+        line = json.dumps(rec, separators=(",", ":")) + "\n"
         with self._lock:
             if self._keep:
                 self.records.append(rec)
-            if self._file is not None:
-                self._file.write(json.dumps(rec, separators=(",", ":")) + "\n")
+            if self._file is not None and self.failure is None:
+                try:
+                    self._file.write(line)
+                    return
+                except (OSError, ValueError) as exc:  # ENOSPC, EFBIG (a file-size limit), a closed file
+                    self._fail(exc)
+            if self.failure is not None:
+                if kind in _STDERR_KINDS:
+                    self._to_stderr(line)
+                else:
+                    self.dropped += 1
+
+    def _fail(self, exc: BaseException) -> None:
+        why = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
+        self.failure = f"{self.path}: {why}"
+        self._to_stderr(f"uds: flight log cannot be written ({self.failure}); "
+                        "flight events go to stderr from here\n")
+        file, self._file = self._file, None
+        if file is not None:
+            try:
+                file.close()
+            except (OSError, ValueError):
+                pass
+
+    def _to_stderr(self, text: str) -> None:
+        try:
+            self._stderr.write(text)
+            self._stderr.flush()
+        except (OSError, ValueError):
+            pass  # nowhere left to write: the flight goes on regardless
 
     def close(self) -> None:
         with self._lock:
-            if self._file is not None:
-                self._file.flush()
-                self._file.close()
-                self._file = None
+            file, self._file = self._file, None
+            if file is not None:
+                try:
+                    file.flush()
+                    file.close()
+                except (OSError, ValueError) as exc:
+                    if self.failure is None:
+                        self._fail(exc)
 
     def __enter__(self) -> FlightLog:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+_STDERR_KINDS = frozenset({"start", "mission", "command", "safety", "end"})
 
 
 def read_log(path: str | Path) -> list[dict[str, Any]]:

@@ -12,19 +12,19 @@ program's control (course done, or SIGTERM/SIGINT), 3 when a fault ended the fli
 from __future__ import annotations
 
 import asyncio
-import signal
 import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from app.assemble import build_core, load_models
+from app.assemble import build_core, check_fence, load_models
 from app.camera import CameraSourceConfig, open_camera
 from app.config import FlyConfig
 from app.course import Course, load_course
-from app.flight import Flight, FlightResult
+from app.flight import Flight, FlightResult, Signals, _unless_stopped
 from app.flight_core import FlightCore
 from app.flight_log import FlightLog
 from app.pipeline import Selector
@@ -48,35 +48,47 @@ async def fly_once(cfg: FlyConfig, course: Course, perception: Perception, selec
                    priors: list[tuple[np.ndarray, float]] | None = None,
                    on_setpoint: Callable[[float], None] | None = None,
                    on_core: Callable[[FlightCore], None] | None = None) -> FlightResult:
-    """Open the camera and the autopilot the config names, fly, close both. SIGINT/SIGTERM set `stop`."""
+    """Open the camera and the autopilot the config names, fly, close both. The process's signals are
+    handled for the whole call (`app.flight.Signals`): SIGINT, SIGTERM, SIGHUP, SIGQUIT set `stop`."""
     from firmware_interface.mavsdk_link import MavsdkAutopilot
 
     stop = stop or asyncio.Event()
     loop = asyncio.get_running_loop()
-    handled: list[signal.Signals] = []
+    signals = Signals(stop, log)
     if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.add_signal_handler(sig, stop.set)
-            handled.append(sig)
-    c = cfg.camera
-    camera = await loop.run_in_executor(None, open_camera, CameraSourceConfig(
-        c.source, c.width_px, c.height_px, c.fps, open_timeout_s=c.open_timeout_s))
-    ap = MavsdkAutopilot(command_timeout_s=cfg.link.command_timeout_s)
+        signals.install(loop)
     try:
-        core = build_core(cfg, course, perception, selector, log, priors=priors)
-        if on_core is not None:
-            on_core(core)
-        return await Flight(cfg, ap, camera, core, log, on_setpoint=on_setpoint).run(stop)
+        c = cfg.camera
+        opening = loop.run_in_executor(None, open_camera, CameraSourceConfig(
+            c.source, c.width_px, c.height_px, c.fps, open_timeout_s=c.open_timeout_s))
+        opened, camera = await _unless_stopped(stop, opening)
+        if not opened:  # stopped while the camera opens: close it once it has, never fly
+            def close_when_open(f: asyncio.Future[Any]) -> None:
+                if not f.cancelled() and f.exception() is None:
+                    f.result().close()
+
+            opening.add_done_callback(close_when_open)
+            result = FlightResult(0, "preflight", "shutdown", "stopped while opening the camera")
+            log.write("end", time.monotonic(), phase="preflight", reason="shutdown", detail=result.detail,
+                      exit_code=0, ticks=0)
+            return result
+        ap = MavsdkAutopilot(command_timeout_s=cfg.link.command_timeout_s)
+        try:
+            core = build_core(cfg, course, perception, selector, log, priors=priors)
+            if on_core is not None:
+                on_core(core)
+            return await Flight(cfg, ap, camera, core, log, on_setpoint=on_setpoint, signals=signals).run(stop)
+        finally:
+            await ap.close()
+            await loop.run_in_executor(None, camera.close)
     finally:
-        await ap.close()
-        await loop.run_in_executor(None, camera.close)
-        for sig in handled:
-            loop.remove_signal_handler(sig)
+        signals.uninstall(loop)
 
 
 def run_fly(cfg: FlyConfig, log_path: Path | None = None) -> tuple[FlightResult, Path]:
     """Load what the config names (raising on bad input), fly, and return the result and the log's path."""
     course = load_course(cfg.course.track)
+    check_fence(cfg, course)
     perception, selector = load_models(cfg)
     path = log_path or log_path_for(cfg)
     log = FlightLog(path)

@@ -11,25 +11,31 @@ it on the simulator's clock. The command it returns is what the caller does this
 - STREAM: send this step's setpoint (CLIMB, RACE, FINISH; and HOLD or LANDING while the autopilot is
   still in OFFBOARD, so a lost HOLD or LAND command never leaves the vehicle on a stale target);
 - HOLD / LAND: send that command once (again if it did not take effect within `retry_s`);
+- DISARM: landed but still armed (PX4 normally disarms itself): disarm (again after `retry_s`);
 - STOP: stop commanding (leave offboard if the link still carries it) and never re-engage;
 - NONE: nothing.
 
 Rules, checked in this order every step (the first that fires wins):
 1. link: no telemetry for `link_loss_s` or the autopilot reports the link down → ABORTED (LINK_LOST);
 2. disarmed while the app flies it → ABORTED (DISARMED); landed and disarmed while LANDING → LANDED;
-3. the watchdog tripped (it already asked for HOLD from its own thread) → HOLD (WATCHDOG);
+3. the watchdog tripped (it already asked for HOLD from its own thread) → HOLD (WATCHDOG); a task or
+   thread of the program failed → HOLD (INTERNAL_FAULT); the flight log cannot be written (it goes to
+   stderr instead) → HOLD (LOG_FAILED);
 4. pilot takeover: a flight mode the app did not ask for (anything but OFFBOARD while it streams; a pilot
    mode while it holds or lands) → ABORTED (TAKEOVER); the app stays out;
 5. shutdown requested (SIGTERM/SIGINT) → HOLD (SHUTDOWN), then land;
-6. telemetry not finite for `link_loss_s` → HOLD (TELEMETRY_INVALID);
+6. telemetry not finite for `link_loss_s` → HOLD (TELEMETRY_INVALID); telemetry stale (frozen values or
+   timestamps, or older than allowed: `app.freshness`) → HOLD (TELEMETRY_STALE);
 7. battery below `battery_land_pct` → LANDING (LOW_BATTERY);
 8. the vehicle outside the geofence → HOLD (GEOFENCE);
 9. racing without a camera frame, or without a valid perception output, for `land_after_loss_s`
    → HOLD (CAMERA_LOST / PERCEPTION_LOST) (shorter losses fly `safe`: the pipeline brakes and hovers);
 10. racing longer than `time_limit_s` → HOLD (TIME_LIMIT);
 11. progress: CLIMB → RACE when the climb target is reached, RACE → FINISH after the last gate,
-    FINISH → LANDING after `finish_hover_s`, HOLD → LANDING after `hold_before_land_s`,
-    LANDING → ABORTED (LAND_TIMEOUT) if still armed after `land_timeout_s`.
+    FINISH → LANDING after `finish_hover_s`, HOLD → LANDING after `hold_before_land_s`;
+    while LANDING: DISARM once on the ground for `disarm_after_s` and still armed; past `land_timeout_s`
+    the landing is `overdue` (the shell says so once) and LAND is kept up: the program never walks away
+    from an armed vehicle while it still has the link.
 
 Exit code: 0 when LANDED after the course or a shutdown, 3 for every other ending.
 """
@@ -57,6 +63,7 @@ class Command(str, Enum):
     STREAM = "stream"
     HOLD = "hold"
     LAND = "land"
+    DISARM = "disarm"
     STOP = "stop"
 
 
@@ -81,6 +88,10 @@ class Reason(str, Enum):
     TIME_LIMIT = "time_limit"
     LAND_TIMEOUT = "land_timeout"
     COMMAND_FAILED = "command_failed"
+    TELEMETRY_STALE = "telemetry_stale"
+    INTERNAL_FAULT = "internal_fault"
+    LOG_FAILED = "log_failed"
+    PREFLIGHT_REFUSED = "preflight_refused"
 
 
 STREAMING = (Phase.CLIMB, Phase.RACE, Phase.FINISH)
@@ -102,6 +113,8 @@ class MissionRules:
     land_after_loss_s: float = 3.0
     battery_land_pct: float = 20.0
     retry_s: float = 1.5  # a HOLD or LAND that has not shown in the flight mode by then is sent again
+    disarm_after_s: float = 3.0  # on the ground and still armed this long while landing: disarm
+    ground_speed_m_s: float = 0.3  # "on the ground" also needs the vehicle at rest
 
 
 @dataclass(frozen=True)
@@ -122,6 +135,10 @@ class MissionInputs:
     perception_age_s: float  # since the newest valid perception output (inf before the first)
     watchdog_tripped: bool = False
     shutdown: bool = False
+    on_ground: bool = False  # the autopilot's landed state says ON_GROUND and the vehicle is at rest
+    telemetry_stale: str = ""  # why telemetry is stale ("" when fresh)
+    internal_fault: str = ""  # a task or thread that failed ("" when none)
+    log_failed: bool = False
 
 
 @dataclass(frozen=True)
@@ -146,6 +163,8 @@ class Mission:
         self._race_t0_s = math.nan
         self._last_command_t_s = -math.inf
         self._bad_telemetry_since: float | None = None
+        self._ground_since: float | None = None
+        self.overdue = False  # still armed `land_timeout_s` after LAND
 
     @property
     def done(self) -> bool:
@@ -182,6 +201,12 @@ class Mission:
         self._go(t_s, Phase.ABORTED, reason, detail)
         return Command.STOP
 
+    def force(self, t_s: float, phase: Phase, reason: Reason, detail: str = "") -> None:
+        """Set the phase from outside the machine: the shell's emergency landing, flown when the streamer
+        that drives `update` is gone."""
+        if self.phase is not phase:
+            self._go(t_s, phase, reason, detail)
+
     def command_failed(self, t_s: float, command: Command, detail: str) -> None:
         """A HOLD or LAND the autopilot refused: a refused HOLD goes straight to landing."""
         if command is Command.HOLD and self.phase is Phase.HOLD:
@@ -205,6 +230,10 @@ class Mission:
         # 3. watchdog (it has already asked for HOLD itself)
         if x.watchdog_tripped and self.phase in STREAMING:
             return self._fault(t, Reason.WATCHDOG, "streamer or perception stalled")
+        if x.internal_fault and self.phase in STREAMING:
+            return self._fault(t, Reason.INTERNAL_FAULT, x.internal_fault)
+        if x.log_failed and self.phase in STREAMING:
+            return self._fault(t, Reason.LOG_FAILED, "the flight log cannot be written")
         # 4. pilot takeover
         mode = x.flight_mode
         if (self.phase in STREAMING and mode != "OFFBOARD") or \
@@ -221,6 +250,8 @@ class Mission:
                 return self._fault(t, Reason.TELEMETRY_INVALID, "non-finite telemetry")
         else:
             self._bad_telemetry_since = None
+        if x.telemetry_stale and self.phase in STREAMING:
+            return self._fault(t, Reason.TELEMETRY_STALE, x.telemetry_stale)
         # 7. battery
         if self.phase in STREAMING + (Phase.HOLD,) and math.isfinite(x.battery_pct) and \
                 x.battery_pct < r.battery_land_pct:
@@ -267,8 +298,16 @@ class Mission:
                 return Command.STREAM  # until HOLD shows: a fresh hover target, never a stale one
             return Command.NONE
         elif self.phase is Phase.LANDING:
-            if since > r.land_timeout_s:
-                return self._abort(t, Reason.LAND_TIMEOUT, f"still armed {r.land_timeout_s:.0f} s after LAND")
+            self.overdue = since > r.land_timeout_s
+            if x.on_ground:
+                self._ground_since = t if self._ground_since is None else self._ground_since
+                if t - self._ground_since >= r.disarm_after_s:
+                    if t - self._last_command_t_s > r.retry_s:
+                        self._last_command_t_s = t
+                        return Command.DISARM
+                    return Command.NONE
+            else:
+                self._ground_since = None
             if x.flight_mode != "LAND" and t - self._last_command_t_s > r.retry_s:
                 self._last_command_t_s = t
                 return Command.LAND

@@ -12,6 +12,12 @@ Rules the paper leaves open (decided as a user flying a real drone would expect)
 - **Target gate.** The core keeps its own index of the gate it is flying to. It advances when the drone
   crosses the estimated gate plane (forward, within `pass_radius_m` of the estimated centre); then the
   filter restarts from the track file's approximate position of the next gate, used only as a prior.
+- **The last gate is passed, not assumed.** Crossing the last gate's *estimated* plane does not end the
+  course: the drone flies on to a point `confirm_beyond_m` beyond it, and the course is done when it
+  crosses that point's plane. Should the gate be seen ahead of the drone meanwhile (within
+  `revert_within_m` of the estimate, facing the same way), the estimate was short: the target goes back
+  to the gate, re-estimated from that sighting. Without this a short estimate of the last gate ends the
+  course in front of it.
 - **Commit.** Closer than `commit_within_m` to the estimated centre the gate overflows the view and DroNet's
   errors grow, so the estimate is frozen and the current trajectory flown through the gate unchanged.
   After a pass, a measurement within `previous_gate_m` of the gate just passed is that gate seen again,
@@ -56,6 +62,7 @@ class TickReason(str, Enum):
     DONE = "done"  # every gate passed: `safe` (hover)
 
 
+CONFIRM_TOL_M = 0.3
 # The reasons after which a close gate is committed to: the drone was flying toward a measured gate.
 _COMMITTABLE = (TickReason.TRACK, TickReason.COAST, TickReason.COMMIT)
 
@@ -78,6 +85,8 @@ class PipelineConfig:
     previous_gate_m: float = 2.0  # a measurement this close to the gate just passed is that gate, not the next
     first_range_min_m: float = 2.5  # a target not yet seen is never this close (gates stand ≥ 3.5 m apart)
     revert_margin_m: float = 0.5  # the passed gate seen this far ahead of the drone: the pass did not happen
+    confirm_beyond_m: float = 1.5  # the last gate counts once the drone is this far beyond its estimated plane
+    revert_within_m: float = 4.0  # while confirming, a gate seen ahead this close to the estimate is that gate
     filter: FilterConfig = field(default_factory=FilterConfig)
 
 
@@ -141,6 +150,7 @@ class Pipeline:
         self._out: TickOutput | None = None
         self._prev_side: float | None = None
         self._passed: FloatArray | None = None  # estimated centre of the gate passed last
+        self._confirming: tuple[FloatArray, float] | None = None  # the last gate's estimate, plane crossed
         self.reverts = 0
 
     @property
@@ -148,9 +158,17 @@ class Pipeline:
         return self.target >= len(self.priors)
 
     def _gate(self) -> tuple[FloatArray, float]:
+        if self._confirming is not None:  # the point beyond the last gate that confirms its pass
+            pos, yaw = self._confirming
+            return pos + self.config.confirm_beyond_m * np.array([math.cos(yaw), math.sin(yaw), 0.0]), yaw
         if self.config.use_filter or self._last_raw is None:
             return self.filter.pos_ned_m, self.filter.yaw_rad
         return self._last_raw
+
+    @property
+    def confirming(self) -> bool:
+        """The last gate's estimated plane is crossed; the pass is not confirmed yet."""
+        return self._confirming is not None
 
     def _advance_if_passed(self, pos_ned_m: FloatArray) -> None:
         gate_pos, gate_yaw = self._gate()
@@ -158,9 +176,17 @@ class Pipeline:
         rel = np.asarray(pos_ned_m) - gate_pos
         side = float(rel @ normal)
         lateral = float(np.linalg.norm(rel - side * normal))
-        crossed = self._prev_side is not None and self._prev_side < 0.0 <= side
+        # The confirming point is a place to reach, not a plane to fly through (a strategy that stops
+        # there, min-jerk-stop, ends on it): within `CONFIRM_TOL_M` of it counts.
+        plane = -CONFIRM_TOL_M if self._confirming is not None else 0.0
+        crossed = self._prev_side is not None and self._prev_side < plane <= side
         self._prev_side = side
         if crossed and lateral <= self.config.pass_radius_m and self._seen_target:
+            if self.target == len(self.priors) - 1 and self._confirming is None:
+                self._confirming = (np.array(gate_pos, float), float(gate_yaw))
+                self._prev_side = None
+                return
+            self._confirming = None
             self._passed = gate_pos
             self.target += 1
             self._prev_side = None
@@ -176,6 +202,15 @@ class Pipeline:
             return False
         normal = np.array([math.cos(m.yaw_rad), math.sin(m.yaw_rad), 0.0])
         return float((np.asarray(pos_ned_m) - m.pos_ned_m) @ normal) < -self.config.revert_margin_m
+
+    def _last_gate_ahead(self, m: GateMeasurement, pos_ned_m: FloatArray) -> bool:
+        """While confirming: `m` is the last gate, still ahead of the drone (its estimate was short)."""
+        assert self._confirming is not None
+        est_pos, est_yaw = self._confirming
+        normal = np.array([math.cos(m.yaw_rad), math.sin(m.yaw_rad), 0.0])
+        facing = abs(math.remainder(m.yaw_rad - est_yaw, 2.0 * math.pi)) < math.radians(45.0)
+        near = float(np.linalg.norm(m.pos_ned_m - est_pos)) <= self.config.revert_within_m
+        return facing and near and float((np.asarray(pos_ned_m) - m.pos_ned_m) @ normal) < -self.config.revert_margin_m
 
     def _revert(self, m: GateMeasurement) -> None:
         self.target -= 1
@@ -205,7 +240,9 @@ class Pipeline:
         if self.done:
             return self._emit(t_s, start, Strategy.SAFE, None, None, est, self._feats(state, rot, est),
                               TickReason.DONE)
-        committed = self._seen_target and float(np.linalg.norm(self._gate()[0] - state.pos_ned_m)) \
+        # While confirming the last gate every sighting counts (it may show the gate still ahead).
+        committed = self._confirming is None and self._seen_target and \
+            float(np.linalg.norm(self._gate()[0] - state.pos_ned_m)) \
             < self.config.commit_within_m
         if committed and not fault and self._out is not None and self._out.reason in _COMMITTABLE:
             # Close to the gate: fly the current trajectory through it; re-timing it here only adds jitter.
@@ -218,7 +255,16 @@ class Pipeline:
             stale = (self._passed is not None and float(np.linalg.norm(m.pos_ned_m - self._passed))
                      < self.config.previous_gate_m) or (not self._seen_target
                                                         and est.pose[0] < self.config.first_range_min_m)
-            if stale and self._still_ahead(m, state.pos_ned_m):
+            if self._confirming is not None:
+                if self._last_gate_ahead(m, state.pos_ned_m):
+                    self._confirming = None
+                    self.filter.reset(*self.priors[self.target])
+                    self.filter.update(m)
+                    self._last_raw = (m.pos_ned_m, m.yaw_rad)
+                    self._prev_side = None
+                    self._last_seen_t = t_s
+                    self.reverts += 1
+            elif stale and self._still_ahead(m, state.pos_ned_m):
                 self._revert(m)
                 self._last_seen_t = t_s
             elif not stale and self.filter.update(m):
@@ -228,6 +274,7 @@ class Pipeline:
         feats = self._feats(state, rot, est)
         chosen, probs = self.selector.select(feats, est)
         visible_recently = self._last_seen_t is not None and t_s - self._last_seen_t <= self.config.coast_s
+        visible_recently = visible_recently or self._confirming is not None  # the gate is behind: fly on
         if fault:
             return self._emit(t_s, start, Strategy.SAFE, None, probs, est, feats, TickReason.FAULT)
         if not visible_recently:

@@ -5,10 +5,15 @@ loop or perception worker stalls keeps the drone flying a stale target. The watc
 the event loop: its thread checks every `period_s` and, when an armed channel (e.g. "streamer",
 "perception") has not been kicked for `limit_s`, it sets `tripped` and calls `on_trip(channel)` once,
 from its own thread (the callback must be thread-safe and must not wait on the event loop).
+
+The thread cannot die: an exception from a check or from the callback is printed as one line on stderr
+and the callback is tried again at the next period (until it returns), so a HOLD request that failed
+once is repeated.
 """
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -27,6 +32,8 @@ class Watchdog:
         self._thread: threading.Thread | None = None
         self.tripped_by: str | None = None
         self.tripped_at_s: float | None = None
+        self._delivered = False  # on_trip has returned for the trip
+        self.errors = 0
 
     @property
     def tripped(self) -> bool:
@@ -50,7 +57,9 @@ class Watchdog:
 
     def check(self) -> str | None:
         """One check (the thread calls this; tests may call it directly). Returns the channel that tripped."""
-        if self.tripped:
+        if self.tripped_by is not None:
+            if not self._delivered:  # the callback raised last time: try it again
+                self._deliver(self.tripped_by)
             return None
         now = self._clock()
         with self._lock:
@@ -58,12 +67,26 @@ class Watchdog:
         if not late:
             return None
         self.tripped_by, self.tripped_at_s = late[0], now
-        self._on_trip(late[0])
+        self._deliver(late[0])
         return late[0]
+
+    def _deliver(self, channel: str) -> None:
+        self._on_trip(channel)
+        self._delivered = True
 
     def _run(self) -> None:
         while not self._stop.wait(self.period_s):
-            self.check()
+            try:
+                self.check()
+            except Exception as exc:  # noqa: BLE001 - the thread that must not die
+                self.errors += 1
+                if self.errors <= 3:
+                    try:
+                        print(f"uds: watchdog: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
+                              f"{' (further errors are only counted)' if self.errors == 3 else ''}",
+                              file=sys.stderr, flush=True)
+                    except (OSError, ValueError):
+                        pass
 
     def start(self) -> Watchdog:
         self._thread = threading.Thread(target=self._run, name="uds-watchdog", daemon=True)

@@ -13,14 +13,24 @@ Design choices, from what was measured against MAVSDK 4.1:
 - MAVSDK re-sends the last setpoint at 20 Hz until offboard is stopped: a
   stalled app keeps flying a stale target, so the app's watchdog must hold or
   stop offboard well inside COM_OF_LOSS_T.
+- Freshness: MAVSDK's position telemetry carries no timestamp, so the raw
+  LOCAL_POSITION_NED (its `time_boot_ms`) comes through the `mavlink_direct`
+  plugin, and a TIMESYNC request every `timesync_period_s` measures the round
+  trip and the offset between the autopilot's clock and ours (PX4 answers a
+  request, tc1 = 0, with its own boot time in ns). The offset is taken from the
+  fastest of the recent round trips, where the one-way delays are most nearly
+  symmetric.
 """
 
 from __future__ import annotations
 
 import asyncio
+import collections
 import contextlib
+import json
 import logging
 import math
+import threading
 import time
 from collections.abc import AsyncIterator, Callable
 from typing import Any
@@ -30,6 +40,7 @@ import numpy as np
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, MavsdkConnectionError
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.plugins.action import Action
+from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkMessage
 from mavsdk.plugins.offboard import (
     AccelerationNed,
     Offboard,
@@ -37,6 +48,7 @@ from mavsdk.plugins.offboard import (
     PositionNedYaw,
     VelocityNedYaw,
 )
+from mavsdk.plugins.param import Param, ParamError, ParamResult
 
 from firmware_interface.protocol import AutopilotError, FloatArray, Health, NedSetpoint, VehicleTelemetry
 
@@ -45,6 +57,7 @@ _mavsdk_log = logging.getLogger("mavsdk")
 _LOG_LEVELS = {0: logging.DEBUG, 1: logging.INFO, 2: logging.WARNING, 3: logging.ERROR}
 _MODE_NAMES = {"RETURN_TO_LAUNCH": "RTL"}  # MAVSDK's names → protocol.FLIGHT_MODES
 _log_routed = False
+TIMESYNC_KEEP = 8  # the offset comes from the fastest of this many recent round trips
 
 
 def _route_mavsdk_log() -> None:
@@ -82,6 +95,10 @@ class _Cache:
         self.connected = False
         self.battery_pct = math.nan
         self.health = Health(False, False, False, False)
+        # Written from MAVSDK's own thread (mavlink_direct callbacks); single assignments only.
+        self.autopilot_t_s = math.nan
+        self.clock_offset_s = math.nan
+        self.link_rtt_s = math.nan
 
 
 class MavsdkAutopilot:
@@ -94,13 +111,21 @@ class MavsdkAutopilot:
         close_timeout_s: float = 5.0,
         confirm_timeout_s: float = 3.0,
         route_log: bool = True,
+        timesync_period_s: float = 0.5,
     ) -> None:
         self.command_timeout_s = command_timeout_s
         self.confirm_timeout_s = confirm_timeout_s
         self.offboard_prestream_s = offboard_prestream_s
         self.close_timeout_s = close_timeout_s
         self.route_log = route_log
+        self.timesync_period_s = timesync_period_s
         self._mavsdk: Mavsdk | None = None
+        self._direct: MavlinkDirect | None = None
+        self._param: Param | None = None
+        self._direct_subs: list[Any] = []
+        self._timesync_sent: dict[int, float] = {}  # ts1 (local ns) of the requests still unanswered
+        self._timesync_lock = threading.Lock()  # the answers arrive on MAVSDK's thread
+        self._timesync: collections.deque[tuple[float, float]] = collections.deque(maxlen=TIMESYNC_KEEP)
         self._action: Action | None = None
         self._offboard: Offboard | None = None
         self._telemetry: TelemetryAsync | None = None
@@ -131,6 +156,8 @@ class MavsdkAutopilot:
         self._action = Action(system._system)
         self._offboard = Offboard(system._system)
         self._telemetry = TelemetryAsync(system)
+        self._param = Param(system._system)
+        self._start_freshness(system._system)
         self._cache.connected = True
         tel = self._telemetry
         self._spawn(tel.subscribe_position_velocity_ned(), self._on_position_velocity)
@@ -145,6 +172,12 @@ class MavsdkAutopilot:
         self._spawn(system.is_connected_state(), self._on_connected)
 
     async def close(self) -> None:
+        direct, self._direct = self._direct, None
+        subs, self._direct_subs = self._direct_subs, []
+        for sub in subs:
+            with contextlib.suppress(Exception):
+                assert direct is not None
+                direct.unsubscribe_message(sub)
         tasks, self._tasks = self._tasks, []
         for task in tasks:
             task.cancel()
@@ -154,6 +187,7 @@ class MavsdkAutopilot:
             await asyncio.wait(list(self._inflight), timeout=self.close_timeout_s)
         mav, self._mavsdk = self._mavsdk, None
         self._action = self._offboard = self._telemetry = None
+        self._param = None
         self._stream_since_s = None
         self._cache.connected = False
         if mav is not None:
@@ -212,12 +246,86 @@ class MavsdkAutopilot:
     def _on_connected(self, connected: bool) -> None:
         self._cache.connected = bool(connected)
 
+    # ------------------------------------------------------------------ freshness (the autopilot's clock)
+    def _start_freshness(self, system: Any) -> None:
+        try:
+            self._direct = MavlinkDirect(system)
+            self._direct_subs = [
+                self._direct.subscribe_message("LOCAL_POSITION_NED", self._on_raw_position),
+                self._direct.subscribe_message("TIMESYNC", self._on_timesync),
+            ]
+        except (RuntimeError, ValueError) as exc:  # a MAVSDK without the plugin: freshness stays unknown
+            log.warning("MAVSDK mavlink_direct unavailable (%s): telemetry age cannot be measured", exc)
+            self._direct = None
+            return
+        self._tasks.append(asyncio.get_running_loop().create_task(self._timesync_loop()))
+
+    def _on_raw_position(self, msg: Any, _user_data: Any) -> None:
+        try:
+            self._cache.autopilot_t_s = float(json.loads(msg.fields_json)["time_boot_ms"]) / 1000.0
+        except (ValueError, KeyError, TypeError):
+            pass
+
+    def _on_timesync(self, msg: Any, _user_data: Any) -> None:
+        now_ns = time.monotonic_ns()
+        try:
+            fields = json.loads(msg.fields_json)
+            tc1, ts1 = int(fields["tc1"]), int(fields["ts1"])
+        except (ValueError, KeyError, TypeError):
+            return
+        with self._timesync_lock:
+            ours = tc1 != 0 and self._timesync_sent.pop(ts1, None) is not None
+        if not ours:
+            return  # a request, or an answer to someone else's request (MAVSDK's own, a ground station's)
+        rtt_s = (now_ns - ts1) * 1e-9
+        # local = autopilot + offset, with the answer taken half-way through the round trip
+        offset_s = 0.5 * (ts1 + now_ns) * 1e-9 - tc1 * 1e-9
+        self._timesync.append((rtt_s, offset_s))
+        c = self._cache
+        c.link_rtt_s = rtt_s
+        c.clock_offset_s = min(self._timesync)[1]
+
+    async def _timesync_loop(self) -> None:
+        while True:
+            direct = self._direct
+            if direct is not None:
+                ts1 = time.monotonic_ns()
+                with self._timesync_lock:
+                    if len(self._timesync_sent) > 64:  # answers lost on the link: forget the oldest
+                        self._timesync_sent.pop(next(iter(self._timesync_sent)))
+                    self._timesync_sent[ts1] = time.monotonic()
+                msg = MavlinkMessage("TIMESYNC", 0, 0, 1, 1, json.dumps({"tc1": 0, "ts1": ts1}))
+                try:
+                    direct.send_message(msg)
+                except Exception as exc:  # noqa: BLE001 - a failed send only leaves the offset older
+                    log.debug("TIMESYNC send failed: %s", exc)
+            await asyncio.sleep(self.timesync_period_s)
+
     def telemetry(self) -> VehicleTelemetry:
         c = self._cache
         pos, vel, quat, omega = (np.asarray(v, float) for v in (c.pos_ned_m, c.vel_ned_m_s, c.quat_wxyz,
                                                                c.omega_body_rad_s))
         return VehicleTelemetry(c.t_s, pos, vel, quat, omega, c.armed,
-                                c.flight_mode, c.landed_state, c.in_air, c.connected, c.battery_pct)
+                                c.flight_mode, c.landed_state, c.in_air, c.connected, c.battery_pct,
+                                c.autopilot_t_s, c.clock_offset_s, c.link_rtt_s)
+
+    async def get_param(self, name: str) -> float | None:
+        param = self._require(self._param, "get_param")
+        loop = asyncio.get_running_loop()
+        last: ParamError | None = None
+        # PX4 parameters are REAL32 or INT32; MAVSDK asks for one type and says WRONG_TYPE for the other.
+        for getter in (param.get_param_float, param.get_param_int):
+            try:
+                return float(await loop.run_in_executor(None, getter, name))
+            except ParamError as exc:
+                last = exc
+                if exc.result == ParamResult.WRONG_TYPE:
+                    continue
+                if exc.result == ParamResult.DOES_NOT_EXIST:
+                    return None
+                break
+        assert last is not None
+        raise AutopilotError(last.result.name, "get_param", name)
 
     async def wait_healthy(self, timeout_s: float = 10.0) -> Health:
         end = time.monotonic() + timeout_s

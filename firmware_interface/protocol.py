@@ -70,6 +70,13 @@ class VehicleTelemetry:
     sample arrived, NaN before the first one. Arrays are read-only; NaN until
     their first message. flight_mode is one of FLIGHT_MODES, landed_state one of
     LANDED_STATES. quat_wxyz rotates body (FRD) vectors into NED.
+
+    Freshness, from the autopilot's own clock (NaN where the link cannot tell):
+    autopilot_t_s is the autopilot's timestamp of the newest position sample
+    (seconds since its boot); clock_offset_s maps it onto the local monotonic
+    clock (local = autopilot + offset), measured with MAVLink TIMESYNC, so
+    `now - (autopilot_t_s + clock_offset_s)` is how old the sample is, link
+    latency included; link_rtt_s is the newest TIMESYNC round trip.
     """
 
     t_s: float
@@ -83,6 +90,13 @@ class VehicleTelemetry:
     in_air: bool
     connected: bool = True  # False once heartbeats stop (MAVSDK: after ~3 s)
     battery_pct: float = float("nan")  # remaining charge, 0–100; NaN when unknown
+    autopilot_t_s: float = float("nan")
+    clock_offset_s: float = float("nan")
+    link_rtt_s: float = float("nan")
+
+    def sample_age_s(self, now_s: float) -> float:
+        """How old the newest position sample is on the local clock (NaN when the link cannot tell)."""
+        return now_s - (self.autopilot_t_s + self.clock_offset_s)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "pos_ned_m", _frozen_vec(self.pos_ned_m, 3))
@@ -108,6 +122,10 @@ class Autopilot(Protocol):
 
     async def wait_healthy(self, timeout_s: float = 10.0) -> Health:
         """Wait until local position, home position and arming checks are ok; AutopilotError(TIMEOUT)."""
+
+    async def get_param(self, name: str) -> float | None:
+        """The autopilot parameter `name` (REAL32 or INT32, as a float), None if the autopilot has no such
+        parameter; AutopilotError(TIMEOUT) if it does not answer."""
 
     async def arm(self) -> None: ...
 

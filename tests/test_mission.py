@@ -140,14 +140,54 @@ def test_refused_hold_goes_to_landing() -> None:
     assert m.update(ok(4.1, flight_mode="OFFBOARD")) is Command.STREAM
 
 
-def test_land_is_resent_until_it_shows_and_times_out() -> None:
+def test_land_is_resent_until_it_shows_and_an_overdue_landing_is_kept_up() -> None:
     m = racing()
     m.update(ok(2.0, course_done=True))
     assert m.update(ok(3.1)) is Command.LAND
     assert m.update(ok(3.5, flight_mode="HOLD")) is Command.NONE
     assert m.update(ok(4.7, flight_mode="HOLD")) is Command.LAND
-    assert m.update(ok(30.0, flight_mode="LAND")) is Command.STOP
-    assert m.phase is Phase.ABORTED and m.reason is Reason.LAND_TIMEOUT and m.exit_code == 3
+    # Past the land timeout the program says so, and never walks away from an armed vehicle.
+    assert m.update(ok(30.0, flight_mode="LAND")) is Command.NONE
+    assert m.overdue and m.phase is Phase.LANDING
+    assert m.update(ok(40.0, flight_mode="HOLD")) is Command.LAND
+
+
+def test_landed_but_still_armed_is_disarmed() -> None:
+    m = racing()
+    m.update(ok(2.0, course_done=True))
+    assert m.update(ok(3.1)) is Command.LAND
+    assert m.update(ok(4.0, flight_mode="LAND")) is Command.NONE
+    assert m.update(ok(9.0, flight_mode="LAND", on_ground=True)) is Command.NONE  # PX4 may disarm itself
+    assert m.update(ok(11.9, flight_mode="LAND", on_ground=True)) is Command.NONE
+    assert m.update(ok(12.1, flight_mode="LAND", on_ground=True)) is Command.DISARM
+    assert m.update(ok(12.5, flight_mode="LAND", on_ground=True)) is Command.NONE
+    assert m.update(ok(13.7, flight_mode="LAND", on_ground=True)) is Command.DISARM  # retried
+    assert m.update(ok(14.0, flight_mode="LAND", on_ground=True, armed=False)) is Command.NONE
+    assert m.phase is Phase.LANDED and m.exit_code == 0
+
+
+def test_on_the_ground_in_hold_is_disarmed_too() -> None:
+    # A landing that ends in HOLD on the ground (a fence clamp, a LAND that never showed) still disarms.
+    m = racing()
+    m.update(ok(2.0, shutdown=True))
+    m.update(ok(4.1, flight_mode="HOLD"))
+    assert m.phase is Phase.LANDING
+    m.update(ok(5.0, flight_mode="HOLD", on_ground=True))
+    assert m.update(ok(8.1, flight_mode="HOLD", on_ground=True)) is Command.DISARM
+
+
+@pytest.mark.parametrize(("inputs", "reason"), [
+    ({"telemetry_stale": "position and velocity frozen for 0.6 s"}, Reason.TELEMETRY_STALE),
+    ({"internal_fault": "uds-perception failed: RuntimeError"}, Reason.INTERNAL_FAULT),
+    ({"log_failed": True}, Reason.LOG_FAILED),
+], ids=["stale-telemetry", "internal-fault", "log-failed"])
+def test_new_faults_hold_then_land(inputs: dict[str, object], reason: Reason) -> None:
+    m = racing()
+    assert m.update(ok(2.0, **inputs)) is Command.HOLD
+    assert m.phase is Phase.HOLD and m.reason is reason
+    assert m.update(ok(2.1, **inputs)) is Command.STREAM  # still OFFBOARD: a fresh hover target
+    assert m.update(ok(4.1, flight_mode="HOLD", **inputs)) is Command.LAND
+    assert m.exit_code == 3
 
 
 def test_pilot_mode_while_landing_is_a_takeover_and_the_app_stays_out() -> None:
