@@ -52,6 +52,7 @@ FRESH_FRAME_S = 0.005  # a frame this young is used at once
 START_SAFE_TRIES = 3  # after a refused start: attempts to disarm, and to leave offboard, before saying so
 STATE_SETTLE_S = 1.5  # PX4 reports the armed state and the mode in its 1 Hz heartbeat
 LATENCY_WAIT_S = 3.0  # before arming: how long to wait for the first TIMESYNC answer
+PARAM_TRIES = 3  # before arming: reads of each PX4 parameter (MAVSDK retries each read itself, ~3 s)
 STREAMER_ERRORS_MAX = 3  # consecutive failed streamer steps before the emergency landing takes over
 # Signals that end the flight the way SIGTERM does (hold, land, disarm, exit 0), and signals that are
 # ignored (logged) because their default action would kill or stop the process mid-flight. SIGUSR1 starts
@@ -155,7 +156,7 @@ async def wait_for_start(trigger: str, stop: asyncio.Event, poll_s: float = 0.2,
             signals.accept_start = False
 
 
-async def _unless_stopped(stop: asyncio.Event, aw: Awaitable[Any]) -> tuple[bool, Any]:
+async def unless_stopped(stop: asyncio.Event, aw: Awaitable[Any]) -> tuple[bool, Any]:
     """(True, its result) when `aw` finishes first (its exception propagates), (False, None) when `stop` is
     set first: `aw` is then cancelled and awaited."""
     task = asyncio.ensure_future(aw)
@@ -202,7 +203,7 @@ class Flight:
         try:
             for what, step in (("connect", lambda: self.ap.connect(cfg.link.url, timeout_s=cfg.link.connect_timeout_s)),
                                ("health", lambda: self.ap.wait_healthy(timeout_s=cfg.link.health_timeout_s))):
-                finished, _ = await _unless_stopped(stop, step())
+                finished, _ = await unless_stopped(stop, step())
                 if not finished:
                     return self._preflight_end(Reason.SHUTDOWN, f"stopped during {what}", exit_code=0)
                 self._command_log(what, "ok")  # after health: connected, healthy, models loaded
@@ -258,17 +259,25 @@ class Flight:
 
     async def _preflight_checks(self, stop: asyncio.Event) -> FlightResult | None:
         """PX4's failsafe parameters, the vehicle inside the fence (exit 2: the setup is wrong), the link's
-        latency (exit 3); None when all pass."""
+        latency and parameters it could not read (exit 3: the link is at fault); None when all pass."""
         cfg = self.cfg
         params: dict[str, float | None] = {}
+        unread: list[str] = []
         for name in PX4_PARAMS:
-            try:
-                finished, value = await _unless_stopped(stop, self.ap.get_param(name))
-            except AutopilotError:
-                finished, value = True, None
-            if not finished:
-                return None
+            value, why = None, ""
+            for _ in range(PARAM_TRIES):  # a lossy link can lose a read and its retries
+                try:
+                    finished, value = await unless_stopped(stop, self.ap.get_param(name))
+                except AutopilotError as exc:
+                    finished, value, why = True, None, exc.reason
+                    continue
+                if not finished:
+                    return None
+                why = "" if value is not None else "no such parameter"
+                break
             params[name] = value
+            if value is None:
+                unread.append(f"PX4 parameter {name} could not be read ({why})")
         end = self.clock() + LATENCY_WAIT_S
         while not math.isfinite(self.ap.telemetry().link_rtt_s) and self.clock() < end and not stop.is_set():
             await asyncio.sleep(0.05)
@@ -279,6 +288,8 @@ class Flight:
         latency = latency_problem(tel.link_rtt_s, cfg.safety.link_latency_max_s)
         self.log.write("preflight", self.clock(), params=params, link_rtt_s=tel.link_rtt_s,
                        problems=setup + ([latency] if latency else []))
+        if unread:  # a link that loses what it is asked: a fault, not a setup to fix
+            return self._preflight_end(Reason.PREFLIGHT_REFUSED, "; ".join(unread))
         if setup:
             return self._preflight_end(Reason.PREFLIGHT_REFUSED, "; ".join(setup), exit_code=2)
         if latency is not None:
@@ -318,6 +329,7 @@ class Flight:
         m.force(self.clock(), Phase.HOLD, Reason.INTERNAL_FAULT, why)
         self.core.log_events()
         self.ap.request_hold()
+        self.watchdog.disarm("streamer")  # HOLD is asked for here; the watchdog must not ask again mid-landing
         with contextlib.suppress(AutopilotError, asyncio.TimeoutError):
             await asyncio.wait_for(self.ap.hold(), self.cfg.link.command_timeout_s)
         await asyncio.sleep(r.hold_before_land_s)

@@ -180,7 +180,7 @@ class FlightCore:
             float(np.linalg.norm(vel)) < CLIMB_TOL_M_S
         race_t0 = self._race_t0 if math.isfinite(self._race_t0) else t_s
         cmd = self._last_sp
-        in_air = tel.landed_state != "ON_GROUND"
+        in_air = tel.landed_state in ("IN_AIR", "LANDING")  # not TAKING_OFF: still on the ground, spinning up
         stale = self._tel_fresh.check(t_s, pos, vel, in_air, tel.autopilot_t_s, tel.sample_age_s(t_s),
                                       None if cmd is None else cmd.pos_ned_m,
                                       None if cmd is None else cmd.vel_ned_m_s) or ""

@@ -12,6 +12,7 @@ program's control (course done, or SIGTERM/SIGINT), 3 when a fault ended the fli
 from __future__ import annotations
 
 import asyncio
+import signal
 import threading
 import time
 from collections.abc import Callable
@@ -24,7 +25,7 @@ from app.assemble import build_core, check_fence, load_models
 from app.camera import CameraSourceConfig, open_camera
 from app.config import FlyConfig
 from app.course import Course, load_course
-from app.flight import Flight, FlightResult, Signals, _unless_stopped
+from app.flight import IGNORED_SIGNALS, SHUTDOWN_SIGNALS, Flight, FlightResult, Signals, unless_stopped
 from app.flight_core import FlightCore
 from app.flight_log import FlightLog
 from app.pipeline import Selector
@@ -61,7 +62,7 @@ async def fly_once(cfg: FlyConfig, course: Course, perception: Perception, selec
         c = cfg.camera
         opening = loop.run_in_executor(None, open_camera, CameraSourceConfig(
             c.source, c.width_px, c.height_px, c.fps, open_timeout_s=c.open_timeout_s))
-        opened, camera = await _unless_stopped(stop, opening)
+        opened, camera = await unless_stopped(stop, opening)
         if not opened:  # stopped while the camera opens: close it once it has, never fly
             def close_when_open(f: asyncio.Future[Any]) -> None:
                 if not f.cancelled() and f.exception() is None:
@@ -86,13 +87,43 @@ async def fly_once(cfg: FlyConfig, course: Course, perception: Perception, selec
 
 
 def run_fly(cfg: FlyConfig, log_path: Path | None = None) -> tuple[FlightResult, Path]:
-    """Load what the config names (raising on bad input), fly, and return the result and the log's path."""
-    course = load_course(cfg.course.track)
-    check_fence(cfg, course)
-    perception, selector = load_models(cfg)
-    path = log_path or log_path_for(cfg)
-    log = FlightLog(path)
+    """Load what the config names (raising on bad input), fly, and return the result and the log's path.
+
+    From the first line the process's signals are held: a stop signal while the models load is
+    remembered and ends the flight before it starts (with its log record), the ignored ones are ignored."""
+    early: list[str] = []
+    previous = _hold_signals(early) if threading.current_thread() is threading.main_thread() else {}
     try:
-        return asyncio.run(fly_once(cfg, course, perception, selector, log)), path
+        course = load_course(cfg.course.track)
+        check_fence(cfg, course)
+        perception, selector = load_models(cfg)
+        path = log_path or log_path_for(cfg)
+        log = FlightLog(path)
+
+        async def main() -> FlightResult:
+            stop = asyncio.Event()
+            if early:
+                log.write("safety", time.monotonic(), event="signal", signal=early[0],
+                          detail="received while loading: stop before the flight")
+                stop.set()
+            return await fly_once(cfg, course, perception, selector, log, stop)
+
+        try:
+            return asyncio.run(main()), path
+        finally:
+            log.close()
     finally:
-        log.close()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _hold_signals(early: list[str]) -> dict[signal.Signals, Any]:
+    def remember(signum: int, _frame: Any) -> None:
+        early.append(signal.Signals(signum).name)
+
+    previous: dict[signal.Signals, Any] = {}
+    for sig in SHUTDOWN_SIGNALS:
+        previous[sig] = signal.signal(sig, remember)
+    for sig in IGNORED_SIGNALS:
+        previous[sig] = signal.signal(sig, signal.SIG_IGN)
+    return previous

@@ -720,7 +720,8 @@ def run_sitl(
             camera.close()
     snap = fake.snapshot()
     print(f"uds sitl: stopped at t={snap.t_s:.1f} s, gates {snap.gates_passed}/{snap.gates_total}, "
-          f"outcome {snap.outcome or 'none'}", file=out, flush=True)
+          f"outcome {snap.outcome or 'none'}, mode {snap.mode.name}, {'ARMED' if snap.armed else 'disarmed'}",
+          file=out, flush=True)
     return 0
 
 
