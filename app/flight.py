@@ -52,6 +52,7 @@ FRESH_FRAME_S = 0.005  # a frame this young is used at once
 START_SAFE_TRIES = 3  # after a refused start: attempts to disarm, and to leave offboard, before saying so
 STATE_SETTLE_S = 1.5  # PX4 reports the armed state and the mode in its 1 Hz heartbeat
 LATENCY_WAIT_S = 3.0  # before arming: how long to wait for the first TIMESYNC answer
+EXECUTOR_JOIN_S = 5.0  # at the end: how long to wait for the perception worker
 PARAM_TRIES = 3  # before arming: reads of each PX4 parameter (MAVSDK retries each read itself, ~3 s)
 STREAMER_ERRORS_MAX = 3  # consecutive failed streamer steps before the emergency landing takes over
 # Signals that end the flight the way SIGTERM does (hold, land, disarm, exit 0), and signals that are
@@ -250,7 +251,10 @@ class Flight:
             await asyncio.gather(*tasks, return_exceptions=True)
             if self._commands:
                 await asyncio.wait(list(self._commands), timeout=cfg.link.command_timeout_s + 1.0)
-            self._executor.shutdown(wait=True)
+            # A hung inference must not hang the ending: wait for the worker a bounded time.
+            with contextlib.suppress(asyncio.TimeoutError):
+                await asyncio.wait_for(asyncio.get_running_loop().run_in_executor(None, self._executor.shutdown),
+                                       EXECUTOR_JOIN_S)
             if self._recorder is not None:
                 self._recorder.close()
         m = self.core.mission
@@ -262,28 +266,29 @@ class Flight:
         latency and parameters it could not read (exit 3: the link is at fault); None when all pass."""
         cfg = self.cfg
         params: dict[str, float | None] = {}
-        unread: list[str] = []
+        unread: list[str] = []  # the link lost the reads (exit 3); a parameter PX4 lacks is a setup problem
         for name in PX4_PARAMS:
-            value, why = None, ""
+            value, lost = None, ""
             for _ in range(PARAM_TRIES):  # a lossy link can lose a read and its retries
                 try:
                     finished, value = await unless_stopped(stop, self.ap.get_param(name))
                 except AutopilotError as exc:
-                    finished, value, why = True, None, exc.reason
+                    lost = exc.reason
                     continue
                 if not finished:
                     return None
-                why = "" if value is not None else "no such parameter"
+                lost = ""
                 break
             params[name] = value
-            if value is None:
-                unread.append(f"PX4 parameter {name} could not be read ({why})")
+            if lost:
+                unread.append(f"PX4 parameter {name} could not be read ({lost})")
         end = self.clock() + LATENCY_WAIT_S
         while not math.isfinite(self.ap.telemetry().link_rtt_s) and self.clock() < end and not stop.is_set():
             await asyncio.sleep(0.05)
         tel = self.ap.telemetry()
         setup = px4_param_problems(params, cfg.safety.px4_offboard_loss_max_s)
-        outside = position_problem(self.core.limits.fence, tel.pos_ned_m)
+        outside = position_problem(self.core.limits.fence, tel.pos_ned_m) \
+            if np.all(np.isfinite(tel.pos_ned_m)) else None  # an unknown position is refused at arming
         setup += [outside] if outside is not None else []
         latency = latency_problem(tel.link_rtt_s, cfg.safety.link_latency_max_s)
         self.log.write("preflight", self.clock(), params=params, link_rtt_s=tel.link_rtt_s,
@@ -326,13 +331,23 @@ class Flight:
         over; never while it is armed and the program still has the link."""
         r = self.core.mission.rules
         m = self.core.mission
-        m.force(self.clock(), Phase.HOLD, Reason.INTERNAL_FAULT, why)
-        self.core.log_events()
-        self.ap.request_hold()
         self.watchdog.disarm("streamer")  # HOLD is asked for here; the watchdog must not ask again mid-landing
-        with contextlib.suppress(AutopilotError, asyncio.TimeoutError):
-            await asyncio.wait_for(self.ap.hold(), self.cfg.link.command_timeout_s)
-        await asyncio.sleep(r.hold_before_land_s)
+        tel = self.ap.telemetry()
+        if tel.flight_mode in PILOT_MODES:  # a pilot already flies it: stay out
+            m.force(self.clock(), Phase.ABORTED, Reason.TAKEOVER, f"flight mode {tel.flight_mode}: {why}")
+            self.core.log_events()
+            self._done.set()
+            return
+        if m.phase in (Phase.CLIMB, Phase.RACE, Phase.FINISH, Phase.HOLD):
+            m.force(self.clock(), Phase.HOLD, Reason.INTERNAL_FAULT, why)
+            self.core.log_events()
+            with contextlib.suppress(Exception):  # what MAVSDK re-sends from here: a hover, not a race setpoint
+                hover = self.core.hover_target(tel)
+                self.ap.set_position_velocity_ned(hover, np.zeros(3), self.core.last_yaw())
+            self.ap.request_hold()  # also stops the re-send: PX4's own failsafe backs a lost HOLD
+            with contextlib.suppress(AutopilotError, asyncio.TimeoutError):
+                await asyncio.wait_for(self.ap.hold(), self.cfg.link.command_timeout_s)
+            await asyncio.sleep(r.hold_before_land_s)
         m.force(self.clock(), Phase.LANDING, Reason.INTERNAL_FAULT, why)
         self.core.log_events()
         last_land = last_disarm = -math.inf
@@ -412,10 +427,16 @@ class Flight:
 
     # ------------------------------------------------------------------ the watchdog (its own thread)
     def _on_watchdog(self, channel: str) -> None:
-        # The log never raises; request_hold may, and the watchdog then calls this again next period.
-        self.log.write("safety", self.clock(), event="watchdog", channel=channel,
-                       detail=f"{channel} silent for more than {self.cfg.safety.watchdog_s} s: HOLD requested")
-        self.ap.request_hold()
+        # HOLD first: the log may sit on a slow disk. request_hold may raise; the watchdog then calls this
+        # again next period. A pilot's mode (as last seen) is left alone.
+        mode = self.ap.telemetry().flight_mode
+        try:
+            if mode not in PILOT_MODES:
+                self.ap.request_hold()
+        finally:
+            self.log.write("safety", self.clock(), event="watchdog", channel=channel,
+                           detail=f"{channel} silent for more than {self.cfg.safety.watchdog_s} s: "
+                                  + ("HOLD requested" if mode not in PILOT_MODES else f"{mode}: left to the pilot"))
 
     # ------------------------------------------------------------------ 50 Hz
     async def _streamer(self, stop: asyncio.Event) -> None:
@@ -492,7 +513,7 @@ class Flight:
         f = self._frame
         self.core.perception_tick(now, None if f is None else f.image_rgb, math.nan if f is None else f.t_s,
                                   -1 if f is None else f.seq, self.ap.telemetry(),
-                                  None if f is None else getattr(f, "native_hw", None))
+                                  None if f is None else f.native_hw)
 
     async def _perception(self) -> None:
         loop = asyncio.get_running_loop()

@@ -183,7 +183,7 @@ class FlightCore:
         in_air = tel.landed_state in ("IN_AIR", "LANDING")  # not TAKING_OFF: still on the ground, spinning up
         stale = self._tel_fresh.check(t_s, pos, vel, in_air, tel.autopilot_t_s, tel.sample_age_s(t_s),
                                       None if cmd is None else cmd.pos_ned_m,
-                                      None if cmd is None else cmd.vel_ned_m_s) or ""
+                                      None if cmd is None else cmd.vel_ned_m_s, tel.t_s) or ""
         if stale and not self._stale:
             self.log.write("safety", t_s, event="telemetry_stale", detail=stale)
         self._stale = stale
@@ -225,6 +225,13 @@ class FlightCore:
             if math.isfinite(self._out_frame_t):
                 self.frame_to_setpoint_s.append(t_s - self._out_frame_t)
         return Control(cmd, sp)
+
+    def hover_target(self, tel: VehicleTelemetry) -> FloatArray:
+        """Where a 3 m/s² brake stops the drone from its reported state (the hold target after a fault)."""
+        return self._braking_point(tel)
+
+    def last_yaw(self) -> float:
+        return self._last_yaw()
 
     def _braking_point(self, tel: VehicleTelemetry) -> FloatArray:
         p, v = np.asarray(tel.pos_ned_m, float), np.asarray(tel.vel_ned_m_s, float)

@@ -16,6 +16,7 @@ import signal
 import threading
 import time
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +29,7 @@ from app.course import Course, load_course
 from app.flight import IGNORED_SIGNALS, SHUTDOWN_SIGNALS, Flight, FlightResult, Signals, unless_stopped
 from app.flight_core import FlightCore
 from app.flight_log import FlightLog
+from app.mission import Phase, Reason
 from app.pipeline import Selector
 from models.perception import Perception
 
@@ -60,19 +62,21 @@ async def fly_once(cfg: FlyConfig, course: Course, perception: Perception, selec
         signals.install(loop)
     try:
         c = cfg.camera
-        opening = loop.run_in_executor(None, open_camera, CameraSourceConfig(
-            c.source, c.width_px, c.height_px, c.fps, open_timeout_s=c.open_timeout_s))
-        opened, camera = await unless_stopped(stop, opening)
+        pool = ThreadPoolExecutor(1, thread_name_prefix="uds-camera-open")
+        opening = pool.submit(open_camera, CameraSourceConfig(c.source, c.width_px, c.height_px, c.fps,
+                                                              open_timeout_s=c.open_timeout_s))
+        pool.shutdown(wait=False)
+        opened, camera = await unless_stopped(stop, asyncio.wrap_future(opening))
         if not opened:  # stopped while the camera opens: close it once it has, never fly
-            def close_when_open(f: asyncio.Future[Any]) -> None:
+            def close_when_open(f: Future[Any]) -> None:
                 if not f.cancelled() and f.exception() is None:
                     f.result().close()
 
-            opening.add_done_callback(close_when_open)
-            result = FlightResult(0, "preflight", "shutdown", "stopped while opening the camera")
-            log.write("end", time.monotonic(), phase="preflight", reason="shutdown", detail=result.detail,
+            opening.add_done_callback(close_when_open)  # the thread's own future: it still completes
+            detail = "stopped while opening the camera"
+            log.write("end", time.monotonic(), phase=Phase.PREFLIGHT, reason=Reason.SHUTDOWN, detail=detail,
                       exit_code=0, ticks=0)
-            return result
+            return FlightResult(0, Phase.PREFLIGHT.value, Reason.SHUTDOWN.value, detail)
         ap = MavsdkAutopilot(command_timeout_s=cfg.link.command_timeout_s)
         try:
             core = build_core(cfg, course, perception, selector, log, priors=priors)

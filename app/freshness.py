@@ -9,7 +9,9 @@ Telemetry (`TelemetryFreshness.check`) is stale when
 1. its values (position and velocity, bit for bit) have not changed for `frozen_s` while the vehicle is
    expected to move (its reported speed, the commanded speed, or in the air its distance from the
    commanded position): a real estimator's output changes with every sample while the vehicle moves;
-2. its autopilot timestamps have not advanced for `frozen_s`, or went backwards (the autopilot rebooted);
+2. messages kept arriving for `frozen_s` while their autopilot timestamps did not advance, or the
+   timestamps jumped back by more than `reboot_jump_s` (the autopilot rebooted; a reordered or duplicated
+   message is a few milliseconds back and is ignored);
 3. the newest sample is older than `max_age_s` on the local clock, measured from the autopilot's own
    timestamp and the TIMESYNC clock offset (link latency included).
 Checks 2 and 3 need the autopilot's timestamps; where the link cannot provide them they do not apply,
@@ -41,6 +43,7 @@ class FreshnessRules:
     moving_m_s: float = 0.3  # "expected to move": faster than this, reported or commanded
     away_m: float = 0.5  # or, in the air, farther than this from the commanded position
     min_native_px: int = 32  # a capture smaller than this a side is not a camera frame
+    reboot_jump_s: float = 1.0  # autopilot timestamps this far back: it rebooted
 
 
 def _norm(v: FloatArray) -> float:
@@ -55,11 +58,12 @@ class TelemetryFreshness:
         self._values: bytes | None = None
         self._values_since_s = math.nan
         self._stamp = math.nan
-        self._stamp_since_s = math.nan
+        self._stamp_arrival_s = math.nan  # when the newest timestamp first arrived
 
     def check(self, t_s: float, pos_ned_m: FloatArray, vel_ned_m_s: FloatArray, in_air: bool,
               autopilot_t_s: float, sample_age_s: float, cmd_pos_ned_m: FloatArray | None,
-              cmd_vel_ned_m_s: FloatArray | None) -> str | None:
+              cmd_vel_ned_m_s: FloatArray | None, arrival_t_s: float = math.nan) -> str | None:
+        """`arrival_t_s`: when the newest sample arrived (local clock; `t_s` when not given)."""
         r = self.rules
         pos, vel = np.asarray(pos_ned_m, float), np.asarray(vel_ned_m_s, float)
         if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))):
@@ -67,13 +71,14 @@ class TelemetryFreshness:
         values = pos.tobytes() + vel.tobytes()
         if values != self._values:
             self._values, self._values_since_s = values, t_s
+        arrival = arrival_t_s if math.isfinite(arrival_t_s) else t_s
         if math.isfinite(autopilot_t_s):
-            if math.isfinite(self._stamp) and autopilot_t_s < self._stamp:
+            if math.isfinite(self._stamp) and autopilot_t_s < self._stamp - r.reboot_jump_s:
                 return f"autopilot timestamps went backwards ({self._stamp:.3f} s → {autopilot_t_s:.3f} s)"
-            if autopilot_t_s != self._stamp:
-                self._stamp, self._stamp_since_s = autopilot_t_s, t_s
-            if t_s - self._stamp_since_s > r.frozen_s:
-                return f"autopilot timestamps stopped advancing {t_s - self._stamp_since_s:.1f} s ago"
+            if not autopilot_t_s <= self._stamp:  # newer (or the first): a reordered older one is ignored
+                self._stamp, self._stamp_arrival_s = autopilot_t_s, arrival
+            if arrival - self._stamp_arrival_s > r.frozen_s:  # messages arrive, their time stands still
+                return f"autopilot timestamps stopped advancing {arrival - self._stamp_arrival_s:.1f} s ago"
         if math.isfinite(sample_age_s) and sample_age_s > r.max_age_s:
             return f"telemetry {1e3 * sample_age_s:.0f} ms old (limit {1e3 * r.max_age_s:.0f} ms)"
         if t_s - self._values_since_s > r.frozen_s and self._expected_to_move(pos, vel, in_air, cmd_pos_ned_m,

@@ -18,11 +18,11 @@ it on the simulator's clock. The command it returns is what the caller does this
 Rules, checked in this order every step (the first that fires wins):
 1. link: no telemetry for `link_loss_s` or the autopilot reports the link down → ABORTED (LINK_LOST);
 2. disarmed while the app flies it → ABORTED (DISARMED); landed and disarmed while LANDING → LANDED;
-3. the watchdog tripped (it already asked for HOLD from its own thread) → HOLD (WATCHDOG); a task or
-   thread of the program failed → HOLD (INTERNAL_FAULT); the flight log cannot be written (it goes to
-   stderr instead) → HOLD (LOG_FAILED);
-4. pilot takeover: a flight mode the app did not ask for (anything but OFFBOARD while it streams; a pilot
-   mode while it holds or lands) → ABORTED (TAKEOVER); the app stays out;
+3. a pilot mode, in any phase → ABORTED (TAKEOVER): the app stays out, whatever else is wrong; the
+   watchdog tripped (it already asked for HOLD from its own thread) → HOLD (WATCHDOG);
+4. any other flight mode the app did not ask for while it streams (anything but OFFBOARD) → ABORTED
+   (TAKEOVER); a task or thread of the program failed → HOLD (INTERNAL_FAULT); the flight log cannot be
+   written (it goes to stderr instead) → HOLD (LOG_FAILED);
 5. shutdown requested (SIGTERM/SIGINT) → HOLD (SHUTDOWN), then land;
 6. telemetry not finite for `link_loss_s` → HOLD (TELEMETRY_INVALID); telemetry stale (frozen values or
    timestamps, or older than allowed: `app.freshness`) → HOLD (TELEMETRY_STALE);
@@ -227,18 +227,20 @@ class Mission:
                 self._go(t, Phase.LANDED, Reason.DISARMED_ON_GROUND)
                 return Command.NONE
             return self._abort(t, Reason.DISARMED, f"disarmed in phase {self.phase.value}")
-        # 3. watchdog (it has already asked for HOLD itself)
+        # 3. a pilot's mode is never overridden, whatever else is wrong
+        mode = x.flight_mode
+        if mode in PILOT_MODES:
+            return self._abort(t, Reason.TAKEOVER, f"flight mode {mode} in phase {self.phase.value}")
+        # the watchdog (it has already asked for HOLD itself, so HOLD may show next: not a takeover)
         if x.watchdog_tripped and self.phase in STREAMING:
             return self._fault(t, Reason.WATCHDOG, "streamer or perception stalled")
+        # 4. any other mode the app did not ask for while it streams
+        if self.phase in STREAMING and mode != "OFFBOARD":
+            return self._abort(t, Reason.TAKEOVER, f"flight mode {mode} in phase {self.phase.value}")
         if x.internal_fault and self.phase in STREAMING:
             return self._fault(t, Reason.INTERNAL_FAULT, x.internal_fault)
         if x.log_failed and self.phase in STREAMING:
             return self._fault(t, Reason.LOG_FAILED, "the flight log cannot be written")
-        # 4. pilot takeover
-        mode = x.flight_mode
-        if (self.phase in STREAMING and mode != "OFFBOARD") or \
-                (self.phase in (Phase.HOLD, Phase.LANDING) and mode in PILOT_MODES):
-            return self._abort(t, Reason.TAKEOVER, f"flight mode {mode} in phase {self.phase.value}")
         # 5. shutdown
         if x.shutdown and self.phase in STREAMING:
             return self._fault(t, Reason.SHUTDOWN, "stop requested")

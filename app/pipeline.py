@@ -176,25 +176,31 @@ class Pipeline:
         rel = np.asarray(pos_ned_m) - gate_pos
         side = float(rel @ normal)
         lateral = float(np.linalg.norm(rel - side * normal))
-        # The confirming point is a place to reach, not a plane to fly through (a strategy that stops
-        # there, min-jerk-stop, ends on it): within `CONFIRM_TOL_M` of it counts.
-        plane = -CONFIRM_TOL_M if self._confirming is not None else 0.0
-        crossed = self._prev_side is not None and self._prev_side < plane <= side
+        if self._confirming is not None:
+            # The confirming point is a place to reach, not a plane to fly through (a strategy that stops
+            # there, min-jerk-stop, ends on it): within `CONFIRM_TOL_M` of its plane counts, however late the
+            # tick that sees it.
+            if side >= -CONFIRM_TOL_M:
+                self._confirming = None
+                self._advance(gate_pos)
+            return
+        crossed = self._prev_side is not None and self._prev_side < 0.0 <= side
         self._prev_side = side
         if crossed and lateral <= self.config.pass_radius_m and self._seen_target:
-            if self.target == len(self.priors) - 1 and self._confirming is None:
+            if self.target == len(self.priors) - 1:
                 self._confirming = (np.array(gate_pos, float), float(gate_yaw))
-                self._prev_side = None
                 return
-            self._confirming = None
-            self._passed = gate_pos
-            self.target += 1
-            self._prev_side = None
-            self._seen_target = False
-            self._last_seen_t = None
-            self._last_raw = None
-            if not self.done:
-                self.filter.reset(*self.priors[self.target])
+            self._advance(gate_pos)
+
+    def _advance(self, gate_pos: FloatArray) -> None:
+        self._passed = gate_pos
+        self.target += 1
+        self._prev_side = None
+        self._seen_target = False
+        self._last_seen_t = None
+        self._last_raw = None
+        if not self.done:
+            self.filter.reset(*self.priors[self.target])
 
     def _still_ahead(self, m: GateMeasurement, pos_ned_m: FloatArray) -> bool:
         """The gate counted as passed is seen again ahead of the drone: the pass was counted too early."""
@@ -210,7 +216,12 @@ class Pipeline:
         normal = np.array([math.cos(m.yaw_rad), math.sin(m.yaw_rad), 0.0])
         facing = abs(math.remainder(m.yaw_rad - est_yaw, 2.0 * math.pi)) < math.radians(45.0)
         near = float(np.linalg.norm(m.pos_ned_m - est_pos)) <= self.config.revert_within_m
-        return facing and near and float((np.asarray(pos_ned_m) - m.pos_ned_m) @ normal) < -self.config.revert_margin_m
+        # ... and not another gate of the course (the first of a circuit may stand just past the last):
+        # of all the course's approximate positions, the last gate's is the nearest to the sighting.
+        dist = [float(np.linalg.norm(m.pos_ned_m - p)) for p, _ in self.priors]
+        ours = dist[self.target] <= min(dist) + 1e-9
+        ahead = float((np.asarray(pos_ned_m) - m.pos_ned_m) @ normal) < -self.config.revert_margin_m
+        return facing and near and ours and ahead
 
     def _revert(self, m: GateMeasurement) -> None:
         self.target -= 1

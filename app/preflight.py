@@ -3,8 +3,8 @@
 Pure functions; each returns the problems it found (empty when all is well), one line each.
 
 Fence. The geofence must contain, with room to spare, everything the flight will do: the climb column
-over the start (from just off the ground to the first gate's height), every gate centre with its
-opening and a margin around it, and the point beyond the last gate where its pass is confirmed. A fence
+over the start (from just off the ground to the first gate's height), every gate centre with room for
+the drone's passage, and the point beyond the last gate where its pass is confirmed. A fence
 that does not is refused before connecting (a box that excludes home, a ceiling below the course, a
 cylinder smaller than the course); at the field the vehicle's own position is checked too.
 
@@ -16,7 +16,8 @@ seconds with the action `COM_OBL_RC_ACT`. Required:
 - `COM_OBL_RC_ACT` one of Position (0), Land (4), Hold (5): the actions that stop the vehicle where it is.
   Return (3) climbs and flies home across the course, Altitude and Manual (1, 2) need a pilot on the
   sticks, Terminate and Disarm (6, 7) drop the vehicle.
-Both must be readable: an autopilot that does not say is not flown.
+Both must exist: an autopilot that does not have them is not flown. (PX4 before 1.14 also has
+`COM_OBL_ACT`, the action without RC; it is not read: set it the same way.)
 
 Latency. Half the TIMESYNC round trip must be within `max_one_way_s`: on a slower link every decision is
 made on a position that is already that old.
@@ -39,6 +40,7 @@ OBL_ACTIONS = {0: "Position", 1: "Altitude", 2: "Manual", 3: "Return", 4: "Land"
                7: "Disarm"}
 SAFE_OBL_ACTIONS = (0, 4, 5)
 GATE_CLEARANCE_M = 0.5  # a gate centre at least this far inside the fence: room for the drone passing it
+FLOAT32_TOL = 1e-6  # relative: parameters are REAL32
 CLIMB_FLOOR_M = FLOOR_ALT_M + 0.2  # the climb column starts this high above the ground
 
 
@@ -84,13 +86,13 @@ def px4_param_problems(values: Mapping[str, float | None], max_loss_s: float) ->
     problems: list[str] = []
     loss = values.get(OFFBOARD_LOSS_TIMEOUT)
     if loss is None or not math.isfinite(loss):
-        problems.append(f"PX4 parameter {OFFBOARD_LOSS_TIMEOUT} could not be read")
-    elif not 0.0 < loss <= max_loss_s:
+        problems.append(f"PX4 has no parameter {OFFBOARD_LOSS_TIMEOUT}")
+    elif not 0.0 < loss <= max_loss_s * (1.0 + FLOAT32_TOL):  # REAL32 on the wire: 0.3 reads 0.30000001
         problems.append(f"PX4 {OFFBOARD_LOSS_TIMEOUT} = {loss:g} s; required in (0, {max_loss_s:g}] s, so that "
                         "PX4 fails safe soon after this program stops")
     action = values.get(OFFBOARD_LOSS_ACTION)
     if action is None or not math.isfinite(action):
-        problems.append(f"PX4 parameter {OFFBOARD_LOSS_ACTION} could not be read")
+        problems.append(f"PX4 has no parameter {OFFBOARD_LOSS_ACTION}")
     elif int(action) not in SAFE_OBL_ACTIONS or action != int(action):
         name = OBL_ACTIONS.get(int(action), "unknown") if action == int(action) else "unknown"
         allowed = ", ".join(f"{OBL_ACTIONS[a]} ({a})" for a in SAFE_OBL_ACTIONS)

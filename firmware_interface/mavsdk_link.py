@@ -254,8 +254,9 @@ class MavsdkAutopilot:
                 self._direct.subscribe_message("LOCAL_POSITION_NED", self._on_raw_position),
                 self._direct.subscribe_message("TIMESYNC", self._on_timesync),
             ]
-        except (RuntimeError, ValueError) as exc:  # a MAVSDK without the plugin: freshness stays unknown
-            log.warning("MAVSDK mavlink_direct unavailable (%s): telemetry age cannot be measured", exc)
+        except (RuntimeError, ValueError) as exc:  # a MAVSDK without the plugin: the preflight check refuses
+            log.warning("MAVSDK mavlink_direct unavailable (%s): link latency and telemetry age cannot be "
+                        "measured", exc)
             self._direct = None
             return
         self._tasks.append(asyncio.get_running_loop().create_task(self._timesync_loop()))
@@ -282,8 +283,8 @@ class MavsdkAutopilot:
         offset_s = 0.5 * (ts1 + now_ns) * 1e-9 - tc1 * 1e-9
         self._timesync.append((rtt_s, offset_s))
         c = self._cache
-        c.link_rtt_s = rtt_s
-        c.clock_offset_s = min(self._timesync)[1]
+        best = min(self._timesync)  # the fastest recent round trip: one delayed answer is not the link
+        c.link_rtt_s, c.clock_offset_s = best
 
     async def _timesync_loop(self) -> None:
         while True:
@@ -294,7 +295,7 @@ class MavsdkAutopilot:
                     if len(self._timesync_sent) > 64:  # answers lost on the link: forget the oldest
                         self._timesync_sent.pop(next(iter(self._timesync_sent)))
                     self._timesync_sent[ts1] = time.monotonic()
-                msg = MavlinkMessage("TIMESYNC", 0, 0, 1, 1, json.dumps({"tc1": 0, "ts1": ts1}))
+                msg = MavlinkMessage("TIMESYNC", 0, 0, 0, 0, json.dumps({"tc1": 0, "ts1": ts1}))
                 try:
                     direct.send_message(msg)
                 except Exception as exc:  # noqa: BLE001 - a failed send only leaves the offset older
@@ -315,8 +316,12 @@ class MavsdkAutopilot:
         last: ParamError | None = None
         # PX4 parameters are REAL32 or INT32; MAVSDK asks for one type and says WRONG_TYPE for the other.
         for getter in (param.get_param_float, param.get_param_int):
+            # The blocking read runs on a pool thread; close() waits for it (destroy() under it would hang).
+            fut = loop.run_in_executor(None, getter, name)
+            self._inflight.add(fut)
+            fut.add_done_callback(self._inflight.discard)
             try:
-                return float(await loop.run_in_executor(None, getter, name))
+                return float(await asyncio.shield(fut))
             except ParamError as exc:
                 last = exc
                 if exc.result == ParamResult.WRONG_TYPE:
@@ -398,13 +403,20 @@ class MavsdkAutopilot:
         await self._call("land", self._require(self._action, "land").land_async)
 
     def request_hold(self) -> None:
-        # The plain plugin's callback call is thread-safe and returns at once; nothing waits on the loop.
-        action = self._action
-        if action is None:
-            return
+        # The plain plugins' callback calls are thread-safe and return at once; nothing waits on the loop.
+        # Stopping offboard also ends MAVSDK's 20 Hz re-send of the last setpoint: should HOLD itself be
+        # lost, PX4 then sees the stream stop and its own offboard-loss failsafe (COM_OF_LOSS_T) acts,
+        # instead of flying the stale setpoint for as long as the program is stalled.
+        def report(what: str) -> Callable[[Any, Any], None]:
+            return lambda result, _user_data: log.warning("watchdog %s: %s", what, result.name) \
+                if result.name != "SUCCESS" else None
+
+        offboard, action = self._offboard, self._action
         try:
-            action.hold_async(lambda result, _user_data: log.warning("watchdog HOLD: %s", result.name)
-                              if result.name != "SUCCESS" else None)
+            if offboard is not None:
+                offboard.stop_async(report("offboard stop"))
+            if action is not None:
+                action.hold_async(report("HOLD"))
         except RuntimeError:  # already destroyed
             pass
 

@@ -76,7 +76,7 @@ class VehicleTelemetry:
     (seconds since its boot); clock_offset_s maps it onto the local monotonic
     clock (local = autopilot + offset), measured with MAVLink TIMESYNC, so
     `now - (autopilot_t_s + clock_offset_s)` is how old the sample is, link
-    latency included; link_rtt_s is the newest TIMESYNC round trip.
+    latency included; link_rtt_s is the fastest of the recent TIMESYNC round trips.
     """
 
     t_s: float

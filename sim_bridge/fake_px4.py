@@ -66,7 +66,7 @@ from sim_bridge.px4_streams import (
     live_sample,
     vehicle_message,
 )
-from sim_bridge.vehicle import FlightMode, LandedState, SimVehicle
+from sim_bridge.vehicle import OBL_ACTION_HOLD, FlightMode, LandedState, SimVehicle
 
 _JOIN_TIMEOUT_S = 5.0
 
@@ -78,9 +78,6 @@ _FIXED_INT_PARAMS: dict[str, int] = {
     "CAL_MAG0_ID": 197388,
     "SYS_HITL": 0,
 }
-# Offboard-loss action, PX4 v1.14 `COM_OBL_RC_ACT` (0 Position, 1 Altitude, 2 Manual, 3 Return, 4 Land,
-# 5 Hold, 6 Terminate, 7 Disarm). The fake's vehicle holds, then lands after COM_FAIL_ACT_T: it says Hold.
-OBL_ACTION_HOLD = 5
 _VEHICLE_INT_PARAMS: dict[str, int] = {"COM_OBL_RC_ACT": OBL_ACTION_HOLD}
 
 # Accepted ranges of the vehicle's REAL32 params over PARAM_SET (PX4's parameter metadata, rounded; PX4 itself

@@ -23,7 +23,7 @@ from sim_bridge.camera_sim import SimCamera, SimFrame
 from sim_bridge.controller import Setpoint
 from sim_bridge.render import CameraConfig
 from sim_bridge.tracks import Track
-from sim_bridge.vehicle import CommandResult, FlightMode, LandedState, SimVehicle, WindConfig
+from sim_bridge.vehicle import OBL_ACTION_HOLD, CommandResult, FlightMode, LandedState, SimVehicle, WindConfig
 
 RESEND_PERIOD_S = 0.05  # MAVSDK re-sends the last setpoint at 20 Hz
 
@@ -100,6 +100,12 @@ class LockstepSim:
             omega_body_rad_s=st.omega_body_rad_s, armed=v.armed, flight_mode=v.mode.name,
             landed_state=v.landed_state.name, in_air=v.landed_state is not LandedState.ON_GROUND,
             battery_pct=100.0 * v.battery_remaining)
+
+    def get_param(self, name: str) -> float | None:
+        """A PX4 parameter of the simulated vehicle, as the fake PX4 serves it (None if it has none)."""
+        if name == "COM_OBL_RC_ACT":
+            return float(OBL_ACTION_HOLD)
+        return self.vehicle.px4_params.get(name)
 
     def health(self) -> Health:
         return Health(True, True, True, armable=not self.vehicle.armed)
@@ -191,6 +197,9 @@ class LockstepAutopilot:
 
     async def wait_healthy(self, timeout_s: float = 10.0) -> Health:
         return self.sim.health()
+
+    async def get_param(self, name: str) -> float | None:
+        return self.sim.get_param(name)
 
     async def arm(self) -> None:
         self.sim.arm()

@@ -25,7 +25,7 @@ from app.flight_core import FlightCore
 from app.flight_log import FlightLog, planner_share
 from app.mission import Command, Phase
 from app.pipeline import Selector, TickOutput
-from firmware_interface.protocol import NedSetpoint
+from firmware_interface.protocol import AutopilotError, NedSetpoint
 from models.perception import Perception
 from sim_bridge.crash_anatomy import crash_anatomy
 from sim_bridge.lockstep import LockstepConfig, LockstepSim
@@ -123,6 +123,12 @@ def _execute(sim: LockstepSim, core: FlightCore, t_s: float, cmd: Command, sp: A
     elif cmd is Command.LAND:
         sim.land()
         core.log.write("command", t_s, command="land", result="ok")
+    elif cmd is Command.DISARM:
+        try:
+            sim.disarm()
+            core.log.write("command", t_s, command="disarm", result="ok")
+        except AutopilotError as exc:
+            core.log.write("command", t_s, command="disarm", result=f"failed: {exc}")
     elif cmd is Command.STOP:
         sim.stop_offboard()
 

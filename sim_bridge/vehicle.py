@@ -94,6 +94,10 @@ DEFAULT_PARAMS: dict[str, float] = {
     "MPC_XY_CRUISE": 5.0,
 }
 
+# Offboard-loss action, PX4 v1.14 `COM_OBL_RC_ACT` (0 Position, 1 Altitude, 2 Manual, 3 Return, 4 Land,
+# 5 Hold, 6 Terminate, 7 Disarm). The vehicle holds, then lands after COM_FAIL_ACT_T: it says Hold.
+OBL_ACTION_HOLD = 5
+
 _STREAM_GAP_S = 0.5  # a gap above this restarts the ">2 Hz for >1 s" stream clock
 _LAND_IMPACT_OK_M_S = 1.5
 _CRASH_IMPACT_M_S = 1.0

@@ -52,6 +52,10 @@ TELEMETRY = [  # (case, samples, stale at the end?)
     ("values frozen on the ground, commanded up", [{"autopilot_t_s": 10 + 0.02 * k, "in_air": False,
                                                     "cmd_pos_ned_m": HOVER - 2.0} for k in range(60)], False),
     ("timestamps stop", [moving(k) | {"autopilot_t_s": 10.0 + 0.02 * min(k, 10)} for k in range(60)], True),
+    ("a reordered sample a few ms old", [moving(k) for k in range(30)] + [moving(28)]
+     + [moving(k) for k in range(31, 40)], False),
+    ("nothing arrives (the link-loss rule's case)", [{"autopilot_t_s": 10.0, "arrival_t_s": 0.0}
+                                                     for _ in range(60)], False),
     ("too old", [moving(k, sample_age_s=0.4) for k in range(3)], True),
     ("age unknown", [moving(k) for k in range(60)], False),
 ]
@@ -108,13 +112,14 @@ PARAMS = [  # (case, values, words in the problem, or "" for none)
     ("hold", {"COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 5.0}, ""),
     ("timeout too long", {"COM_OF_LOSS_T": 60.0, "COM_OBL_RC_ACT": 5.0}, "COM_OF_LOSS_T = 60"),
     ("timeout zero", {"COM_OF_LOSS_T": 0.0, "COM_OBL_RC_ACT": 5.0}, "COM_OF_LOSS_T = 0"),
-    ("timeout unreadable", {"COM_OF_LOSS_T": None, "COM_OBL_RC_ACT": 5.0}, "could not be read"),
+    ("timeout missing", {"COM_OF_LOSS_T": None, "COM_OBL_RC_ACT": 5.0}, "no parameter COM_OF_LOSS_T"),
+    ("at the bound, read as float32", {"COM_OF_LOSS_T": 1.0000000119, "COM_OBL_RC_ACT": 5.0}, ""),
     ("return", {"COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 3.0}, "Return"),
     ("terminate", {"COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 6.0}, "Terminate"),
     ("disarm", {"COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 7.0}, "Disarm"),
     ("manual", {"COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 2.0}, "Manual"),
     ("unknown action", {"COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 42.0}, "unknown"),
-    ("action unreadable", {"COM_OF_LOSS_T": 1.0}, "could not be read"),
+    ("action missing", {"COM_OF_LOSS_T": 1.0}, "no parameter COM_OBL_RC_ACT"),
 ]
 
 
