@@ -6,8 +6,8 @@ real MAVSDK binding over loopback UDP (connect, health, arm, > 1 s of
 setpoints, offboard, the course, land, disarm on touchdown) while the
 simulated camera streams on MJPEG. With `--transport lockstep` the same pilot
 flies the in-process link as fast as the CPU allows. Gate passes are the
-simulator referee's, printed as they happen. Later issues put UDS in the
-pilot's seat.
+simulator referee's, printed as they happen. `uds sim --planner uds` puts the
+flight program in the pilot's seat instead.
 """
 
 from __future__ import annotations

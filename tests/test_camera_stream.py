@@ -1,4 +1,4 @@
-"""The simulator's camera over real loopback TCP, read by the app's OpenCVCamera (DESIGN §1, §2).
+"""The simulator's camera over real loopback TCP, read by the app's OpenCVCamera as it reads any IP camera.
 
 These test behaviour, not speed: timing bounds are generous and only catch hangs and stale frames.
 """

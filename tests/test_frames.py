@@ -1,4 +1,4 @@
-"""Frame conventions (DESIGN §3): round trips and the spherical gate pose."""
+"""Frame conventions (NED world, FRD body, OpenCV camera): round trips and the spherical gate pose."""
 
 import math
 

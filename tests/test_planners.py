@@ -1,4 +1,4 @@
-"""Planner invariants (issue 4): boundary conditions, continuity under replanning, stop at rest."""
+"""Planner invariants: boundary conditions, continuity under replanning, stop at rest."""
 
 import math
 
@@ -91,7 +91,7 @@ def test_pass_speed_is_reachable_and_capped(strategy, d, v0) -> None:
 
 
 def test_the_table_is_pareto_different() -> None:
-    """No strategy is highest in both speed and acceleration (that made one class win everywhere, issue 4)."""
+    """No strategy is highest in both speed and acceleration (that would make one class win everywhere)."""
     polys = [TIME_ALLOCATION[s] for s in POLY[:4]]
     for a in polys:
         assert not all(a.speed_m_s >= b.speed_m_s and a.accel_m_s2 >= b.accel_m_s2 for b in polys)
