@@ -51,15 +51,16 @@ def test_core_loads_no_model_code(module: str) -> None:
 def test_import_contracts_hold() -> None:
     exe = Path(sys.executable).with_name("lint-imports")
     lint = str(exe) if exe.is_file() else shutil.which("lint-imports")
-    if lint is None:
-        pytest.skip("lint-imports (import-linter) is not installed")
+    # import-linter is a dev dependency: a missing one must fail, never hide the contracts.
+    assert lint is not None, "lint-imports (import-linter) is not installed: pip install -e '.[dev]'"
     out = subprocess.run([lint, "--no-cache"], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stdout[-4000:] + out.stderr[-2000:]
 
 
 def test_no_import_cycles() -> None:
-    """No module imports itself back through any chain (function-local imports included)."""
-    grimp = pytest.importorskip("grimp")
+    """No module imports itself back through any chain (function-local imports included). import-linter's
+    `acyclic_siblings` contract sees only cycles between siblings; this sees every module-level cycle."""
+    import grimp  # import-linter's own graph builder: installed with it, never skipped
     graph = grimp.build_graph(*PACKAGES)
     modules = sorted(graph.modules)
     edges = {m: sorted(graph.find_modules_directly_imported_by(m) & graph.modules) for m in modules}

@@ -18,7 +18,6 @@ from sim_bridge.lockstep_runner import RunConfig, run_lockstep
 from sim_bridge.tracks import load_track
 
 WEIGHTS = Path(__file__).resolve().parents[1] / "models" / "weights"
-pytestmark = pytest.mark.skipif(not (WEIGHTS / "covnet.onnx").is_file(), reason="shipped perception weights missing")
 SIM_KEYS = {"success", "lap_time_s", "gates_passed", "gates_total", "crash", "planner_share", "sim_time_s",
             "wall_time_s"}
 
@@ -76,7 +75,6 @@ def test_missing_switcher_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixt
     assert len(err) == 1 and "no such weights file" in err[0]
 
 
-@pytest.mark.skipif(not (WEIGHTS / "switcher.npz").is_file(), reason="shipped switcher missing")
 @pytest.mark.parametrize("planner", ["uds", "threshold"])
 def test_learned_and_threshold_selectors_fly(planner: str, perception) -> None:  # type: ignore[no-untyped-def]
     r = run_lockstep(load_track("paper"), planner, perception, RunConfig(noise="none", seed=1_000_000))

@@ -18,7 +18,6 @@ from models.training.train_dronet import BASELINE_NOISE_MAX, pose_errors
 from models.version import file_sha256
 
 W = Path(__file__).resolve().parents[1] / "models" / "weights"
-pytestmark = pytest.mark.skipif(not (W / "covnet.onnx").is_file(), reason="shipped weights missing")
 
 
 def _first_seed(start: int, preset: str) -> int:

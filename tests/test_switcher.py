@@ -84,7 +84,6 @@ def test_threshold_tuner_finds_the_regimes() -> None:
     assert th["strategies"][0] == "min-acc" and th["strategies"][-1] == "safe"
 
 
-@pytest.mark.skipif(not (WEIGHTS / "covnet.onnx").is_file(), reason="shipped perception weights not present")
 def test_label_generation_and_training_smoke(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     data = tmp_path / "planner"
     assert main(["data", "planner", "--flights", "2", "--flight-limit", "4", "--horizon", "0.6", "--workers", "1",
