@@ -205,7 +205,7 @@ class FlightCore:
         if self.mission.phase is Phase.RACE and before is not Phase.RACE:
             self._race_t0 = t_s
         if self.mission.phase in STOPPING and before not in STOPPING:
-            self._hold_target = self._braking_point(tel)  # kept from HOLD on into LANDING
+            self._hold_target = self.hover_target(tel)  # kept from HOLD on into LANDING
         self._log_events()
         if self.mission.overdue and not self._overdue_logged:
             self._overdue_logged = True
@@ -228,12 +228,6 @@ class FlightCore:
 
     def hover_target(self, tel: VehicleTelemetry) -> FloatArray:
         """Where a 3 m/s² brake stops the drone from its reported state (the hold target after a fault)."""
-        return self._braking_point(tel)
-
-    def last_yaw(self) -> float:
-        return self._last_yaw()
-
-    def _braking_point(self, tel: VehicleTelemetry) -> FloatArray:
         p, v = np.asarray(tel.pos_ned_m, float), np.asarray(tel.vel_ned_m_s, float)
         if not _finite(p, v):
             return self._last_sp.pos_ned_m.copy() if self._last_sp is not None else self._climb_target.copy()
@@ -244,16 +238,16 @@ class FlightCore:
         phase = self.mission.phase
         out = self._out
         if phase in STOPPING and self._hold_target is not None:
-            pos, vel, acc, yaw = self._hold_target, zero, zero, self._last_yaw()
+            pos, vel, acc, yaw = self._hold_target, zero, zero, self.last_yaw()
         elif phase in (Phase.RACE, Phase.FINISH) and out is not None:
             k = out.setpoint(t_s)
             pos, vel, acc, yaw = k.pos_ned_m, k.vel_ned_m_s, k.acc_ned_m_s2, out.trajectory.yaw_rad
         else:
             pos, vel, acc, yaw = self._climb_target, zero, zero, self._climb_yaw
         fallback = self._last_sp.pos_ned_m if self._last_sp is not None else self._climb_target
-        return limit_setpoint(pos, vel, acc, yaw, self.limits, fallback, self._last_yaw())
+        return limit_setpoint(pos, vel, acc, yaw, self.limits, fallback, self.last_yaw())
 
-    def _last_yaw(self) -> float:
+    def last_yaw(self) -> float:
         return self._last_sp.yaw_rad if self._last_sp is not None else self._climb_yaw
 
     def log_events(self) -> None:

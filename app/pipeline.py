@@ -43,7 +43,7 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 
 from app.features import WARMUP_VARIANCE, features
-from app.frames import FloatArray, quat_to_rot
+from app.frames import FloatArray, quat_to_rot, rot_z, wrap_pi
 from app.gate_filter import FilterConfig, GateEstimator, GateMeasurement, measurement
 from app.planners import KinematicState, Strategy, Trajectory, plan
 
@@ -63,6 +63,11 @@ class TickReason(str, Enum):
 
 
 CONFIRM_TOL_M = 0.3
+
+
+def passage_dir(gate_yaw_rad: float) -> FloatArray:
+    """The direction of passage through a gate (its frame's x axis), horizontal, in NED."""
+    return rot_z(gate_yaw_rad)[:, 0]
 # The reasons after which a close gate is committed to: the drone was flying toward a measured gate.
 _COMMITTABLE = (TickReason.TRACK, TickReason.COAST, TickReason.COMMIT)
 
@@ -160,7 +165,7 @@ class Pipeline:
     def _gate(self) -> tuple[FloatArray, float]:
         if self._confirming is not None:  # the point beyond the last gate that confirms its pass
             pos, yaw = self._confirming
-            return pos + self.config.confirm_beyond_m * np.array([math.cos(yaw), math.sin(yaw), 0.0]), yaw
+            return pos + self.config.confirm_beyond_m * passage_dir(yaw), yaw
         if self.config.use_filter or self._last_raw is None:
             return self.filter.pos_ned_m, self.filter.yaw_rad
         return self._last_raw
@@ -172,7 +177,7 @@ class Pipeline:
 
     def _advance_if_passed(self, pos_ned_m: FloatArray) -> None:
         gate_pos, gate_yaw = self._gate()
-        normal = np.array([math.cos(gate_yaw), math.sin(gate_yaw), 0.0])
+        normal = passage_dir(gate_yaw)
         rel = np.asarray(pos_ned_m) - gate_pos
         side = float(rel @ normal)
         lateral = float(np.linalg.norm(rel - side * normal))
@@ -206,15 +211,15 @@ class Pipeline:
         """The gate counted as passed is seen again ahead of the drone: the pass was counted too early."""
         if self._passed is None or self.target == 0:
             return False
-        normal = np.array([math.cos(m.yaw_rad), math.sin(m.yaw_rad), 0.0])
+        normal = passage_dir(m.yaw_rad)
         return float((np.asarray(pos_ned_m) - m.pos_ned_m) @ normal) < -self.config.revert_margin_m
 
     def _last_gate_ahead(self, m: GateMeasurement, pos_ned_m: FloatArray) -> bool:
         """While confirming: `m` is the last gate, still ahead of the drone (its estimate was short)."""
         assert self._confirming is not None
         est_pos, est_yaw = self._confirming
-        normal = np.array([math.cos(m.yaw_rad), math.sin(m.yaw_rad), 0.0])
-        facing = abs(math.remainder(m.yaw_rad - est_yaw, 2.0 * math.pi)) < math.radians(45.0)
+        normal = passage_dir(m.yaw_rad)
+        facing = abs(float(wrap_pi(m.yaw_rad - est_yaw))) < math.radians(45.0)
         near = float(np.linalg.norm(m.pos_ned_m - est_pos)) <= self.config.revert_within_m
         # ... and not another gate of the course (the first of a circuit may stand just past the last):
         # of all the course's approximate positions, the last gate's is the nearest to the sighting.

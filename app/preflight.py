@@ -31,6 +31,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from app.frames import FloatArray
+from app.pipeline import passage_dir
 from app.safety import FLOOR_ALT_M, Fence
 
 OFFBOARD_LOSS_TIMEOUT = "COM_OF_LOSS_T"
@@ -65,7 +66,7 @@ def fence_problems(fence: Fence, start_ned_m: FloatArray, gates: list[tuple[Floa
         if not _inside(fence, pos, GATE_CLEARANCE_M):
             problems.append(f"gate {i + 1} ({_fmt(pos)}) is not {GATE_CLEARANCE_M:g} m inside the geofence")
     last, yaw = gates[-1]
-    beyond = np.asarray(last, float) + confirm_beyond_m * np.array([math.cos(yaw), math.sin(yaw), 0.0])
+    beyond = np.asarray(last, float) + confirm_beyond_m * passage_dir(yaw)
     if not _inside(fence, beyond, 0.0):
         problems.append(f"the point {confirm_beyond_m:g} m beyond the last gate ({_fmt(beyond)}), where its "
                         "pass is confirmed, is outside the geofence")

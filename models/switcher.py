@@ -98,7 +98,7 @@ def export_switcher_npz(pt_path: str | Path, npz_path: str | Path) -> Path:
         arrays[f"w{k}"], arrays[f"b{k}"] = wk.astype(np.float32), bk.astype(np.float32)  # trained in float32: exact
     out = Path(npz_path)
     with out.open("wb") as fh:  # a file handle: np.savez would append ".npz" to another suffix
-        np.savez(fh, **arrays)  # type: ignore[arg-type]  # the stub reads every keyword as allow_pickle
+        np.savez(fh, **arrays)  # type: ignore[arg-type]  # numpy's type hints read every keyword as allow_pickle
     return out
 
 
