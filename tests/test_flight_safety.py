@@ -24,6 +24,7 @@ from typing import Any
 import cv2
 import numpy as np
 import pytest
+from test_fly_e2e import free_port
 
 from app.assemble import make_selector
 from app.config import parse_config
@@ -144,18 +145,12 @@ def _video(path: Path) -> Path:
     return path
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP, signal.SIGINT], ids=lambda s: s.name)
 def test_a_stop_signal_while_connecting_ends_within_a_second(tmp_path: Path, sig: signal.Signals) -> None:
     cfg = tmp_path / "fly.toml"
     cfg.write_text(f"""
 [link]
-url = "udpin://127.0.0.1:{_free_udp_port()}"
+url = "udpin://127.0.0.1:{free_port(socket.SOCK_DGRAM)}"
 connect_timeout_s = 60.0
 [camera]
 source = "{_video(tmp_path / 'clip.avi')}"
