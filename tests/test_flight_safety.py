@@ -76,9 +76,12 @@ def never_armed(result: SimResult, probe: ModeProbe) -> None:
 
 # ---------------------------------------------------------------------------- freshness
 
+# Telemetry freezes 3 s after the fake PX4 starts: in the climb, far from any gate. Frozen later, in the race,
+# the 0.5 s it takes to call frozen values stale can carry the drone into a gate's frame before HOLD brakes it
+# (how close depends on the machine's timing), and the referee's crash then ends the flight, not the rule.
 STALE_DATA = [  # (case, faults, camera fault, how the flight must end)
-    ("frozen values", FaultConfig(freeze_telemetry_at_s=5.5), None, "telemetry_stale"),
-    ("frozen timestamps", FaultConfig(freeze_telemetry_at_s=5.5, freeze_mode="stamped"), None, "telemetry_stale"),
+    ("frozen values", FaultConfig(freeze_telemetry_at_s=3.0), None, "telemetry_stale"),
+    ("frozen timestamps", FaultConfig(freeze_telemetry_at_s=3.0, freeze_mode="stamped"), None, "telemetry_stale"),
     ("camera repeats a frame", NO_FAULTS, ("repeat", 5.5), "camera_lost"),
     ("camera sends 1x1 frames", NO_FAULTS, ("tiny", 5.5), "camera_lost"),
 ]
