@@ -16,9 +16,9 @@ from pathlib import Path
 from typing import NoReturn
 
 from app.cli_util import UserError, emit
+from app.planners import SELECTORS
 
-PLANNERS = ("uds", "uds-dwell", "uds-hyst", "min-vel", "min-acc", "min-jerk", "min-jerk-stop", "threshold", "ruckig",
-            "oracle")
+PLANNERS = SELECTORS + ("oracle",)  # the oracle branches the simulator: benchmarks only
 # `scripted` is the simulator's demo pilot (it knows the true gates), not UDS.
 PILOTS = ("scripted",) + PLANNERS
 NOISE = ("none", "paper", "heavy")

@@ -27,13 +27,13 @@ from pathlib import Path
 from typing import Any
 
 from app.files import UserFileError, excerpt, read_user_file, shown_path
+from app.planners import SELECTORS
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib  # type: ignore[no-redef,import-not-found,unused-ignore]
 
-SELECTORS = ("uds", "uds-dwell", "uds-hyst", "threshold", "min-vel", "min-acc", "min-jerk", "min-jerk-stop", "ruckig")
 BACKENDS = ("onnx", "torch")
 GEOFENCE_KINDS = ("course", "box", "cylinder")
 MAX_CONFIG_BYTES = 1 << 20  # like a track file: a flight config is a few hundred bytes

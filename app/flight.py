@@ -21,6 +21,10 @@ fails tells the mission (hold, then land); a streamer that fails hands the vehic
 Before arming, the preflight checks (`app.preflight`) read PX4's offboard-loss failsafe parameters,
 measure the link's latency and check that the vehicle stands inside the geofence.
 All tasks are cancelled and awaited before `run` returns; the autopilot is closed by the caller.
+
+The same object flies the simulator in lock-step (`sim_bridge.lockstep_loop`): there the event loop's clock
+is the simulator's, inference runs inline and there is no watchdog thread. `fly` is the flight in the air on
+its own, so a copied flight can be resumed from its `Schedule`.
 """
 
 from __future__ import annotations
@@ -31,7 +35,7 @@ import math
 import signal
 import time
 from collections.abc import Awaitable, Callable
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Executor, ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -43,6 +47,7 @@ from app.config import FlyConfig
 from app.flight_core import FlightCore
 from app.flight_log import FlightLog
 from app.mission import PILOT_MODES, Command, Phase, Reason
+from app.pipeline import TickOutput
 from app.preflight import PX4_PARAMS, latency_problem, position_problem, px4_param_problems
 from app.watchdog import Watchdog
 from firmware_interface.protocol import Autopilot, AutopilotError, NedSetpoint, VehicleTelemetry
@@ -54,6 +59,7 @@ STATE_SETTLE_S = 1.5  # PX4 reports the armed state and the mode in its 1 Hz hea
 LATENCY_WAIT_S = 3.0  # before arming: how long to wait for the first TIMESYNC answer
 EXECUTOR_JOIN_S = 5.0  # at the end: how long to wait for the perception worker
 PARAM_TRIES = 3  # before arming: reads of each PX4 parameter (MAVSDK retries each read itself, ~3 s)
+DUE_TOL_S = 1e-6  # a timer fires up to the loop's clock resolution early, and sums of periods round
 STREAMER_ERRORS_MAX = 3  # consecutive failed streamer steps before the emergency landing takes over
 # Signals that end the flight the way SIGTERM does (hold, land, disarm, exit 0), and signals that are
 # ignored (logged) because their default action would kill or stop the process mid-flight. SIGUSR1 starts
@@ -174,28 +180,51 @@ async def unless_stopped(stop: asyncio.Event, aw: Awaitable[Any]) -> tuple[bool,
     return False, None
 
 
+@dataclass(frozen=True)
+class Schedule:
+    """When each periodic task of a flight runs next (on the flight's clock), and the frame the perception
+    tick used last: with the core and the vehicle, all a flight in the air needs to be resumed elsewhere
+    (the lock-step simulator branches a flight this way)."""
+
+    next_stream_t_s: float
+    next_tick_t_s: float
+    next_state_t_s: float
+    frame: Frame | None
+
+
 class Flight:
-    """One flight: the collaborators come in ready-made (`app.assemble` builds them from the config)."""
+    """One flight: the collaborators come in ready-made (`app.assemble` builds them from the config).
+
+    The clock and the executor are injected: on the drone, the monotonic clock and a worker thread for
+    inference (with the watchdog thread watching both); in the lock-step simulator, an event loop whose
+    clock is the simulator's, inference inline and no watchdog thread (nothing can stall there)."""
 
     def __init__(self, cfg: FlyConfig, autopilot: Autopilot, camera: FrameSource, core: FlightCore,
                  log: FlightLog, clock: Callable[[], float] = time.monotonic,
-                 on_setpoint: Callable[[float], None] | None = None, signals: Signals | None = None) -> None:
+                 on_setpoint: Callable[[float], None] | None = None, signals: Signals | None = None,
+                 executor: Executor | None = None, watchdog_thread: bool = True,
+                 on_tick: Callable[[float, TickOutput], None] | None = None) -> None:
         self.cfg = cfg
         self.signals = signals
         self._on_setpoint = on_setpoint  # called with the send time of every setpoint (audits, benchmarks)
+        self._on_tick = on_tick  # called in the perception worker after each tick that ran the pipeline
         self.ap = autopilot
         self.camera = camera
         self.core = core
         self.log = log
         self.clock = clock
         self.watchdog = Watchdog(cfg.safety.watchdog_s, self._on_watchdog)
-        self._executor = ThreadPoolExecutor(1, thread_name_prefix="uds-perception")
+        self._watchdog_thread = watchdog_thread
+        self._executor: Executor = executor or ThreadPoolExecutor(1, thread_name_prefix="uds-perception")
         self._frame: Frame | None = None
+        self._next_stream_t = self._next_tick_t = self._next_state_t = math.nan
+        self._watching = False
         self._recorder = _Recorder(Path(log.path).with_suffix(".mp4"), cfg.camera.fps) \
             if cfg.log.record and log.path is not None else None
         self._commands: set[asyncio.Task[None]] = set()
         self._done = asyncio.Event()
-        self._new_plan = asyncio.Event()
+        self._new_plan = False  # a tick has made a new plan: the streamer sends it at once
+        self._wake: asyncio.Future[None] | None = None  # what the streamer waits on between sends
 
     # ------------------------------------------------------------------ the flight, top to bottom
     async def run(self, stop: asyncio.Event) -> FlightResult:
@@ -237,8 +266,22 @@ class Flight:
             left = await self._make_safe_after_refused_start(offboard=True)
             return self._preflight_end(Reason.COMMAND_FAILED, f"offboard refused: {exc}{left}")
         self.core.start(self.clock(), self.ap.telemetry())
+        now = self.clock()
+        return await self.fly(stop, Schedule(now, now, now, None))
+
+    def schedule(self) -> Schedule:
+        return Schedule(self._next_stream_t, self._next_tick_t, self._next_state_t, self._frame)
+
+    async def fly(self, stop: asyncio.Event, schedule: Schedule) -> FlightResult:
+        """The flight in the air, from `schedule` on (armed, in offboard, the core started): the periodic
+        tasks until the mission is done, then their cancellation. `run` calls it after the offboard switch;
+        the lock-step simulator calls it to resume a flight it has copied."""
+        cfg = self.cfg
+        self._next_stream_t, self._next_tick_t = schedule.next_stream_t_s, schedule.next_tick_t_s
+        self._next_state_t, self._frame = schedule.next_state_t_s, schedule.frame
         self.watchdog.arm("streamer")
-        self.watchdog.start()
+        if self._watchdog_thread:
+            self.watchdog.start()
         streamer = asyncio.create_task(self._streamer(stop), name="uds-streamer")
         tasks = [streamer, asyncio.create_task(self._perception(), name="uds-perception"),
                  asyncio.create_task(self._telemetry_log(), name="uds-telemetry")]
@@ -252,9 +295,12 @@ class Flight:
             if self._commands:
                 await asyncio.wait(list(self._commands), timeout=cfg.link.command_timeout_s + 1.0)
             # A hung inference must not hang the ending: wait for the worker a bounded time.
-            with contextlib.suppress(asyncio.TimeoutError):
-                await asyncio.wait_for(asyncio.get_running_loop().run_in_executor(None, self._executor.shutdown),
-                                       EXECUTOR_JOIN_S)
+            if isinstance(self._executor, ThreadPoolExecutor):
+                with contextlib.suppress(asyncio.TimeoutError):
+                    await asyncio.wait_for(asyncio.get_running_loop().run_in_executor(None, self._executor.shutdown),
+                                           EXECUTOR_JOIN_S)
+            else:
+                self._executor.shutdown()
             if self._recorder is not None:
                 self._recorder.close()
         m = self.core.mission
@@ -441,9 +487,14 @@ class Flight:
     # ------------------------------------------------------------------ 50 Hz
     async def _streamer(self, stop: asyncio.Event) -> None:
         period = 1.0 / self.cfg.planner.setpoint_hz
-        next_t = self.clock()
         errors = 0
         while True:
+            delay = self._next_stream_t - self.clock()
+            if delay > DUE_TOL_S and not self._new_plan:
+                await self._sleep_unless_new_plan(delay)
+            else:
+                await asyncio.sleep(0)  # late: still let the other tasks run
+            self._new_plan = False
             try:
                 self._stream_step(stop)
                 errors = 0
@@ -455,13 +506,21 @@ class Flight:
             if self.core.mission.done:
                 self._done.set()
                 return
-            if self.clock() >= next_t:  # this was the scheduled send, not an extra one for a new plan
-                next_t += period
-            if next_t < self.clock() - period:  # late by more than a period: don't burst to catch up
-                next_t = self.clock()
-            with contextlib.suppress(asyncio.TimeoutError):
-                await asyncio.wait_for(self._new_plan.wait(), max(0.0, next_t - self.clock()))
-            self._new_plan.clear()
+            if self.clock() >= self._next_stream_t - DUE_TOL_S:  # the scheduled send, not one for a new plan
+                self._next_stream_t += period
+            if self._next_stream_t < self.clock() - period:  # late by more than a period: don't burst
+                self._next_stream_t = self.clock()
+
+    async def _sleep_unless_new_plan(self, delay_s: float) -> None:
+        # A future and a timer: cheaper than wait_for on an Event, at 50 Hz.
+        loop = asyncio.get_running_loop()
+        self._wake = wake = loop.create_future()
+        timer = loop.call_later(delay_s, lambda: None if wake.done() else wake.set_result(None))
+        try:
+            await wake
+        finally:
+            timer.cancel()
+            self._wake = None
 
     def _stream_step(self, stop: asyncio.Event) -> None:
         now = self.clock()
@@ -511,42 +570,43 @@ class Flight:
             if self._recorder is not None:
                 self._recorder.write(frame)
         f = self._frame
-        self.core.perception_tick(now, None if f is None else f.image_rgb, math.nan if f is None else f.t_s,
-                                  -1 if f is None else f.seq, self.ap.telemetry(),
-                                  None if f is None else f.native_hw)
+        out = self.core.perception_tick(now, None if f is None else f.image_rgb, math.nan if f is None else f.t_s,
+                                        -1 if f is None else f.seq, self.ap.telemetry(),
+                                        None if f is None else f.native_hw)
+        if out is not None and self._on_tick is not None:
+            self._on_tick(now, out)
 
     async def _perception(self) -> None:
         loop = asyncio.get_running_loop()
         period = 1.0 / self.cfg.planner.tick_hz
-        next_t = self.clock()
-        watching = False
         while True:
+            await asyncio.sleep(max(0.0, self._next_tick_t - self.clock()))
             racing = self.core.phase in (Phase.RACE, Phase.FINISH)
-            if racing and not watching:
+            if racing and not self._watching:
                 self.watchdog.arm("perception")
-            elif not racing and watching:
+            elif not racing and self._watching:
                 self.watchdog.disarm("perception")
-            watching = racing
+            self._watching = racing
             if racing:
                 await loop.run_in_executor(self._executor, self._tick_job, self.clock())
                 self.watchdog.kick("perception")
-                self._new_plan.set()  # the streamer sends the new plan now, not at its next slot
-            next_t += period
-            delay = next_t - self.clock()
-            if delay < 0:  # a late tick is dropped, never queued
-                next_t = self.clock()
-                delay = 0.0
-            await asyncio.sleep(delay)
+                self._new_plan = True  # the streamer sends the new plan now, not at its next slot
+                if self._wake is not None and not self._wake.done():
+                    self._wake.set_result(None)
+            self._next_tick_t += period
+            if self._next_tick_t < self.clock():  # a late tick is dropped, never queued
+                self._next_tick_t = self.clock()
 
     # ------------------------------------------------------------------ 10 Hz
     async def _telemetry_log(self) -> None:
         while True:
+            await asyncio.sleep(max(0.0, self._next_state_t - self.clock()))
+            self._next_state_t = max(self._next_state_t + STATE_LOG_PERIOD_S, self.clock())
             tel = self.ap.telemetry()
             self.log.write("state", self.clock(), pos_ned_m=tel.pos_ned_m, vel_ned_m_s=tel.vel_ned_m_s,
                            quat_wxyz=tel.quat_wxyz, mode=tel.flight_mode, armed=tel.armed,
                            landed=tel.landed_state, battery_pct=tel.battery_pct, connected=tel.connected,
                            phase=self.core.phase)
-            await asyncio.sleep(STATE_LOG_PERIOD_S)
 
 
 def _first_line(exc: BaseException | None) -> str:

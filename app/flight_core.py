@@ -1,4 +1,7 @@
-"""The flight program's core: the pipeline, the mission machine and the setpoint limits, without I/O or clocks.
+"""The flight program's core: the pipeline, the mission machine and the setpoint limits. It owns no clock and
+does no I/O of its own: the driver passes the time in, and the core's records go to the `FlightLog` it is
+given (the drone's log file, or memory). It does measure its own inference and pipeline time with
+`time.perf_counter` for the log's `latency_ms`; nothing it decides depends on those figures.
 
 Two entry points, called by a driver that owns the clock and the autopilot:
 
@@ -12,8 +15,8 @@ Two entry points, called by a driver that owns the clock and the autopilot:
 
 `report_fault(detail)` (any thread) tells the mission that a task or thread of the program failed.
 
-The asyncio shell (`app.flight`) drives it on the monotonic clock; the lock-step race drives it on the
-simulator's clock. Only the trajectory reference crosses threads (one assignment, atomic in Python).
+The asyncio shell (`app.flight.Flight`) drives it, on the monotonic clock on the drone and on the simulator's
+clock in lock-step. Only the trajectory reference crosses threads (one assignment, atomic in Python).
 """
 
 from __future__ import annotations
@@ -61,6 +64,8 @@ class _TimedPerception:
             self.last_s = time.perf_counter() - t0
 
     def __getattr__(self, name: str) -> Any:
+        if name == "inner" or name.startswith("__"):  # not set yet (a copy being built): no recursion
+            raise AttributeError(name)
         return getattr(self.inner, name)
 
 
@@ -107,6 +112,11 @@ class FlightCore:
     @property
     def phase(self) -> Phase:
         return self.mission.phase
+
+    @property
+    def last_output(self) -> TickOutput | None:
+        """The newest pipeline tick's output (None before the first race tick)."""
+        return self._out
 
     # ------------------------------------------------------------------ start
     def start(self, t_s: float, tel: VehicleTelemetry) -> None:

@@ -54,13 +54,18 @@ def _clean(value: Any) -> Any:
     return value
 
 
+def _line(rec: dict[str, Any]) -> str:
+    return json.dumps(rec, separators=(",", ":")) + "\n"
+
+
 class FlightLog:
     """Writes records to `path` (created with its folder), or only keeps them in memory when path is None."""
 
-    def __init__(self, path: str | Path | None = None, keep: bool = False) -> None:
+    def __init__(self, path: str | Path | None = None, keep: bool = False, discard: bool = False) -> None:
         self.path = Path(path) if path is not None else None
         self.records: list[dict[str, Any]] = []
-        self._keep = keep or path is None
+        self._keep = (keep or path is None) and not discard
+        self._discard = discard and path is None  # keeps nothing, writes nothing (a simulator's branch)
         self._lock = threading.Lock()
         self._file: IO[str] | None = None
         self.failure: str | None = None  # why the log stopped being written, None while it is
@@ -76,20 +81,21 @@ class FlightLog:
 
     def write(self, kind: str, t_s: float, **fields: Any) -> None:
         """Append one record; never raises for a write that fails (see the module's docstring)."""
+        if self._discard:
+            return
         rec = {"kind": kind, "t_s": _clean(float(t_s)), **{k: _clean(v) for k, v in fields.items()}}
-        line = json.dumps(rec, separators=(",", ":")) + "\n"
         with self._lock:
             if self._keep:
                 self.records.append(rec)
             if self._file is not None and self.failure is None:
                 try:
-                    self._file.write(line)
+                    self._file.write(_line(rec))
                     return
                 except (OSError, ValueError) as exc:  # ENOSPC, EFBIG (a file-size limit), a closed file
                     self._fail(exc)
             if self.failure is not None:
                 if kind in _STDERR_KINDS:
-                    self._to_stderr(line)
+                    self._to_stderr(_line(rec))
                 else:
                     self.dropped += 1
 

@@ -54,6 +54,12 @@ class Strategy(str, Enum):
     RUCKIG = "ruckig"
 
 
+# Every name `planner.name` accepts, in the order benchmarks list them: the learned switcher and its two
+# smoothed variants, the fixed strategies, the switcher file's σ²-threshold rule, and the ruckig baseline.
+SELECTORS: tuple[str, ...] = ("uds", "uds-dwell", "uds-hyst", Strategy.MIN_VEL.value, Strategy.MIN_ACC.value,
+                              Strategy.MIN_JERK.value, Strategy.MIN_JERK_STOP.value, "threshold",
+                              Strategy.RUCKIG.value)
+
 # The switcher's five classes, in the paper's order.
 SWITCHER_CLASSES: tuple[Strategy, ...] = (Strategy.MIN_VEL, Strategy.MIN_ACC, Strategy.MIN_JERK,
                                           Strategy.MIN_JERK_STOP, Strategy.SAFE)

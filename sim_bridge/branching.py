@@ -3,8 +3,11 @@
 Used by the hindsight oracle (`uds sim --planner oracle`, benchmarks only) and by the switcher's label
 generation (`models.training.planner_data`).
 
-A snapshot holds the whole state (vehicle, camera schedule position, pipeline, CovNet's ring buffer). From
-it each of the 5 strategies is rolled forward with the same noise and the same perception until the referee
+The flight is paused between two events and copied (`LockstepFlight.branch`): the vehicle, the camera's
+schedule, the flight program's core (pipeline, mission, limits) and its task schedule, and CovNet's ring
+buffer. Each copy resumes `Flight` in the air, so a rollout flies what the race flies (the 50 Hz stream, the
+mission's rules, the setpoint limits, telemetry as PX4 reports it). From the paused state each of the 5
+strategies is rolled forward with the same noise and the same perception until the referee
 counts the target gate passed, the flight ends (crash or miss), or `HORIZON_S` runs out; after a pass it
 rolls `EXIT_S` more, so a pass too fast to make the next turn is charged with the crash that follows. Its
 cost is the paper's
@@ -17,22 +20,18 @@ length (`app.features.cost`).
 
 from __future__ import annotations
 
-import copy
-from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 from enum import Enum
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from app.features import cost
 from app.frames import quat_to_rot, rot_to_euler, wrap_pi
-from app.pipeline import FixedSelector, Pipeline, TickOutput, TickReason
+from app.pipeline import FixedSelector, TickReason
 from app.planners import SWITCHER_CLASSES, Strategy
-from sim_bridge.lockstep import LockstepSim
-from sim_bridge.lockstep_flight import TICK_HZ, step_tick
+from sim_bridge.lockstep_loop import LockstepFlight
 
 DECISION_TICKS = 10  # a decision every 10 ticks (0.67 s) while tracking
 HORIZON_S = 2.0
@@ -71,42 +70,45 @@ class Branches:
     dist_m: NDArray[np.float64]
 
 
-def run_ticks(sim: LockstepSim, pipe: Pipeline, out: TickOutput | None, n_ticks: int | None,
-              stop_gate: int | None, limit_s: float,
-              on_tick: Callable[[TickOutput], None] | None = None) -> tuple[TickOutput | None, float]:
-    """Tick the pipeline (and stream its setpoints) for n ticks, or until gate `stop_gate` is passed."""
-    t0 = sim.t_s
-    k = 0
-    while sim.vehicle.outcome is None and sim.t_s - t0 < limit_s and (n_ticks is None or k < n_ticks):
-        if stop_gate is not None and sim.vehicle.gates_passed > stop_gate:
-            break
-        out = step_tick(sim, pipe, stop_gate)
-        if on_tick is not None:
-            on_tick(out)
-        k += 1
-    return out, sim.t_s - t0
+def _realization(flight: LockstepFlight, strategy: Strategy, draw: int, gate_index: int, horizon_s: float,
+                 exit_s: float) -> tuple[float, bool, bool, float, float]:
+    """One strategy's rollout from the paused flight: (cost, crashed, arrived, elapsed s, distance left m)."""
+    gate = flight.sim.cfg.track.gates[gate_index]
+    b = flight.branch(FixedSelector(strategy), noise_draw=draw)
+    s = b.sim
+    t0 = s.t_s
+    try:
+        b.run_until(lambda: s.vehicle.outcome is not None or s.vehicle.gates_passed > gate_index
+                    or s.t_s - t0 >= horizon_s - 1e-9, fine=True)
+        elapsed = s.t_s - t0
+        st = s.vehicle.state
+        yaw = rot_to_euler(quat_to_rot(st.quat_wxyz))[2]
+        arrived = s.vehicle.gates_passed > gate_index
+        dpos = np.zeros(3) if arrived else gate.pos - st.pos_ned_m
+        if arrived and s.vehicle.outcome is None and exit_s > 0.0 and not b.done:
+            # The exit counts too: a pass too fast to make the next turn ends in a crash just after the gate.
+            t1 = s.t_s
+            b.run_until(lambda: s.vehicle.outcome is not None or s.t_s - t1 >= exit_s - 1e-9, fine=True)
+    finally:
+        b.close()
+    crashed = s.vehicle.outcome not in (None, "success")
+    min_s = 1.0 / flight.cfg.planner.tick_hz
+    return (cost(dpos, float(wrap_pi(gate.yaw_rad - yaw)), max(elapsed, min_s), crashed), crashed, arrived,
+            elapsed, float(np.linalg.norm(dpos)))
 
 
-def snapshot(sim: LockstepSim, pipe: Pipeline) -> tuple[LockstepSim, Pipeline, list[NDArray[np.float32]]]:
-    """Deep copies of the simulator and the pipeline (sharing the read-only perception, renderer and noise
-    schedule), and the perception's ring buffer to restore before flying the copy."""
-    cam = sim.camera
-    memo: dict[int, Any] = {id(pipe.perception): pipe.perception, id(sim.cfg): sim.cfg}
-    if cam is not None:
-        memo.update({id(cam.renderer): cam.renderer, id(cam.schedule): cam.schedule})
-    sim_c, pipe_c = copy.deepcopy((sim, pipe), memo)
-    return sim_c, pipe_c, pipe.perception.snapshot()
-
-
-def rollout_costs(sim: LockstepSim, pipe: Pipeline, horizon_s: float, exit_s: float = EXIT_S,
-                  realizations: int = 1, classes: tuple[Strategy, ...] | None = None) -> Branches:
-    """Cost of each switcher class from this state (mean over `realizations` sensor-noise draws, the first
-    being the flight's own); the state itself is left untouched. Every strategy sees the same draws, and each
-    rollout starts from its own copy of the state, so a class's figures do not depend on which others are
-    rolled: `classes` rolls only those (the rest are NaN and SKIPPED) and gives the same numbers for them."""
-    gate_index = sim.vehicle.gates_passed
-    gate = sim.cfg.track.gates[gate_index]
-    buffer = pipe.perception.snapshot()
+def rollout_costs(flight: LockstepFlight, horizon_s: float, exit_s: float = EXIT_S, realizations: int = 1,
+                  classes: tuple[Strategy, ...] | None = None) -> Branches:
+    """Cost of each switcher class from the paused flight's state (mean over `realizations` sensor-noise
+    draws, the first being the flight's own); the flight itself is left untouched. Every strategy sees the
+    same draws, and each rollout starts from its own copy of the state, so a class's figures do not depend on
+    which others are rolled: `classes` rolls only those (the rest are NaN and SKIPPED) and gives the same
+    numbers for them."""
+    gate_index = flight.sim.vehicle.gates_passed
+    if gate_index >= len(flight.sim.cfg.track.gates):
+        raise ValueError("every gate is passed: no rollout to cost")
+    perception = flight.core.pipeline.perception
+    buffer = perception.snapshot()
     n = len(SWITCHER_CLASSES)
     costs, arrival_s, crash_frac, dist_m = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
     outcomes: list[RolloutOutcome] = []
@@ -115,53 +117,28 @@ def rollout_costs(sim: LockstepSim, pipe: Pipeline, horizon_s: float, exit_s: fl
             costs[k] = arrival_s[k] = crash_frac[k] = dist_m[k] = np.nan
             outcomes.append(RolloutOutcome.SKIPPED)
             continue
-        total, crashes, arrivals, t_sum, d_sum = 0.0, 0, 0, 0.0, 0.0
+        runs = []
         for r in range(realizations):
-            s, p, _ = snapshot(sim, pipe)
-            if r > 0 and s.camera is not None:
-                s.camera.seed = int(s.camera.seed) * 64 + r  # another sensor-noise draw, same episodes
-            p.perception.restore(buffer)
-            p.selector = FixedSelector(strategy)
-            out, elapsed = run_ticks(s, p, None, None, gate_index, horizon_s)
-            st = s.vehicle.state
-            yaw = rot_to_euler(quat_to_rot(st.quat_wxyz))[2]
-            arrived = s.vehicle.gates_passed > gate_index
-            dpos = np.zeros(3) if arrived else gate.pos - st.pos_ned_m
-            if arrived and s.vehicle.outcome is None and exit_s > 0.0:
-                # The exit counts too: a pass too fast to make the next turn ends in a crash just after the gate.
-                run_ticks(s, p, out, int(round(exit_s * TICK_HZ)), None, exit_s)
-            crashed = s.vehicle.outcome not in (None, "success")
-            total += cost(dpos, float(wrap_pi(gate.yaw_rad - yaw)), max(elapsed, 1.0 / TICK_HZ), crashed)
-            crashes += crashed
-            arrivals += arrived
-            t_sum += elapsed
-            d_sum += float(np.linalg.norm(dpos))
-        costs[k] = total / realizations
-        arrival_s[k], crash_frac[k], dist_m[k] = t_sum / realizations, crashes / realizations, d_sum / realizations
-        outcomes.append(RolloutOutcome.CRASH if crashes else RolloutOutcome.ARRIVED if arrivals == realizations
+            perception.restore(buffer)
+            runs.append(_realization(flight, strategy, r, gate_index, horizon_s, exit_s))
+        c, crashed, arrived, elapsed, dist = (np.array(col, float) for col in zip(*runs, strict=True))
+        costs[k], crash_frac[k] = float(c.mean()), float(crashed.mean())
+        arrival_s[k], dist_m[k] = float(elapsed.mean()), float(dist.mean())
+        outcomes.append(RolloutOutcome.CRASH if crashed.any() else RolloutOutcome.ARRIVED if arrived.all()
                         else RolloutOutcome.HORIZON)
-    pipe.perception.restore(buffer)
+    perception.restore(buffer)
     return Branches(costs, outcomes, arrival_s, crash_frac, dist_m)
 
 
-def fly_oracle(sim: LockstepSim, pipe: Pipeline, time_limit_s: float, decision_ticks: int = DECISION_TICKS,
-               horizon_s: float = HORIZON_S,
-               on_tick: Callable[[TickOutput], None] | None = None) -> Counter[str]:
-    """The hindsight oracle (benchmarks only): at every decision, branch all 5 strategies and fly the cheapest.
-    `on_tick(out)` after each tick the flight itself flies (not the branches')."""
-    shares: Counter[str] = Counter()
-    t_end = sim.t_s + time_limit_s
-    out: TickOutput | None = None
-    sim.step(1.0 / TICK_HZ)
+def oracle(horizon_s: float = HORIZON_S) -> Callable[[LockstepFlight], None]:
+    """The hindsight oracle (benchmarks only), as a race's `on_window`: at every decision while the pipeline
+    tracks a gate, branch all 5 strategies and fly the cheapest until the next decision."""
 
-    def count(o: TickOutput) -> None:
-        shares[o.strategy.value] += 1
-        if on_tick is not None:
-            on_tick(o)
+    def decide(flight: LockstepFlight) -> None:
+        out = flight.core.last_output
+        if out is not None and out.reason is TickReason.TRACK and \
+                flight.sim.vehicle.gates_passed < len(flight.sim.cfg.track.gates):
+            c = rollout_costs(flight, horizon_s).costs
+            flight.core.pipeline.selector = FixedSelector(SWITCHER_CLASSES[int(np.argmin(c))])
 
-    while sim.vehicle.outcome is None and not pipe.done and sim.t_s < t_end:
-        if out is not None and out.reason is TickReason.TRACK and sim.vehicle.gates_passed < len(sim.cfg.track.gates):
-            c = rollout_costs(sim, pipe, horizon_s).costs
-            pipe.selector = FixedSelector(SWITCHER_CLASSES[int(np.argmin(c))])
-        out, _ = run_ticks(sim, pipe, out, decision_ticks, None, time_limit_s, count)
-    return shares
+    return decide

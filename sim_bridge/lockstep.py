@@ -99,7 +99,7 @@ class LockstepSim:
             t_s=v.t_s, pos_ned_m=st.pos_ned_m, vel_ned_m_s=st.vel_ned_m_s, quat_wxyz=st.quat_wxyz,
             omega_body_rad_s=st.omega_body_rad_s, armed=v.armed, flight_mode=v.mode.name,
             landed_state=v.landed_state.name, in_air=v.landed_state is not LandedState.ON_GROUND,
-            battery_pct=100.0 * v.battery_remaining)
+            battery_pct=100.0 * v.battery_remaining, autopilot_t_s=v.t_s, clock_offset_s=0.0, link_rtt_s=0.0)
 
     def get_param(self, name: str) -> float | None:
         """A PX4 parameter of the simulated vehicle, as the fake PX4 serves it (None if it has none)."""

@@ -26,10 +26,9 @@ from app.pipeline import Selector
 from models.perception import Perception
 from sim_bridge.camera_sim import StreamedCamera
 from sim_bridge.fake_px4 import FakePx4
-from sim_bridge.lockstep_flight import approximate_gates
 from sim_bridge.mavlink_io import NO_FAULTS, FaultConfig
 from sim_bridge.race import RESULT_EVENTS, SimResult, crash_of
-from sim_bridge.tracks import Track
+from sim_bridge.tracks import Track, approximate_gates
 from sim_bridge.vehicle import SimVehicle
 
 

@@ -1,19 +1,18 @@
-"""The lock-step race: the flight program's core (`app.flight_core.FlightCore`: mission, safety limits,
-pipeline) flown on the simulator's clock, as fast as the CPU allows.
+"""The lock-step race: the flight program itself (`app.flight.Flight`: preflight, arm, offboard, mission,
+safety limits, 15 Hz perception tick, 50 Hz setpoint stream) flown on the simulator's clock, as fast as the
+CPU allows (`sim_bridge.lockstep_loop`).
 
-The same steps as the real flight, in the same order: arm, offboard (after PX4's > 1 s of stream),
-climb, race with a 15 Hz perception tick and a 50 Hz setpoint stream, land. The core sees the vehicle
-only through the telemetry the simulator reports (as PX4 would), and decides from its own gate count that
-the course is done. The referee only scores. Two things end the *simulation* early, never the program's
-decisions: a crash or miss the referee calls (the race is over; what the program would do next is not
-simulated, to keep benchmarks fast), and `stop_at_landing` (benchmarks stop once the program has
-commanded the landing, since PX4's descent adds nothing to the score).
+The program sees the vehicle only through the telemetry the simulator reports (as PX4 would), and decides
+from its own gate count that the course is done. The referee only scores. Two things end the *simulation*
+early, never the program's decisions: a crash or miss the referee calls (the race is over; what the program
+would do next is not simulated, to keep benchmarks fast), and `stop_at_landing` (benchmarks stop once the
+program has commanded the landing, since PX4's descent adds nothing to the score).
 """
 
 from __future__ import annotations
 
-import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -21,16 +20,14 @@ import numpy as np
 
 from app.assemble import build_core
 from app.config import FlyConfig
-from app.flight_core import FlightCore
 from app.flight_log import FlightLog, planner_share
-from app.mission import Command, Phase
+from app.mission import Phase
 from app.pipeline import Selector, TickOutput
-from firmware_interface.protocol import AutopilotError, NedSetpoint
 from models.perception import Perception
 from sim_bridge.crash_anatomy import crash_anatomy
 from sim_bridge.lockstep import LockstepConfig, LockstepSim
-from sim_bridge.lockstep_flight import approximate_gates
-from sim_bridge.tracks import Track
+from sim_bridge.lockstep_loop import LockstepFlight
+from sim_bridge.tracks import Track, approximate_gates
 
 RESULT_EVENTS = ("success", "gate_collision", "missed_gate", "ground", "geofence", "timeout", "failsafe")
 POST_RESULT_S = 5.0  # after the referee's verdict, the program gets this long (sim time) to start landing
@@ -114,81 +111,66 @@ class Trace:
                 "end_ne_m": [round(float(end_pos_ned_m[0]), 3), round(float(end_pos_ned_m[1]), 3)]}
 
 
-def _execute(sim: LockstepSim, core: FlightCore, t_s: float, cmd: Command, sp: Any) -> None:
-    if cmd is Command.STREAM and sp is not None:
-        sim.set_position_velocity_acceleration_ned(sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2, sp.yaw_rad)
-    elif cmd is Command.HOLD:
-        sim.hold()
-        core.log.write("command", t_s, command="hold", result="ok")
-    elif cmd is Command.LAND:
-        sim.land()
-        core.log.write("command", t_s, command="land", result="ok")
-    elif cmd is Command.DISARM:
-        try:
-            sim.disarm()
-            core.log.write("command", t_s, command="disarm", result="ok")
-        except AutopilotError as exc:
-            core.log.write("command", t_s, command="disarm", result=f"failed: {exc}")
-    elif cmd is Command.STOP:
-        sim.stop_offboard()
-
-
 def fly_lockstep(track: Track, cfg: FlyConfig, perception: Perception, selector: Selector, seed: int,
                  noise: str, log: FlightLog | None = None, stop_at_landing: bool = False,
-                 on_step: Any = None) -> SimResult:
-    """One race. `log` receives the flight log (kept in memory when None); `on_step(sim)` after each step."""
+                 on_step: Callable[[LockstepSim], None] | None = None, window_ticks: int = 0,
+                 on_window: Callable[[LockstepFlight], None] | None = None,
+                 on_tick: Callable[[float, TickOutput], None] | None = None) -> SimResult:
+    """One race: `Flight` on the simulator's clock (`sim_bridge.lockstep_loop`). `log` receives the flight
+    log (kept in memory when None); `on_step(sim)` whenever the loop is idle; `on_tick(t, out)` after each
+    perception tick. With `on_window`, the flight
+    pauses every `window_ticks` perception ticks (and once before the first) and `on_window(flight)` may
+    branch it or change its selector: the oracle and the label generation fly this way."""
     t_wall = time.perf_counter()
     log = log or FlightLog(None)
-    tick_dt = 1.0 / cfg.planner.tick_hz
-    sp_dt = 1.0 / cfg.planner.setpoint_hz
     sim = LockstepSim(LockstepConfig(track, seed=seed, noise=noise, camera_hz=cfg.planner.tick_hz,
                                      time_limit_s=cfg.mission.time_limit_s + 30.0))
     core = build_core(cfg, track, perception, selector, log, priors=approximate_gates(track, seed))
-    log.write("start", sim.t_s, track=track.name, seed=seed, noise=noise, planner=selector.name)
-    tel = sim.telemetry()
-    sim.arm()
-    sim.start_offboard(NedSetpoint(tel.pos_ned_m, track.start.yaw_rad))
-    core.start(sim.t_s, sim.telemetry())
-    next_tick = next_sp = sim.t_s
     truth: list[np.ndarray] = []
     trace = Trace()
-    verdict_t: float | None = None
+
+    def tick(t_s: float, out: TickOutput) -> None:
+        truth.append(sim.vehicle.state.pos_ned_m.copy())  # for the crash anatomy
+        if core.phase is Phase.RACE and sim.vehicle.outcome is None:  # not the finish hover
+            trace.add(t_s, out, truth[-1])
+        if on_tick is not None:
+            on_tick(t_s, out)
+
+    flight = LockstepFlight(sim, cfg, core, on_tick=tick)
     hard_end = sim.t_s + cfg.mission.time_limit_s + cfg.mission.land_timeout_s + 30.0
-    eps = 0.5 * sim.vehicle.dt_s  # physics moves in whole ticks: an event is due within half a tick
-    while not core.mission.done and sim.t_s < hard_end:
-        t = sim.t_s
-        if t >= next_tick - eps:
-            frame = sim.latest_frame()
-            racing = core.phase is Phase.RACE and sim.vehicle.outcome is None  # not the finish hover
-            out = core.perception_tick(t, None if frame is None else frame.image_rgb,
-                                       math.nan if frame is None else frame.t_s, -1 if frame is None else frame.seq,
-                                       sim.telemetry())
-            if out is not None:
-                truth.append(sim.vehicle.state.pos_ned_m.copy())  # for the crash anatomy
-                if racing:
-                    trace.add(t, out, truth[-1])
-            next_tick += tick_dt
-            fresh_plan = True  # as in flight: the new plan is sent at once, not at the next 50 Hz slot
-        else:
-            fresh_plan = False
-        if t >= next_sp - eps or fresh_plan:
-            ctl = core.control(t, sim.telemetry())
-            _execute(sim, core, t, ctl.command, ctl.setpoint)
-            if t >= next_sp - eps:
-                next_sp += sp_dt
-        if stop_at_landing and core.phase in (Phase.LANDING, Phase.LANDED):
-            break
-        outcome = sim.vehicle.outcome
-        if outcome is not None:
-            if outcome != "success":
-                break  # crashed or missed: the race is over
-            verdict_t = t if verdict_t is None else verdict_t
-            if t - verdict_t > POST_RESULT_S and core.phase not in (Phase.LANDING, Phase.LANDED):
-                break
-        sim.step(max(2.0 * eps, min(next_tick, next_sp) - sim.t_s))
+    verdict_t: list[float] = []
+    over = [False]
+
+    def race_over() -> bool:
         if on_step is not None:
             on_step(sim)
-    core.end_record(sim.t_s)
+        outcome, landing = sim.vehicle.outcome, core.phase in (Phase.LANDING, Phase.LANDED)
+        if outcome == "success" and not verdict_t:
+            verdict_t.append(sim.t_s)
+        over[0] = over[0] or (stop_at_landing and landing) or sim.t_s >= hard_end or \
+            (outcome is not None and outcome != "success") or \
+            (bool(verdict_t) and sim.t_s - verdict_t[0] > POST_RESULT_S and not landing)
+        return over[0]
+
+    next_window = [window_ticks if on_window is not None else -1]
+
+    def pause() -> bool:
+        return race_over() or (next_window[0] > 0 and core.ticks >= next_window[0])
+
+    try:
+        if on_window is not None:
+            on_window(flight)
+        flight.start()
+        while not flight.done and not over[0]:
+            flight.run_until(pause)
+            if on_window is not None and not flight.done and not over[0]:
+                on_window(flight)
+                next_window[0] += window_ticks
+        ended_itself = flight.result() is not None
+    finally:
+        flight.close()
+    if not ended_itself:  # the simulation stopped it: record where it was
+        core.end_record(sim.t_s)
     v = sim.vehicle
     outcome = v.outcome
     m = core.mission

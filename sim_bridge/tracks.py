@@ -103,3 +103,21 @@ def load_track(name_or_path: str | Path) -> Track:
             raise TrackError(f"track {_short(text)}: expected random:SEED with an integer seed 0..{MAX_RANDOM_SEED}")
         return random_track(int(seed_txt))
     return load_course(text, other_names="random:SEED")
+
+
+PRIOR_SIGMA_NE_M = 0.5
+PRIOR_SIGMA_D_M = 0.2
+PRIOR_SIGMA_YAW_RAD = math.radians(5.0)
+
+
+def approximate_gates(track: Track, seed: int) -> list[tuple[np.ndarray, float]]:
+    """The organisers' approximate gate positions: truth + N(0, 0.5 m) north/east, N(0, 0.2 m) down, N(0, 5°) yaw.
+
+    The pipeline uses them only as the filter's prior and to turn toward an unseen gate.
+    """
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 7]))
+    out = []
+    for g in track.gates:
+        off = rng.normal(0.0, [PRIOR_SIGMA_NE_M, PRIOR_SIGMA_NE_M, PRIOR_SIGMA_D_M])
+        out.append((g.pos + off, float(g.yaw_rad + rng.normal(0.0, PRIOR_SIGMA_YAW_RAD))))
+    return out

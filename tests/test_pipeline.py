@@ -8,14 +8,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from app.assemble import build_core
 from app.cli import main
-from app.pipeline import FixedSelector, Pipeline, TickOutput
+from app.flight_log import FlightLog
+from app.pipeline import FixedSelector, TickOutput
 from app.planners import Strategy
 from models.perception import load_perception
 from sim_bridge.lockstep import LockstepConfig, LockstepSim
-from sim_bridge.lockstep_flight import approximate_gates, climb, vehicle_state
-from sim_bridge.lockstep_runner import RunConfig, run_lockstep
-from sim_bridge.tracks import load_track
+from sim_bridge.lockstep_loop import LockstepFlight
+from sim_bridge.lockstep_runner import RunConfig, flight_config, run_lockstep
+from sim_bridge.tracks import approximate_gates, load_track
 
 WEIGHTS = Path(__file__).resolve().parents[1] / "models" / "weights"
 SIM_KEYS = {"success", "lap_time_s", "gates_passed", "gates_total", "crash", "planner_share", "sim_time_s",
@@ -36,27 +38,24 @@ def test_min_vel_flies_the_paper_course_clean(perception) -> None:  # type: igno
 
 def test_setpoints_stay_continuous_across_ticks(perception) -> None:  # type: ignore[no-untyped-def]
     """Each new plan starts where the last one commanded: p and v never jump between ticks."""
-    track = load_track("random:1000003")
-    sim = LockstepSim(LockstepConfig(track, seed=1_000_003, noise="paper", camera_hz=15.0))
-    perception.reset()
-    pipe = Pipeline(perception, FixedSelector(Strategy.MIN_JERK), approximate_gates(track, 1_000_003))
-    climb(sim, track)
-    prev: TickOutput | None = None
+    seed = 1_000_003
+    track = load_track(f"random:{seed}")
+    cfg = flight_config("min-jerk", RunConfig(seed=seed))
+    sim = LockstepSim(LockstepConfig(track, seed=seed, noise="paper", camera_hz=15.0))
+    core = build_core(cfg, track, perception, FixedSelector(Strategy.MIN_JERK), FlightLog(None),
+                      priors=approximate_gates(track, seed))
+    prev: list[TickOutput] = []
     jumps = []
-    sim.step(1 / 15)
-    for _ in range(120):
-        frame = sim.latest_frame()
-        out = pipe.tick(sim.t_s, frame.image_rgb if frame else None, vehicle_state(sim))
-        if prev is not None:
-            a, b = prev.setpoint(sim.t_s), out.setpoint(sim.t_s)
+
+    def on_tick(t_s: float, out: TickOutput) -> None:
+        if prev:
+            a, b = prev[-1].setpoint(t_s), out.setpoint(t_s)
             jumps.append(max(np.abs(a.pos_ned_m - b.pos_ned_m).max(), np.abs(a.vel_ned_m_s - b.vel_ned_m_s).max()))
-        prev = out
-        sp = out.setpoint(sim.t_s)
-        sim.set_position_velocity_acceleration_ned(sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2,
-                                                   out.trajectory.yaw_rad)
-        sim.step(1 / 15)
-        if sim.vehicle.outcome is not None:
-            break
+        prev.append(out)
+
+    flight = LockstepFlight(sim, cfg, core, on_tick=on_tick).start()
+    flight.run_until(lambda: core.ticks >= 120 or sim.vehicle.outcome is not None)
+    flight.close()
     assert len(jumps) > 30 and max(jumps) < 1e-6
 
 

@@ -28,15 +28,15 @@ def label_throughput(flight_s: float, classes: tuple[str, ...] | None = None) ->
     import app.pipeline as pipeline_mod
     from models.perception import Perception, load_perception
     from models.training.planner_data import PlannerDataConfig, flight_samples
-    from sim_bridge import branching
     from sim_bridge.camera_sim import SimCamera
+    from sim_bridge.lockstep_loop import LockstepFlight
     from sim_bridge.vehicle import SimVehicle
 
     p = load_perception("onnx", threads=1)
     spent: dict[str, float] = {"camera": 0.0, "perception": 0.0, "physics": 0.0, "snapshot": 0.0, "tick": 0.0}
     calls: dict[str, int] = dict.fromkeys(spent, 0)
     patches = [(SimCamera, "capture", "camera"), (Perception, "step", "perception"),
-               (SimVehicle, "advance_to", "physics"), (branching, "snapshot", "snapshot"),
+               (SimVehicle, "advance_to", "physics"), (LockstepFlight, "branch", "snapshot"),
                (pipeline_mod.Pipeline, "tick", "tick")]
     saved = [(obj, name, getattr(obj, name)) for obj, name, _ in patches]
 

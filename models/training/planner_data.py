@@ -2,13 +2,14 @@
 
 One flight per seed (planner seeds 900,000–989,999: disjoint from every perception seed, from the validation
 races and from the benchmark's): course `random_track(seed)`, disturbance preset none / paper / heavy with
-probability 1/3 each, the organisers' approximate gates as the prior. A behaviour policy flies the course,
-with the learned perception in the loop: by default it draws one of the 5 switcher classes at random and
+probability 1/3 each, the organisers' approximate gates as the prior. The flight is the lock-step race
+(`sim_bridge.race.fly_lockstep`: the flight program on the simulator's clock, reading telemetry as PX4 reports
+it), flown by a behaviour policy with the learned perception in the loop: by default it draws one of the 5 switcher classes at random and
 keeps it for 1–6 decision windows (so the snapshots cover the states every strategy leads to, sustained fast
 flight included); with `behaviour` set, a trained switcher flies (on-policy data, as in DAgger) and a random
 class takes over for 1–2 windows with probability `epsilon`, so its mistakes are visited and labelled too.
 
-Every `DECISION_TICKS` ticks while the pipeline is tracking a gate, the simulator is branched
+Every `DECISION_TICKS` ticks while the pipeline is tracking a gate, the flight is paused and branched
 (`sim_bridge.branching`): each of the 5 strategies is rolled forward from the same snapshot, with the same
 noise and the same perception, to the target gate (+ `EXIT_S`) or `HORIZON_S`, and costed by the paper's
 L (+ CRASH_PENALTY on a crash or miss). The label is the cheapest strategy; the 17 features are the
@@ -32,13 +33,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.features import CRASH_PENALTY, N_FEATURES
-from app.pipeline import FixedSelector, Pipeline, PipelineConfig, Selector, TickOutput, TickReason
+from app.flight_log import FlightLog
+from app.pipeline import FixedSelector, Selector, TickReason
 from app.planners import SWITCHER_CLASSES, Strategy
 from models.perception import Perception
-from sim_bridge.branching import DECISION_TICKS, HORIZON_S, RolloutOutcome, rollout_costs, run_ticks
+from sim_bridge.branching import DECISION_TICKS, HORIZON_S, RolloutOutcome, rollout_costs
 from sim_bridge.disturbances import PRESETS
-from sim_bridge.lockstep import LockstepConfig, LockstepSim
-from sim_bridge.lockstep_flight import TICK_HZ, approximate_gates, climb
+from sim_bridge.lockstep_loop import LockstepFlight
+from sim_bridge.lockstep_runner import RunConfig, flight_config
+from sim_bridge.race import fly_lockstep
 from sim_bridge.tracks import random_track
 
 PLANNER_SEED0 = 900_000
@@ -104,46 +107,43 @@ def flight_samples(seed: int, perception: Perception, cfg: PlannerDataConfig) ->
     rng = np.random.default_rng(np.random.SeedSequence([seed, 11]))
     preset = PRESETS[int(rng.integers(len(PRESETS)))]
     track = random_track(seed)
-    sim = LockstepSim(LockstepConfig(track, seed=seed, noise=preset, camera_hz=TICK_HZ,
-                                     time_limit_s=cfg.flight_limit_s + 30.0))
-    perception.reset()
-    pipe = Pipeline(perception, FixedSelector(Strategy.MIN_VEL), approximate_gates(track, seed),
-                    PipelineConfig(use_filter=cfg.use_filter))
-    climb(sim, track)
     feats, costs, outcomes, ts, arrival, crash, dist = [], [], [], [], [], [], []
-    out: TickOutput | None = None
     behaviour_p = np.array([0.22, 0.22, 0.22, 0.22, 0.12])
-    hold = 0
-    t_end = sim.t_s + cfg.flight_limit_s
-    while sim.vehicle.outcome is None and not pipe.done and sim.t_s < t_end:
+    hold = [0]
+
+    def window(flight: LockstepFlight) -> None:
+        """At each decision: label the state (branch every class), then choose the next window's strategy."""
+        out, sim = flight.core.last_output, flight.sim
         if out is not None and out.reason is TickReason.TRACK and sim.vehicle.gates_passed < len(track.gates):
-            b = rollout_costs(sim, pipe, cfg.horizon_s, realizations=cfg.realizations, classes=cfg.strategies)
+            b = rollout_costs(flight, cfg.horizon_s, realizations=cfg.realizations, classes=cfg.strategies)
             c = b.costs
-        else:
-            c = None
-        # A snapshot one tick before the commit distance flies the committed trajectory whatever the class:
-        # all the costs tie and the label says nothing, so it is dropped.
-        rolled = None if c is None else c[np.isfinite(c)]
-        if rolled is not None and float(np.ptp(rolled)) > 1e-9 * max(1.0, float(np.max(np.abs(rolled)))):
-            feats.append(out.features.astype(np.float32))
-            costs.append(c)
-            outcomes.append([x.code for x in b.outcomes])
-            ts.append(sim.t_s)
-            arrival.append(b.arrival_s)
-            crash.append(b.crash_frac)
-            dist.append(b.dist_m)
-        if hold <= 0:
+            # A snapshot one tick before the commit distance flies the committed trajectory whatever the
+            # class: all the costs tie and the label says nothing, so it is dropped.
+            rolled = c[np.isfinite(c)]
+            if rolled.size and float(np.ptp(rolled)) > 1e-9 * max(1.0, float(np.max(np.abs(rolled)))):
+                feats.append(out.features.astype(np.float32))
+                costs.append(c)
+                outcomes.append([x.code for x in b.outcomes])
+                ts.append(sim.t_s)
+                arrival.append(b.arrival_s)
+                crash.append(b.crash_frac)
+                dist.append(b.dist_m)
+        if hold[0] <= 0:
             # Random: a strategy kept 1–6 windows, so sustained fast flight is sampled too. On-policy: the
             # switcher flies, and a random strategy takes 1–2 windows with probability epsilon, so the states
             # its mistakes lead to are labelled too.
             if learned is None or rng.random() < cfg.epsilon:
-                pipe.selector = FixedSelector(SWITCHER_CLASSES[int(rng.choice(len(SWITCHER_CLASSES),
-                                                                               p=behaviour_p))])
-                hold = int(rng.integers(1, 7 if learned is None else 3))
+                flight.core.pipeline.selector = FixedSelector(
+                    SWITCHER_CLASSES[int(rng.choice(len(SWITCHER_CLASSES), p=behaviour_p))])
+                hold[0] = int(rng.integers(1, 7 if learned is None else 3))
             else:
-                pipe.selector, hold = learned, 1
-        hold -= 1
-        out, _ = run_ticks(sim, pipe, out, cfg.decision_ticks, None, cfg.flight_limit_s)
+                flight.core.pipeline.selector, hold[0] = learned, 1
+        hold[0] -= 1
+
+    run = RunConfig(seed=seed, noise=preset, use_filter=cfg.use_filter, time_limit_s=cfg.flight_limit_s)
+    fly_lockstep(track, flight_config("min-vel", run), perception, FixedSelector(Strategy.MIN_VEL), seed, preset,
+                 log=FlightLog(None, discard=True), stop_at_landing=True, window_ticks=cfg.decision_ticks,
+                 on_window=window)
     n = len(feats)
     return {"seed": np.full(n, seed, np.int32), "t_s": np.asarray(ts, np.float32).reshape(n),
             "features": np.asarray(feats, np.float32).reshape(n, N_FEATURES),
