@@ -4,9 +4,9 @@ One flight per seed (planner seeds 900,000–989,999: disjoint from every percep
 races and from the benchmark's): course `random_track(seed)`, disturbance preset none / paper / heavy with
 probability 1/3 each, the organisers' approximate gates as the prior. The flight is the lock-step race
 (`sim_bridge.race.fly_lockstep`: the flight program on the simulator's clock, reading telemetry as PX4 reports
-it), flown by a behaviour policy with the learned perception in the loop: by default it draws one of the 5 switcher classes at random and
-keeps it for 1–6 decision windows (so the snapshots cover the states every strategy leads to, sustained fast
-flight included); with `behaviour` set, a trained switcher flies (on-policy data, as in DAgger) and a random
+it), flown by a behaviour policy with the learned perception in the loop: by default it draws one of the 5
+switcher classes at random and keeps it for 1–6 decision windows (so the snapshots cover the states every
+strategy leads to, sustained fast flight included); with `behaviour` set, a trained switcher flies (on-policy data, as in DAgger) and a random
 class takes over for 1–2 windows with probability `epsilon`, so its mistakes are visited and labelled too.
 
 Every `DECISION_TICKS` ticks while the pipeline is tracking a gate, the flight is paused and branched
