@@ -6,8 +6,9 @@ probability 1/3 each, the organisers' approximate gates as the prior. The flight
 (`sim_bridge.race.fly_lockstep`: the flight program on the simulator's clock, reading telemetry as PX4 reports
 it), flown by a behaviour policy with the learned perception in the loop: by default it draws one of the 5
 switcher classes at random and keeps it for 1–6 decision windows (so the snapshots cover the states every
-strategy leads to, sustained fast flight included); with `behaviour` set, a trained switcher flies (on-policy data, as in DAgger) and a random
-class takes over for 1–2 windows with probability `epsilon`, so its mistakes are visited and labelled too.
+strategy leads to, sustained fast flight included); with `behaviour` set, a trained switcher flies (on-policy
+data, as in DAgger) and a random class takes over for 1–2 windows with probability `epsilon`, so its mistakes
+are visited and labelled too.
 
 Every `DECISION_TICKS` ticks while the pipeline is tracking a gate, the flight is paused and branched
 (`sim_bridge.branching`): each of the 5 strategies is rolled forward from the same snapshot, with the same
