@@ -1,18 +1,22 @@
 """The one place that chooses implementations from the configuration and puts a flight together.
 
 `uds fly` (the drone, or `uds sitl` on loopback), `uds sim --transport mavlink` and the lock-step race
-all build their pipeline, selector, limits and mission rules here, so they fly the same program.
+all build their pipeline, selector, limits, mission rules and the shell's settings here, so they fly the
+same program. The configuration's defaults (`app.config`) are the only defaults: the parts built here take
+every configured value explicitly.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
 from app.config import ConfigError, FlyConfig, GeofenceConfig, SafetyConfig
 from app.course import Course
+from app.flight import FlightSettings
 from app.flight_core import FlightCore
 from app.flight_log import FlightLog
 from app.freshness import FreshnessRules
@@ -99,6 +103,17 @@ def mission_rules(cfg: FlyConfig) -> MissionRules:
                         hold_before_land_s=s.hold_before_land_s, link_loss_s=s.link_loss_s,
                         land_after_loss_s=s.land_after_loss_s, battery_land_pct=s.battery_land_pct,
                         disarm_after_s=m.disarm_after_s)
+
+
+def flight_settings(cfg: FlyConfig) -> FlightSettings:
+    link, s = cfg.link, cfg.safety
+    return FlightSettings(link_url=link.url, connect_timeout_s=link.connect_timeout_s,
+                          health_timeout_s=link.health_timeout_s, command_timeout_s=link.command_timeout_s,
+                          start_trigger=cfg.mission.start, setpoint_hz=cfg.planner.setpoint_hz,
+                          tick_hz=cfg.planner.tick_hz, camera_fps=cfg.camera.fps, watchdog_s=s.watchdog_s,
+                          px4_offboard_loss_max_s=s.px4_offboard_loss_max_s,
+                          link_latency_max_s=s.link_latency_max_s, record_video=cfg.log.record,
+                          config_record=asdict(cfg))
 
 
 def build_core(cfg: FlyConfig, course: Course, perception: Perception, selector: Selector, log: FlightLog,

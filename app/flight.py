@@ -36,14 +36,13 @@ import signal
 import time
 from collections.abc import Awaitable, Callable
 from concurrent.futures import Executor, ThreadPoolExecutor
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from app.camera import Frame, FrameSource
-from app.config import FlyConfig
 from app.flight_core import FlightCore
 from app.flight_log import FlightLog
 from app.mission import PILOT_MODES, Command, Phase, Reason
@@ -181,6 +180,26 @@ async def unless_stopped(stop: asyncio.Event, aw: Awaitable[Any]) -> tuple[bool,
 
 
 @dataclass(frozen=True)
+class FlightSettings:
+    """What the shell itself reads from the configuration (`app.assemble.flight_settings` makes it); the
+    core's rules and limits come in with the core."""
+
+    link_url: str
+    connect_timeout_s: float
+    health_timeout_s: float
+    command_timeout_s: float
+    start_trigger: str  # "immediately", "sigusr1" or "file:PATH"
+    setpoint_hz: float
+    tick_hz: float
+    camera_fps: float
+    watchdog_s: float
+    px4_offboard_loss_max_s: float
+    link_latency_max_s: float
+    record_video: bool
+    config_record: dict[str, Any] = field(default_factory=dict)  # the whole config, for the log's start record
+
+
+@dataclass(frozen=True)
 class Schedule:
     """When each periodic task of a flight runs next (on the flight's clock), and the frame the perception
     tick used last: with the core and the vehicle, all a flight in the air needs to be resumed elsewhere
@@ -199,12 +218,12 @@ class Flight:
     inference (with the watchdog thread watching both); in the lock-step simulator, an event loop whose
     clock is the simulator's, inference inline and no watchdog thread (nothing can stall there)."""
 
-    def __init__(self, cfg: FlyConfig, autopilot: Autopilot, camera: FrameSource, core: FlightCore,
+    def __init__(self, settings: FlightSettings, autopilot: Autopilot, camera: FrameSource, core: FlightCore,
                  log: FlightLog, clock: Callable[[], float] = time.monotonic,
                  on_setpoint: Callable[[float], None] | None = None, signals: Signals | None = None,
                  executor: Executor | None = None, watchdog_thread: bool = True,
                  on_tick: Callable[[float, TickOutput], None] | None = None) -> None:
-        self.cfg = cfg
+        self.settings = settings
         self.signals = signals
         self._on_setpoint = on_setpoint  # called with the send time of every setpoint (audits, benchmarks)
         self._on_tick = on_tick  # called in the perception worker after each tick that ran the pipeline
@@ -213,14 +232,14 @@ class Flight:
         self.core = core
         self.log = log
         self.clock = clock
-        self.watchdog = Watchdog(cfg.safety.watchdog_s, self._on_watchdog)
+        self.watchdog = Watchdog(settings.watchdog_s, self._on_watchdog)
         self._watchdog_thread = watchdog_thread
         self._executor: Executor = executor or ThreadPoolExecutor(1, thread_name_prefix="uds-perception")
         self._frame: Frame | None = None
         self._next_stream_t = self._next_tick_t = self._next_state_t = math.nan
         self._watching = False
-        self._recorder = _Recorder(Path(log.path).with_suffix(".mp4"), cfg.camera.fps) \
-            if cfg.log.record and log.path is not None else None
+        self._recorder = _Recorder(Path(log.path).with_suffix(".mp4"), settings.camera_fps) \
+            if settings.record_video and log.path is not None else None
         self._commands: set[asyncio.Task[None]] = set()
         self._done = asyncio.Event()
         self._new_plan = False  # a tick has made a new plan: the streamer sends it at once
@@ -228,18 +247,18 @@ class Flight:
 
     # ------------------------------------------------------------------ the flight, top to bottom
     async def run(self, stop: asyncio.Event) -> FlightResult:
-        cfg = self.cfg
-        self.log.write("start", self.clock(), config=_config_json(cfg))
+        st = self.settings
+        self.log.write("start", self.clock(), config=st.config_record)
         try:
-            for what, step in (("connect", lambda: self.ap.connect(cfg.link.url, timeout_s=cfg.link.connect_timeout_s)),
-                               ("health", lambda: self.ap.wait_healthy(timeout_s=cfg.link.health_timeout_s))):
+            for what, step in (("connect", lambda: self.ap.connect(st.link_url, timeout_s=st.connect_timeout_s)),
+                               ("health", lambda: self.ap.wait_healthy(timeout_s=st.health_timeout_s))):
                 finished, _ = await unless_stopped(stop, step())
                 if not finished:
                     return self._preflight_end(Reason.SHUTDOWN, f"stopped during {what}", exit_code=0)
                 self._command_log(what, "ok")  # after health: connected, healthy, models loaded
         except AutopilotError as exc:
             return self._preflight_end(Reason.LINK_LOST, f"{exc}")
-        if not await wait_for_start(cfg.mission.start, stop, signals=self.signals):
+        if not await wait_for_start(st.start_trigger, stop, signals=self.signals):
             return self._preflight_end(Reason.SHUTDOWN, "stopped before the start trigger", exit_code=0)
         refused = await self._preflight_checks(stop)
         if stop.is_set():
@@ -276,7 +295,6 @@ class Flight:
         """The flight in the air, from `schedule` on (armed, in offboard, the core started): the periodic
         tasks until the mission is done, then their cancellation. `run` calls it after the offboard switch;
         the lock-step simulator calls it to resume a flight it has copied."""
-        cfg = self.cfg
         self._next_stream_t, self._next_tick_t = schedule.next_stream_t_s, schedule.next_tick_t_s
         self._next_state_t, self._frame = schedule.next_state_t_s, schedule.frame
         self.watchdog.arm("streamer")
@@ -293,7 +311,7 @@ class Flight:
                 task.cancel()
             await asyncio.gather(*tasks, return_exceptions=True)
             if self._commands:
-                await asyncio.wait(list(self._commands), timeout=cfg.link.command_timeout_s + 1.0)
+                await asyncio.wait(list(self._commands), timeout=self.settings.command_timeout_s + 1.0)
             # A hung inference must not hang the ending: wait for the worker a bounded time.
             if isinstance(self._executor, ThreadPoolExecutor):
                 with contextlib.suppress(asyncio.TimeoutError):
@@ -310,7 +328,7 @@ class Flight:
     async def _preflight_checks(self, stop: asyncio.Event) -> FlightResult | None:
         """PX4's failsafe parameters, the vehicle inside the fence (exit 2: the setup is wrong), the link's
         latency and parameters it could not read (exit 3: the link is at fault); None when all pass."""
-        cfg = self.cfg
+        st = self.settings
         params: dict[str, float | None] = {}
         unread: list[str] = []  # the link lost the reads (exit 3); a parameter PX4 lacks is a setup problem
         for name in PX4_PARAMS:
@@ -332,11 +350,11 @@ class Flight:
         while not math.isfinite(self.ap.telemetry().link_rtt_s) and self.clock() < end and not stop.is_set():
             await asyncio.sleep(0.05)
         tel = self.ap.telemetry()
-        setup = px4_param_problems(params, cfg.safety.px4_offboard_loss_max_s)
+        setup = px4_param_problems(params, st.px4_offboard_loss_max_s)
         outside = position_problem(self.core.limits.fence, tel.pos_ned_m) \
             if np.all(np.isfinite(tel.pos_ned_m)) else None  # an unknown position is refused at arming
         setup += [outside] if outside is not None else []
-        latency = latency_problem(tel.link_rtt_s, cfg.safety.link_latency_max_s)
+        latency = latency_problem(tel.link_rtt_s, st.link_latency_max_s)
         self.log.write("preflight", self.clock(), params=params, link_rtt_s=tel.link_rtt_s,
                        problems=setup + ([latency] if latency else []))
         if unread:  # a link that loses what it is asked: a fault, not a setup to fix
@@ -392,7 +410,7 @@ class Flight:
                 self.ap.set_position_velocity_ned(hover, np.zeros(3), self.core.last_yaw())
             self.ap.request_hold()  # also stops the re-send: PX4's own failsafe backs a lost HOLD
             with contextlib.suppress(AutopilotError, asyncio.TimeoutError):
-                await asyncio.wait_for(self.ap.hold(), self.cfg.link.command_timeout_s)
+                await asyncio.wait_for(self.ap.hold(), self.settings.command_timeout_s)
             await asyncio.sleep(r.hold_before_land_s)
         m.force(self.clock(), Phase.LANDING, Reason.INTERNAL_FAULT, why)
         self.core.log_events()
@@ -481,12 +499,12 @@ class Flight:
                 self.ap.request_hold()
         finally:
             self.log.write("safety", self.clock(), event="watchdog", channel=channel,
-                           detail=f"{channel} silent for more than {self.cfg.safety.watchdog_s} s: "
+                           detail=f"{channel} silent for more than {self.settings.watchdog_s} s: "
                                   + ("HOLD requested" if mode not in PILOT_MODES else f"{mode}: left to the pilot"))
 
     # ------------------------------------------------------------------ 50 Hz
     async def _streamer(self, stop: asyncio.Event) -> None:
-        period = 1.0 / self.cfg.planner.setpoint_hz
+        period = 1.0 / self.settings.setpoint_hz
         errors = 0
         while True:
             delay = self._next_stream_t - self.clock()
@@ -561,7 +579,7 @@ class Flight:
         # every tick of a flight would start on a frame up to one frame period (33 ms at 30 Hz) old. A frame
         # older than FRESH_FRAME_S is replaced by the next one if it comes within a frame period.
         frame = self.camera.read_latest()
-        period = 1.0 / self.cfg.camera.fps
+        period = 1.0 / self.settings.camera_fps
         if frame is None or self.clock() - frame.t_s > FRESH_FRAME_S:
             frame = self.camera.wait_latest(1.2 * period) or frame
         now = self.clock()
@@ -578,7 +596,7 @@ class Flight:
 
     async def _perception(self) -> None:
         loop = asyncio.get_running_loop()
-        period = 1.0 / self.cfg.planner.tick_hz
+        period = 1.0 / self.settings.tick_hz
         while True:
             await asyncio.sleep(max(0.0, self._next_tick_t - self.clock()))
             racing = self.core.phase in (Phase.RACE, Phase.FINISH)
@@ -618,7 +636,3 @@ def _yaw_of(quat_wxyz: Any) -> float:
     w, x, y, z = (float(v) for v in quat_wxyz)
     yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
     return yaw if math.isfinite(yaw) else 0.0
-
-
-def _config_json(cfg: FlyConfig) -> dict[str, Any]:
-    return asdict(cfg)

@@ -80,7 +80,7 @@ def vehicle_state(tel: VehicleTelemetry) -> VehicleState:
 
 class FlightCore:
     def __init__(self, pipeline: Pipeline, rules: MissionRules, limits: Limits, log: FlightLog,
-                 camera_loss_s: float = 0.5, freshness: FreshnessRules | None = None) -> None:
+                 camera_loss_s: float, freshness: FreshnessRules) -> None:
         self.pipeline = pipeline
         self._perception = _TimedPerception(pipeline.perception)
         pipeline.perception = self._perception  # type: ignore[assignment]
@@ -102,8 +102,8 @@ class FlightCore:
         self._out_frame_t = math.nan
         self.frame_to_setpoint_s: deque[float] = deque(maxlen=10_000)  # for `uds bench runtime`
         self.ticks = 0
-        self._tel_fresh = TelemetryFreshness(freshness or FreshnessRules())
-        self._frame_fresh = FrameFreshness(freshness or FreshnessRules())
+        self._tel_fresh = TelemetryFreshness(freshness)
+        self._frame_fresh = FrameFreshness(freshness)
         self._frame_problem: str | None = None
         self._stale: str = ""
         self._fault_detail = ""

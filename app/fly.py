@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from app.assemble import build_core, check_fence, load_models
+from app.assemble import build_core, check_fence, flight_settings, load_models
 from app.camera import CameraSourceConfig, open_camera
 from app.config import FlyConfig
 from app.course import Course, load_course
@@ -82,7 +82,8 @@ async def fly_once(cfg: FlyConfig, course: Course, perception: Perception, selec
             core = build_core(cfg, course, perception, selector, log, priors=priors)
             if on_core is not None:
                 on_core(core)
-            return await Flight(cfg, ap, camera, core, log, on_setpoint=on_setpoint, signals=signals).run(stop)
+            return await Flight(flight_settings(cfg), ap, camera, core, log, on_setpoint=on_setpoint,
+                                signals=signals).run(stop)
         finally:
             await ap.close()
             await loop.run_in_executor(None, camera.close)

@@ -38,8 +38,8 @@ FRAME_SHAPE = (200, 200, 3)  # DroNet's input, RGB uint8
 
 @dataclass(frozen=True)
 class FreshnessRules:
-    frozen_s: float = 0.5  # values or timestamps unchanged this long: stale
-    max_age_s: float = 0.25  # a telemetry sample older than this (autopilot clock, latency included): stale
+    frozen_s: float  # values or timestamps unchanged this long: stale (safety.telemetry_frozen_s)
+    max_age_s: float  # a telemetry sample older than this (autopilot clock, latency included): stale
     moving_m_s: float = 0.3  # "expected to move": faster than this, reported or commanded
     away_m: float = 0.5  # or, in the air, farther than this from the commanded position
     min_native_px: int = 32  # a capture smaller than this a side is not a camera frame
@@ -53,7 +53,7 @@ def _norm(v: FloatArray) -> float:
 class TelemetryFreshness:
     """One flight's telemetry freshness; `check` at every control step, returns a reason or None."""
 
-    def __init__(self, rules: FreshnessRules = FreshnessRules()) -> None:
+    def __init__(self, rules: FreshnessRules) -> None:
         self.rules = rules
         self._values: bytes | None = None
         self._values_since_s = math.nan
@@ -99,7 +99,7 @@ class TelemetryFreshness:
 class FrameFreshness:
     """One flight's camera frames; `check` on each frame perception is about to use."""
 
-    def __init__(self, rules: FreshnessRules = FreshnessRules()) -> None:
+    def __init__(self, rules: FreshnessRules) -> None:
         self.rules = rules
         self._digest: bytes | None = None
         self._first_t_s = math.nan

@@ -104,16 +104,18 @@ CLEAN_ENDINGS = (Reason.COURSE_DONE, Reason.SHUTDOWN)
 
 @dataclass(frozen=True)
 class MissionRules:
-    climb_timeout_s: float = 8.0
-    time_limit_s: float = 120.0
-    finish_hover_s: float = 1.0
-    land_timeout_s: float = 30.0
-    hold_before_land_s: float = 2.0
-    link_loss_s: float = 1.0
-    land_after_loss_s: float = 3.0
-    battery_land_pct: float = 20.0
+    """The configured values come from `app.assemble.mission_rules` (their defaults are the config's)."""
+
+    climb_timeout_s: float
+    time_limit_s: float
+    finish_hover_s: float
+    land_timeout_s: float
+    hold_before_land_s: float
+    link_loss_s: float
+    land_after_loss_s: float
+    battery_land_pct: float
+    disarm_after_s: float
     retry_s: float = 1.5  # a HOLD or LAND that has not shown in the flight mode by then is sent again
-    disarm_after_s: float = 3.0  # on the ground and still armed this long while landing: disarm
     ground_speed_m_s: float = 0.3  # "on the ground" also needs the vehicle at rest
 
 
@@ -153,7 +155,7 @@ class MissionEvent:
 class Mission:
     """One flight's phase and the command for each step. `start()` once the vehicle is armed in offboard."""
 
-    def __init__(self, rules: MissionRules = MissionRules()) -> None:
+    def __init__(self, rules: MissionRules) -> None:
         self.rules = rules
         self.phase = Phase.PREFLIGHT
         self.reason: Reason | None = None  # why the flight ended (or is ending)

@@ -70,8 +70,8 @@ def course_fence(points_ned_m: FloatArray, margin_m: float, ceiling_margin_m: fl
 @dataclass(frozen=True)
 class Limits:
     fence: Fence
-    max_speed_m_s: float = 8.0
-    max_tilt_rad: float = math.radians(40.0)
+    max_speed_m_s: float
+    max_tilt_rad: float
 
 
 @dataclass(frozen=True)

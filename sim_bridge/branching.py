@@ -79,7 +79,7 @@ def _realization(flight: LockstepFlight, strategy: Strategy, draw: int, gate_ind
     t0 = s.t_s
     try:
         b.run_until(lambda: s.vehicle.outcome is not None or s.vehicle.gates_passed > gate_index
-                    or s.t_s - t0 >= horizon_s - 1e-9, fine=True)
+                    or s.t_s - t0 >= horizon_s - 1e-9)
         elapsed = s.t_s - t0
         st = s.vehicle.state
         yaw = rot_to_euler(quat_to_rot(st.quat_wxyz))[2]
@@ -88,7 +88,7 @@ def _realization(flight: LockstepFlight, strategy: Strategy, draw: int, gate_ind
         if arrived and s.vehicle.outcome is None and exit_s > 0.0 and not b.done:
             # The exit counts too: a pass too fast to make the next turn ends in a crash just after the gate.
             t1 = s.t_s
-            b.run_until(lambda: s.vehicle.outcome is not None or s.t_s - t1 >= exit_s - 1e-9, fine=True)
+            b.run_until(lambda: s.vehicle.outcome is not None or s.t_s - t1 >= exit_s - 1e-9)
     finally:
         b.close()
     crashed = s.vehicle.outcome not in (None, "success")

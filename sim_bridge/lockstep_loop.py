@@ -22,13 +22,15 @@ import asyncio
 import copy
 import math
 import selectors
+from collections import deque
 from collections.abc import Callable
 from concurrent.futures import Executor, Future
 from typing import Any
 
+from app.assemble import flight_settings
 from app.camera import Frame
 from app.config import FlyConfig
-from app.flight import Flight, FlightResult, Schedule
+from app.flight import Flight, FlightResult, FlightSettings, Schedule
 from app.flight_core import FlightCore
 from app.flight_log import FlightLog
 from app.pipeline import Selector, TickOutput
@@ -58,7 +60,6 @@ class _SimSelector(selectors.BaseSelector):
         self.real = selectors.DefaultSelector()
         self.loop: asyncio.AbstractEventLoop | None = None
         self.pause: Predicate | None = None
-        self.fine = False  # step one physics tick at a time and check `pause` after each
 
     def register(self, fileobj: Any, events: int, data: Any = None) -> selectors.SelectorKey:
         return self.real.register(fileobj, events, data)
@@ -85,18 +86,9 @@ class _SimSelector(selectors.BaseSelector):
             return []
         if timeout is None:
             raise RuntimeError("lock-step flight: every task waits on something other than time")
-        dt = self.sim.vehicle.dt_s
         # Step past the timer by half a physics tick: with the loop's clock half a tick ahead of the
         # vehicle, a timer fires on the physics tick nearest to it.
-        end = self.sim.t_s + timeout + dt
-        if not self.fine:
-            self.sim.step(end - self.sim.t_s)
-            return []
-        while self.sim.t_s + dt <= end + 1e-12:
-            self.sim.step(dt)
-            if self.pause is not None and self.pause():
-                self.loop.stop()
-                break
+        self.sim.step(timeout + self.sim.vehicle.dt_s)
         return []
 
 
@@ -114,12 +106,12 @@ class LockstepLoop(asyncio.SelectorEventLoop):
     def time(self) -> float:
         return self.sim.t_s + self._half_tick_s
 
-    def run_until(self, task: asyncio.Future[Any], pause: Predicate | None = None, fine: bool = False) -> None:
+    def run_until(self, task: asyncio.Future[Any], pause: Predicate | None = None) -> None:
         """Run until `task` is done, or until `pause()` holds while every task waits (checked before each
-        step of the simulation, and after each physics tick when `fine`)."""
+        step of the simulation: at least at the 50 Hz setpoint rate while flying)."""
         if task.done():
             return
-        self._sim_selector.pause, self._sim_selector.fine = pause, fine
+        self._sim_selector.pause = pause
 
         def stop(_: asyncio.Future[Any]) -> None:
             self.stop()
@@ -129,7 +121,7 @@ class LockstepLoop(asyncio.SelectorEventLoop):
             self.run_forever()
         finally:
             task.remove_done_callback(stop)
-            self._sim_selector.pause, self._sim_selector.fine = None, False
+            self._sim_selector.pause = None
 
 
 class LockstepCamera:
@@ -161,13 +153,15 @@ class LockstepFlight:
     from connect) or made by `branch` (a copy, resumed in the air)."""
 
     def __init__(self, sim: LockstepSim, cfg: FlyConfig, core: FlightCore,
-                 on_tick: Callable[[float, TickOutput], None] | None = None, camera_seq: int = -1) -> None:
+                 on_tick: Callable[[float, TickOutput], None] | None = None, camera_seq: int = -1,
+                 settings: FlightSettings | None = None) -> None:
         self.sim = sim
         self.cfg = cfg
         self.core = core
         self.loop = LockstepLoop(sim)
         self.camera = LockstepCamera(sim, camera_seq)
-        self.flight = Flight(cfg, LockstepAutopilot(sim), self.camera, core, core.log, clock=self.loop.time,
+        self.flight = Flight(settings or flight_settings(cfg), LockstepAutopilot(sim), self.camera, core, core.log,
+                             clock=self.loop.time,
                              executor=InlineExecutor(), watchdog_thread=False, on_tick=on_tick)
         self.stop = asyncio.Event()
         self.task: asyncio.Task[FlightResult] | None = None
@@ -184,9 +178,9 @@ class LockstepFlight:
     def done(self) -> bool:
         return self.task is not None and self.task.done()
 
-    def run_until(self, pause: Predicate | None = None, fine: bool = False) -> None:
+    def run_until(self, pause: Predicate | None = None) -> None:
         assert self.task is not None, "start or resume the flight first"
-        self.loop.run_until(self.task, pause, fine)
+        self.loop.run_until(self.task, pause)
 
     def result(self) -> FlightResult | None:
         if self.task is None or not self.task.done() or self.task.cancelled():
@@ -203,7 +197,8 @@ class LockstepFlight:
         perception = core.pipeline.perception
         inner = getattr(perception, "inner", perception)
         memo: dict[int, Any] = {id(inner): inner, id(sim.cfg): sim.cfg, id(self.cfg): self.cfg,
-                                id(core.log): FlightLog(None, discard=True)}
+                                id(core.log): FlightLog(None, discard=True),
+                                id(core.frame_to_setpoint_s): deque(maxlen=core.frame_to_setpoint_s.maxlen)}
         if selector is not None:
             memo[id(core.pipeline.selector)] = selector
         cam = sim.camera
@@ -213,7 +208,7 @@ class LockstepFlight:
         sim_c, core_c, frame_c = copy.deepcopy((sim, core, schedule.frame), memo)
         if noise_draw > 0 and sim_c.camera is not None:
             sim_c.camera.seed = int(sim_c.camera.seed) * 64 + noise_draw  # another draw, same episodes
-        twin = LockstepFlight(sim_c, self.cfg, core_c, on_tick, self.camera.last_seq)
+        twin = LockstepFlight(sim_c, self.cfg, core_c, on_tick, self.camera.last_seq, self.flight.settings)
         return twin.resume(Schedule(schedule.next_stream_t_s, schedule.next_tick_t_s, schedule.next_state_t_s,
                                     frame_c))
 
