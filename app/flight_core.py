@@ -70,7 +70,7 @@ class _TimedPerception:
 
 
 def _finite(*arrays: FloatArray) -> bool:
-    return all(bool(np.all(np.isfinite(a))) for a in arrays)
+    return bool(np.isfinite(np.concatenate([np.ravel(a) for a in arrays])).all())
 
 
 def vehicle_state(tel: VehicleTelemetry) -> VehicleState:

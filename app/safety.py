@@ -35,10 +35,12 @@ class Fence:
     radius_m: float = math.inf
 
     def contains(self, pos_ned_m: FloatArray, margin_m: float = 0.0) -> bool:
-        p = np.asarray(pos_ned_m, float)
-        lo = np.asarray(self.min_ned_m) - margin_m
-        hi = np.asarray(self.max_ned_m) + margin_m
-        if not np.all(np.isfinite(p)) or np.any(p < lo) or np.any(p > hi):
+        # Three floats, not numpy: this runs at the setpoint rate.
+        p = [float(c) for c in np.ravel(pos_ned_m)]
+        if len(p) != 3 or not all(math.isfinite(c) for c in p):
+            return False
+        bounds = zip(p, self.min_ned_m, self.max_ned_m, strict=True)
+        if any(c < lo - margin_m or c > hi + margin_m for c, lo, hi in bounds):
             return False
         return bool(math.hypot(p[0], p[1]) <= self.radius_m + margin_m)
 
@@ -89,7 +91,8 @@ def limit_setpoint(pos_ned_m: FloatArray, vel_ned_m_s: FloatArray, acc_ned_m_s2:
     v = np.asarray(vel_ned_m_s, float)
     a = np.asarray(acc_ned_m_s2, float)
     flags: list[str] = []
-    sane = all(bool(np.all(np.abs(x) <= SANE_ABS)) for x in (p, v, a)) and abs(yaw_rad) <= SANE_ABS  # NaN fails too
+    # NaN fails too (the max of an array holding NaN is NaN)
+    sane = bool(np.abs(np.concatenate((p, v, a))).max() <= SANE_ABS) and abs(yaw_rad) <= SANE_ABS
     if not sane:
         p = np.asarray(fallback_pos_ned_m, float).copy()
         if not np.all(np.isfinite(p)):
@@ -98,7 +101,7 @@ def limit_setpoint(pos_ned_m: FloatArray, vel_ned_m_s: FloatArray, acc_ned_m_s2:
         yaw_rad = fallback_yaw_rad if math.isfinite(fallback_yaw_rad) else 0.0
         flags.append("non_finite")
     clamped = limits.fence.clamp(p)
-    if not np.allclose(clamped, p, atol=1e-9):
+    if not bool(np.all(np.abs(clamped - p) <= 1e-9 + 1e-5 * np.abs(p))):  # np.allclose(clamped, p, atol=1e-9)
         lo, hi = np.asarray(limits.fence.min_ned_m), np.asarray(limits.fence.max_ned_m)
         v = v.copy()
         a = a.copy()
