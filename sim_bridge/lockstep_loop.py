@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import asyncio
 import copy
-import math
 import selectors
 from collections import deque
 from collections.abc import Callable
@@ -213,19 +212,12 @@ class LockstepFlight:
                                     frame_c))
 
     def close(self) -> None:
-        """Cancel the flight if it still runs, and close the loop."""
+        """Cancel the flight if it still runs, close the loop, and raise what the flight raised."""
         if self.task is not None and not self.task.done():
             self.task.cancel()
             self.loop.run_until(self.task)
-        if self.task is not None and self.task.done() and not self.task.cancelled():
-            self.task.exception()  # retrieved: a failed flight is the caller's to report, not the loop's
+        failed = self.task.exception() if self.task is not None and not self.task.cancelled() else None
         self.loop.close()
+        if failed is not None:  # a flight that raised is a bug, in a branch as in the race: never hidden
+            raise failed
 
-
-def never() -> bool:
-    return False
-
-
-def after(sim: LockstepSim, seconds: float) -> Predicate:
-    end = sim.t_s + seconds
-    return lambda: sim.t_s >= end - 1e-9 or math.isnan(sim.t_s)

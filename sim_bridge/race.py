@@ -138,34 +138,34 @@ def fly_lockstep(track: Track, cfg: FlyConfig, perception: Perception, selector:
 
     flight = LockstepFlight(sim, cfg, core, on_tick=tick)
     hard_end = sim.t_s + cfg.mission.time_limit_s + cfg.mission.land_timeout_s + 30.0
-    verdict_t: list[float] = []
-    over = [False]
+    verdict_t: float | None = None  # when the referee called the course a success
+    over = False
+    next_window = window_ticks if on_window is not None else -1
 
     def race_over() -> bool:
+        nonlocal verdict_t, over
         if on_step is not None:
             on_step(sim)
         outcome, landing = sim.vehicle.outcome, core.phase in (Phase.LANDING, Phase.LANDED)
-        if outcome == "success" and not verdict_t:
-            verdict_t.append(sim.t_s)
-        over[0] = over[0] or (stop_at_landing and landing) or sim.t_s >= hard_end or \
+        if outcome == "success" and verdict_t is None:
+            verdict_t = sim.t_s
+        over = over or (stop_at_landing and landing) or sim.t_s >= hard_end or \
             (outcome is not None and outcome != "success") or \
-            (bool(verdict_t) and sim.t_s - verdict_t[0] > POST_RESULT_S and not landing)
-        return over[0]
-
-    next_window = [window_ticks if on_window is not None else -1]
+            (verdict_t is not None and sim.t_s - verdict_t > POST_RESULT_S and not landing)
+        return over
 
     def pause() -> bool:
-        return race_over() or (next_window[0] > 0 and core.ticks >= next_window[0])
+        return race_over() or 0 < next_window <= core.ticks
 
     try:
         if on_window is not None:
             on_window(flight)
         flight.start()
-        while not flight.done and not over[0]:
+        while not flight.done and not over:
             flight.run_until(pause)
-            if on_window is not None and not flight.done and not over[0]:
+            if on_window is not None and not flight.done and not over:
                 on_window(flight)
-                next_window[0] += window_ticks
+                next_window += window_ticks
         ended_itself = flight.result() is not None
     finally:
         flight.close()

@@ -36,7 +36,7 @@ def _tick_key(t_s: float, out: TickOutput) -> tuple[Any, ...]:
     return (round(t_s, 9), out.strategy, out.reason, tuple(sp.pos_ned_m), tuple(sp.vel_ned_m_s), tuple(out.features))
 
 
-def _paused_flight(perception: Perception, strategy: Strategy,
+def _started_flight(perception: Perception, strategy: Strategy,
                    on_tick: Any = None) -> tuple[LockstepFlight, LockstepSim]:
     track = load_track(f"random:{SEED}")
     cfg = flight_config(strategy.value, RunConfig(seed=SEED))
@@ -62,7 +62,7 @@ def test_the_lockstep_race_is_the_flight_program(perception: Perception) -> None
 def test_a_branch_resumes_the_flight_exactly(perception: Perception) -> None:
     """From the same state, a branch and the flight it was copied from make the same decisions, tick for tick."""
     main_ticks: list[tuple[Any, ...]] = []
-    flight, sim = _paused_flight(perception, Strategy.MIN_JERK, lambda t, o: main_ticks.append(_tick_key(t, o)))
+    flight, sim = _started_flight(perception, Strategy.MIN_JERK, lambda t, o: main_ticks.append(_tick_key(t, o)))
     flight.run_until(lambda: flight.core.ticks >= 15)
     assert flight.core.phase.value == "race" and not flight.done
     buffer = flight.core.pipeline.perception.snapshot()
