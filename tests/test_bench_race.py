@@ -13,7 +13,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from sim_bridge.bench_race import agile_share_by_sigma, table_md, wilson
+from sim_bridge.bench.race import agile_share_by_sigma, table_md, wilson
 
 
 @given(st.integers(0, 500).flatmap(lambda n: st.tuples(st.integers(0, n), st.just(n))))
@@ -93,7 +93,7 @@ def test_table_puts_ours_beside_the_paper() -> None:
 
 @pytest.fixture(scope="module")
 def bench(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], Path]:
-    from sim_bridge.bench_race import run_bench_race, write_outputs
+    from sim_bridge.bench.race import run_bench_race, write_outputs
 
     r = run_bench_race(2, ["min-jerk", "uds"], jobs=1, progress=False)
     out = tmp_path_factory.mktemp("bench_race")
@@ -134,7 +134,7 @@ def test_smoke_outputs(bench: tuple[dict[str, Any], Path]) -> None:
 
 
 def test_tradeoff_cli_draws_several_presets(bench: tuple[dict[str, Any], Path], tmp_path: Path) -> None:
-    from sim_bridge.bench_plots import main
+    from sim_bridge.bench.plots import main
 
     _, out = bench
     heavy = json.loads((out / "result.json").read_text())

@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 import pytest
 
-from app.camera import (
+from firmware_interface.camera import (
     CameraError,
     CameraSourceConfig,
     Frame,
@@ -27,7 +27,7 @@ from app.camera import (
     classify_source,
     open_camera,
 )
-from sim_bridge.camera_stream import MjpegStreamServer, bench_stream
+from sim_bridge.px4.camera_stream import MjpegStreamServer, bench_stream
 
 RED = (230, 20, 20)
 BLUE = (20, 20, 230)

@@ -5,11 +5,11 @@ import time
 
 import numpy as np
 
-from app.camera import CameraSourceConfig, open_camera
-from sim_bridge.camera_sim import StreamedCamera
-from sim_bridge.fake_px4 import FakePx4
-from sim_bridge.tracks import paper_track
-from sim_bridge.vehicle import SimVehicle
+from firmware_interface.camera import CameraSourceConfig, open_camera
+from sim_bridge.px4.camera_stream import StreamedCamera
+from sim_bridge.px4.fake_px4 import FakePx4
+from sim_bridge.world.tracks import paper_track
+from sim_bridge.world.vehicle import SimVehicle
 
 
 def test_app_camera_reads_the_simulated_stream() -> None:

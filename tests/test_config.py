@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from app.config import ConfigError, FlyConfig, load_config, parse_config, with_overrides
+from app.flight.config import ConfigError, FlyConfig, load_config, parse_config, with_overrides
 
 ROOT = Path(__file__).resolve().parent.parent
 

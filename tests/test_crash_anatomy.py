@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from sim_bridge.crash_anatomy import crash_anatomy
+from sim_bridge.flights.crash_anatomy import crash_anatomy
 
 GATES = [np.array([6.0, 0.0, -2.0]), np.array([12.0, 0.0, -2.0])]
 
@@ -63,7 +63,7 @@ def test_switching_and_commit_estimate() -> None:
 
 
 def test_bench_race_smoke_reports_causes_for_every_crash(tmp_path: Any) -> None:
-    from sim_bridge.bench_race import run_bench_race, write_outputs
+    from sim_bridge.bench.race import run_bench_race, write_outputs
 
     r = run_bench_race(2, ["min-acc", "threshold"], jobs=1, progress=False)
     for m in r["methods"].values():

@@ -10,8 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from app.frames import euler_to_rot
-from sim_bridge.disturbances import (
+from app.core.frames import euler_to_rot
+from sim_bridge.world.disturbances import (
     BASE_EXPOSURE_S,
     PRESETS,
     DisturbanceSchedule,
@@ -22,8 +22,8 @@ from sim_bridge.disturbances import (
     draw_schedule,
     motion_blur_kernel,
 )
-from sim_bridge.render import CameraConfig, Renderer
-from sim_bridge.tracks import paper_track
+from sim_bridge.world.render import CameraConfig, Renderer
+from sim_bridge.world.tracks import paper_track
 
 CAM = CameraConfig()
 ZERO = np.zeros(3)

@@ -1,7 +1,7 @@
 """End to end: the real MAVSDK 4.1 binding, through MavsdkAutopilot, flies the fake PX4 around `paper`.
 
 The fake runs in a background thread on an ephemeral loopback port; a scripted
-pilot that knows the true gate poses (sim_bridge.scripted_pilot) streams
+pilot that knows the true gate poses (sim_bridge.flights.scripted_pilot) streams
 position + velocity setpoints at 20 Hz. Timeouts only catch hangs.
 """
 
@@ -18,11 +18,11 @@ import pytest
 
 from firmware_interface.mavsdk_link import MavsdkAutopilot
 from firmware_interface.protocol import Autopilot, AutopilotError, NedSetpoint
-from sim_bridge.fake_px4 import FakePx4
-from sim_bridge.mavlink_io import FaultConfig
-from sim_bridge.scripted_pilot import ScriptedPilot
-from sim_bridge.tracks import paper_track
-from sim_bridge.vehicle import SimVehicle
+from sim_bridge.flights.scripted_pilot import ScriptedPilot
+from sim_bridge.px4.fake_px4 import FakePx4
+from sim_bridge.px4.mavlink_io import FaultConfig
+from sim_bridge.world.tracks import paper_track
+from sim_bridge.world.vehicle import SimVehicle
 
 pytestmark = pytest.mark.e2e
 

@@ -14,10 +14,10 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
-from sim_bridge.fake_px4 import FakePx4
-from sim_bridge.mavlink_io import UdpMavClient
-from sim_bridge.tracks import paper_track
-from sim_bridge.vehicle import SimVehicle
+from sim_bridge.px4.fake_px4 import FakePx4
+from sim_bridge.px4.mavlink_io import UdpMavClient
+from sim_bridge.world.tracks import paper_track
+from sim_bridge.world.vehicle import SimVehicle
 
 pytestmark = pytest.mark.e2e
 

@@ -17,10 +17,11 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from sim_bridge.fake_px4 import FakePx4, bench_fake_px4, run_sitl
-from sim_bridge.mavlink_io import NO_FAULTS, FaultConfig, PortInUseError, UdpMavClient
-from sim_bridge.tracks import paper_track
-from sim_bridge.vehicle import SimVehicle
+from sim_bridge.px4.fake_px4 import FakePx4
+from sim_bridge.px4.mavlink_io import NO_FAULTS, FaultConfig, PortInUseError, UdpMavClient
+from sim_bridge.px4.sitl import bench_fake_px4, run_sitl
+from sim_bridge.world.tracks import paper_track
+from sim_bridge.world.vehicle import SimVehicle
 
 pytestmark = pytest.mark.e2e
 REPO = Path(__file__).resolve().parents[1]
@@ -218,7 +219,7 @@ def test_run_sitl_in_thread_stops_on_event() -> None:
 
 
 def test_run_sitl_subprocess_prints_port_and_exits_on_sigint() -> None:
-    code = "from sim_bridge.fake_px4 import run_sitl; raise SystemExit(run_sitl(mavlink_url='udpin://127.0.0.1:0'))"
+    code = "from sim_bridge.px4.sitl import run_sitl; raise SystemExit(run_sitl(mavlink_url='udpin://127.0.0.1:0'))"
     proc = subprocess.Popen([sys.executable, "-c", code], cwd=REPO, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": str(REPO)})
     try:

@@ -6,8 +6,8 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from app import frames
-from app.features import CRASH_PENALTY, FEATURE_NAMES, N_FEATURES, WARMUP_VARIANCE, cost, features
+from app.core import frames
+from app.core.features import CRASH_PENALTY, FEATURE_NAMES, N_FEATURES, WARMUP_VARIANCE, cost, features
 
 yaws = st.floats(-math.pi, math.pi)
 

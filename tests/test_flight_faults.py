@@ -19,13 +19,21 @@ from typing import Any
 import numpy as np
 import pytest
 
-from app.assemble import make_selector
-from app.flight_log import read_log
-from models.perception import Perception, load_perception
-from sim_bridge.link_audit import SEED, STALE_S, TWO_GATES, ModeProbe, audit_config, offboard_problems, safety_problems
-from sim_bridge.mavlink_io import NO_FAULTS, FaultConfig
-from sim_bridge.mavlink_race import fly_mavlink
-from sim_bridge.race import SimResult
+from app.flight.assemble import make_selector
+from app.flight.flight_log import read_log
+from models.runtime.perception import Perception, load_perception
+from sim_bridge.bench.link_audit import (
+    SEED,
+    STALE_S,
+    TWO_GATES,
+    ModeProbe,
+    audit_config,
+    offboard_problems,
+    safety_problems,
+)
+from sim_bridge.flights.mavlink_race import fly_mavlink
+from sim_bridge.flights.race import SimResult
+from sim_bridge.px4.mavlink_io import NO_FAULTS, FaultConfig
 
 pytestmark = pytest.mark.e2e
 

@@ -26,15 +26,15 @@ import numpy as np
 import pytest
 from test_fly_e2e import free_port
 
-from app.assemble import make_selector
-from app.config import parse_config
-from app.flight_log import read_log
-from models.perception import Perception, load_perception
-from sim_bridge.fake_px4 import FakePx4
-from sim_bridge.link_audit import SEED, TWO_GATES, ModeProbe, audit_config, offboard_problems
-from sim_bridge.mavlink_io import NO_FAULTS, FaultConfig
-from sim_bridge.mavlink_race import fly_mavlink
-from sim_bridge.race import SimResult
+from app.flight.assemble import make_selector
+from app.flight.config import parse_config
+from app.flight.flight_log import read_log
+from models.runtime.perception import Perception, load_perception
+from sim_bridge.bench.link_audit import SEED, TWO_GATES, ModeProbe, audit_config, offboard_problems
+from sim_bridge.flights.mavlink_race import fly_mavlink
+from sim_bridge.flights.race import SimResult
+from sim_bridge.px4.fake_px4 import FakePx4
+from sim_bridge.px4.mavlink_io import NO_FAULTS, FaultConfig
 
 pytestmark = pytest.mark.e2e
 
@@ -287,7 +287,7 @@ def test_a_fence_that_cannot_hold_the_course_is_refused(tmp_path: Path, capsys: 
     import json
 
     from app.cli import main
-    from sim_bridge.vehicle import SimVehicle
+    from sim_bridge.world.vehicle import SimVehicle
 
     track = tmp_path / "two.json"
     track.write_text(json.dumps({"name": "two", "start": {"position_ned_m": [0, 0, 0], "yaw_rad": 0},

@@ -14,13 +14,13 @@ from pathlib import Path
 
 import pytest
 
-from app.assemble import make_selector
-from app.config import parse_config
-from app.flight_log import read_log
-from models.perception import load_perception
-from sim_bridge.mavlink_race import fly_mavlink
-from sim_bridge.race import fly_lockstep
-from sim_bridge.tracks import load_track
+from app.flight.assemble import make_selector
+from app.flight.config import parse_config
+from app.flight.flight_log import read_log
+from models.runtime.perception import load_perception
+from sim_bridge.flights.mavlink_race import fly_mavlink
+from sim_bridge.flights.race import fly_lockstep
+from sim_bridge.world.tracks import load_track
 
 pytestmark = pytest.mark.e2e
 
@@ -101,7 +101,7 @@ def test_lockstep_and_mavlink_fly_the_same_program() -> None:
 
 
 def test_bench_runtime_reports_every_figure(tmp_path: Path) -> None:
-    from sim_bridge.bench_runtime import run_bench_runtime
+    from sim_bridge.bench.runtime import run_bench_runtime
 
     track = tmp_path / "two.json"
     track.write_text(json.dumps(TWO_GATES))

@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from app import frames
+from app.core import frames
 
 angles = st.floats(-math.pi, math.pi, allow_nan=False)
 small = st.floats(-1.4, 1.4, allow_nan=False)

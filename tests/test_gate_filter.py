@@ -6,8 +6,8 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from app import frames
-from app.gate_filter import FilterConfig, GateEstimator, kf_update, measurement
+from app.core import frames
+from app.core.gate_filter import FilterConfig, GateEstimator, kf_update, measurement
 
 small = st.floats(-0.5, 0.5)
 yaws = st.floats(-math.pi, math.pi)
@@ -45,7 +45,7 @@ def test_pure_update_matches_filterpy_class() -> None:
     for _ in range(20):
         r = np.diag(rng.uniform(0.05, 0.2, size=3))
         z = prior + rng.normal(size=3) * np.sqrt(np.diag(r)) * 0.5
-        from app.gate_filter import GateMeasurement
+        from app.core.gate_filter import GateMeasurement
         assert est.update(GateMeasurement(z, r, 0.0, 0.01))
         x, p, _ = kf_update(x, p, z, r)
     assert np.allclose(est.pos_ned_m, x, atol=1e-10) and np.allclose(est.cov_ned_m2, p, atol=1e-10)

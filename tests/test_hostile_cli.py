@@ -16,8 +16,9 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from app.cli import main
-from sim_bridge.fake_px4 import FakePx4, run_sitl
-from sim_bridge.mavlink_io import UdpMavClient
+from sim_bridge.px4.fake_px4 import FakePx4
+from sim_bridge.px4.mavlink_io import UdpMavClient
+from sim_bridge.px4.sitl import run_sitl
 
 WEIGHTS = Path(__file__).resolve().parents[1] / "models" / "weights"
 SITL = ["sitl", "--mavlink", "udpin://127.0.0.1:0", "--camera-port", "-1"]

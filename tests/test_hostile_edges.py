@@ -25,14 +25,14 @@ from typing import Any
 import numpy as np
 import pytest
 
-from app.assemble import make_selector
-from app.camera import MAX_DEVICE_INDEX, CameraError, CameraSourceConfig, classify_source, open_camera
 from app.cli import main
-from app.config import ConfigError, FlyConfig, check_link_url, load_config, parse_config, with_overrides
-from app.files import UserFileError, excerpt, read_user_file
-from models.perception import PerceptionLoadError, load_perception
-from models.switcher import load_switcher
-from models.version import ModelLoadError
+from app.core.files import UserFileError, excerpt, read_user_file
+from app.flight.assemble import make_selector
+from app.flight.config import ConfigError, FlyConfig, check_link_url, load_config, parse_config, with_overrides
+from firmware_interface.camera import MAX_DEVICE_INDEX, CameraError, CameraSourceConfig, classify_source, open_camera
+from models.runtime.perception import PerceptionLoadError, load_perception
+from models.runtime.switcher import load_switcher
+from models.runtime.version import ModelLoadError
 
 ROOT = Path(__file__).resolve().parents[1]
 WEIGHTS = ROOT / "models" / "weights"
@@ -229,9 +229,9 @@ def test_the_urls_the_project_uses_pass() -> None:
     for name in ("uds.toml", "uds-sitl.toml"):
         check_link_url(load_config(ROOT / "systemd" / name).link.url)
     check_link_url(FlyConfig().link.url)
-    from sim_bridge.fake_px4 import FakePx4
-    from sim_bridge.tracks import paper_track
-    from sim_bridge.vehicle import SimVehicle
+    from sim_bridge.px4.fake_px4 import FakePx4
+    from sim_bridge.world.tracks import paper_track
+    from sim_bridge.world.vehicle import SimVehicle
 
     for url in ("udpin://127.0.0.1:0", f"udpout://127.0.0.1:{free_udp_port()}"):
         fake = FakePx4(SimVehicle(paper_track()), url).open()
@@ -264,7 +264,7 @@ def test_camera_indices_in_range_still_classify() -> None:
 CHATTER_SCRIPT = textwrap.dedent('''
     import socket, sys, threading, time
     import cv2, numpy as np
-    from app.camera import CameraError, OpenCVCamera
+    from firmware_interface.camera import CameraError, OpenCVCamera
 
     kind, arg = sys.argv[1], sys.argv[2]
     rng = np.random.default_rng(2)

@@ -20,10 +20,10 @@ from typing import Any
 import numpy as np
 import pytest
 
-from models.perception import DEFAULT_WEIGHTS, PerceptionLoadError, default_paths, load_perception
-from models.switcher import default_switcher_path, load_switcher
-from models.version import ModelLoadError
-from sim_bridge.tracks import MAX_GATES, TrackError, load_track
+from models.runtime.perception import DEFAULT_WEIGHTS, PerceptionLoadError, default_paths, load_perception
+from models.runtime.switcher import default_switcher_path, load_switcher
+from models.runtime.version import ModelLoadError
+from sim_bridge.world.tracks import MAX_GATES, TrackError, load_track
 
 WEIGHTS = Path(__file__).resolve().parents[1] / "models" / "weights"
 

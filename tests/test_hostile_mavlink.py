@@ -16,11 +16,11 @@ from collections.abc import Iterator
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from sim_bridge import px4_codec as codec
-from sim_bridge.fake_px4 import FakePx4
-from sim_bridge.mavlink_io import UdpMavClient
-from sim_bridge.tracks import paper_track
-from sim_bridge.vehicle import FlightMode, SimVehicle
+from sim_bridge.px4 import codec as codec
+from sim_bridge.px4.fake_px4 import FakePx4
+from sim_bridge.px4.mavlink_io import UdpMavClient
+from sim_bridge.world.tracks import paper_track
+from sim_bridge.world.vehicle import FlightMode, SimVehicle
 
 pytestmark = pytest.mark.e2e
 

@@ -13,10 +13,10 @@ import math
 import numpy as np
 import pytest
 
-from app.frames import gate_pose_body, rot_to_quat, rot_z
-from app.pipeline import FixedSelector, Pipeline, VehicleState
-from app.planners import Strategy
-from models.perception import PerceptionEstimate
+from app.core.frames import gate_pose_body, rot_to_quat, rot_z
+from app.core.pipeline import FixedSelector, Pipeline, VehicleState
+from app.core.planners import Strategy
+from models.runtime.perception import PerceptionEstimate
 
 GATE = np.array([10.0, 0.0, -2.0])
 IMAGE = np.zeros((200, 200, 3), np.uint8)

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from firmware_interface.protocol import AutopilotError, NedSetpoint
-from sim_bridge.lockstep import LockstepAutopilot, LockstepConfig, LockstepSim
-from sim_bridge.scripted_pilot import ScriptedPilot
-from sim_bridge.tracks import paper_track, random_track
+from sim_bridge.flights.scripted_pilot import ScriptedPilot
+from sim_bridge.world.lockstep import LockstepAutopilot, LockstepConfig, LockstepSim
+from sim_bridge.world.tracks import paper_track, random_track
 
 
 def fly(seed: int, seconds: float, noise: str = "paper", track=None) -> tuple[LockstepSim, list]:

@@ -11,17 +11,17 @@ from typing import Any
 import numpy as np
 import pytest
 
-from app.assemble import build_core
-from app.flight_log import FlightLog
-from app.pipeline import FixedSelector, TickOutput
-from app.planners import Strategy
-from models.perception import Perception, load_perception
-from sim_bridge.branching import rollout_costs
-from sim_bridge.lockstep import LockstepConfig, LockstepSim
-from sim_bridge.lockstep_loop import LockstepFlight
-from sim_bridge.lockstep_runner import RunConfig, flight_config
-from sim_bridge.race import fly_lockstep
-from sim_bridge.tracks import approximate_gates, load_track
+from app.core.pipeline import FixedSelector, TickOutput
+from app.core.planners import Strategy
+from app.flight.assemble import build_core
+from app.flight.flight_log import FlightLog
+from models.runtime.perception import Perception, load_perception
+from sim_bridge.flights.branching import rollout_costs
+from sim_bridge.flights.lockstep_runner import RunConfig, flight_config
+from sim_bridge.flights.race import fly_lockstep
+from sim_bridge.world.lockstep import LockstepConfig, LockstepSim
+from sim_bridge.world.lockstep_loop import LockstepFlight
+from sim_bridge.world.tracks import approximate_gates, load_track
 
 SEED = 1_000_002
 

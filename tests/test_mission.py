@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import pytest
 
-from app.mission import Command, Mission, MissionInputs, MissionRules, Phase, Reason
+from app.core.mission import Command, Mission, MissionInputs, MissionRules, Phase, Reason
 
 RULES = MissionRules(climb_timeout_s=8.0, time_limit_s=60.0, finish_hover_s=1.0, land_timeout_s=20.0,
                      hold_before_land_s=2.0, link_loss_s=1.0, land_after_loss_s=3.0, battery_land_pct=20.0,

@@ -10,8 +10,8 @@ import pytest
 import torch
 
 from app.cli import main
-from models.covnet import CovNet, covnet_loss, load_covnet
-from models.dronet import DroNet, ModelLoadError, load_dronet, save_checkpoint
+from models.nets.covnet import CovNet, covnet_loss, load_covnet
+from models.nets.dronet import DroNet, ModelLoadError, load_dronet, save_checkpoint
 from models.training.dataset import DataError, gen_config, generate, load_frames, load_sequences
 from models.training.flights import fly
 from models.training.train_covnet import CovnetTrainConfig, train_covnet

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from app.cli import main
-from models.perception import (
+from models.runtime.perception import (
     SEQ_LEN,
     Perception,
     PerceptionEstimate,

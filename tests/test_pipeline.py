@@ -8,16 +8,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.assemble import build_core
 from app.cli import main
-from app.flight_log import FlightLog
-from app.pipeline import FixedSelector, TickOutput
-from app.planners import Strategy
-from models.perception import load_perception
-from sim_bridge.lockstep import LockstepConfig, LockstepSim
-from sim_bridge.lockstep_loop import LockstepFlight
-from sim_bridge.lockstep_runner import RunConfig, flight_config, run_lockstep
-from sim_bridge.tracks import approximate_gates, load_track
+from app.core.pipeline import FixedSelector, TickOutput
+from app.core.planners import Strategy
+from app.flight.assemble import build_core
+from app.flight.flight_log import FlightLog
+from models.runtime.perception import load_perception
+from sim_bridge.flights.lockstep_runner import RunConfig, flight_config, run_lockstep
+from sim_bridge.world.lockstep import LockstepConfig, LockstepSim
+from sim_bridge.world.lockstep_loop import LockstepFlight
+from sim_bridge.world.tracks import approximate_gates, load_track
 
 WEIGHTS = Path(__file__).resolve().parents[1] / "models" / "weights"
 SIM_KEYS = {"success", "lap_time_s", "gates_passed", "gates_total", "crash", "planner_share", "sim_time_s",
@@ -84,8 +84,8 @@ def test_learned_and_threshold_selectors_fly(planner: str, perception) -> None: 
 
 def test_tick_reasons_and_rollout_outcomes_keep_their_strings() -> None:
     """Enums inside, the same strings at the JSON edge; label files store the rollout outcome as its code."""
-    from app.pipeline import TickReason
-    from sim_bridge.branching import RolloutOutcome
+    from app.core.pipeline import TickReason
+    from sim_bridge.flights.branching import RolloutOutcome
 
     assert [r.value for r in TickReason] == ["track", "coast", "commit", "search", "fault", "done"]
     assert json.dumps({"reason": TickReason.COMMIT}) == '{"reason": "commit"}'

@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from app.planners import TIME_ALLOCATION, KinematicState, Strategy, pass_speed, plan
+from app.core.planners import TIME_ALLOCATION, KinematicState, Strategy, pass_speed, plan
 
 pos = arrays(np.float64, 3, elements=st.floats(-10, 10))
 vel = arrays(np.float64, 3, elements=st.floats(-3, 3))

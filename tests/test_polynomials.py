@@ -6,7 +6,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from app import polynomials as poly
+from app.core import polynomials as poly
 
 pos = arrays(np.float64, 3, elements=st.floats(-50, 50))
 vel = arrays(np.float64, 3, elements=st.floats(-10, 10))

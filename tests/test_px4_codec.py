@@ -11,9 +11,9 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
-from sim_bridge import px4_codec as codec
-from sim_bridge.mavlink_io import FaultConfig, FaultyUdpLink, MavlinkUrl, parse_mavlink_url
-from sim_bridge.vehicle import FlightMode, LandedState
+from sim_bridge.px4 import codec as codec
+from sim_bridge.px4.mavlink_io import FaultConfig, FaultyUdpLink, MavlinkUrl, parse_mavlink_url
+from sim_bridge.world.vehicle import FlightMode, LandedState
 
 NAN3 = (math.nan, math.nan, math.nan)
 

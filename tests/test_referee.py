@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
-from sim_bridge.referee import (
+from sim_bridge.world.referee import (
     DRONE_RADIUS_M,
     MISS_RADIUS_M,
     Crossing,
@@ -15,7 +15,7 @@ from sim_bridge.referee import (
     classify_crossing,
     hits_gate,
 )
-from sim_bridge.tracks import GATE_BAR_M, GATE_OPENING_M, Gate, paper_track
+from sim_bridge.world.tracks import GATE_BAR_M, GATE_OPENING_M, Gate, paper_track
 
 H_OPEN = GATE_OPENING_M / 2
 H_OUT = H_OPEN + GATE_BAR_M

@@ -12,9 +12,9 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from app.frames import FloatArray, euler_to_rot, gate_world_from_pose
-from sim_bridge.render import CameraConfig, Renderer, SceneStyle
-from sim_bridge.tracks import GATE_BAR_M, GATE_OPENING_M, Gate, StartPose, Track, paper_track
+from app.core.frames import FloatArray, euler_to_rot, gate_world_from_pose
+from sim_bridge.world.render import CameraConfig, Renderer, SceneStyle
+from sim_bridge.world.tracks import GATE_BAR_M, GATE_OPENING_M, Gate, StartPose, Track, paper_track
 
 CAM = CameraConfig()
 GATE = Gate((5.0, 0.0, -2.0), 0.0)

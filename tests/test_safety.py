@@ -10,8 +10,8 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from app.safety import G_M_S2, Fence, Limits, box_fence, course_fence, cylinder_fence, limit_setpoint
-from app.watchdog import Watchdog
+from app.core.safety import G_M_S2, Fence, Limits, box_fence, course_fence, cylinder_fence, limit_setpoint
+from app.flight.watchdog import Watchdog
 
 FENCE = box_fence((-10.0, 30.0), (-20.0, 20.0), 8.0)
 LIMITS = Limits(FENCE, max_speed_m_s=6.0, max_tilt_rad=math.radians(35.0))

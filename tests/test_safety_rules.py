@@ -15,12 +15,12 @@ from typing import Any
 import numpy as np
 import pytest
 
-from app.flight import IGNORED_SIGNALS, SHUTDOWN_SIGNALS, Signals, wait_for_start
-from app.flight_log import FlightLog
-from app.freshness import FrameFreshness, FreshnessRules, TelemetryFreshness
-from app.preflight import fence_problems, latency_problem, position_problem, px4_param_problems
-from app.safety import box_fence, course_fence, cylinder_fence
-from app.watchdog import Watchdog
+from app.core.freshness import FrameFreshness, FreshnessRules, TelemetryFreshness
+from app.core.safety import box_fence, course_fence, cylinder_fence
+from app.flight.flight_log import FlightLog
+from app.flight.preflight import fence_problems, latency_problem, position_problem, px4_param_problems
+from app.flight.signals import IGNORED_SIGNALS, SHUTDOWN_SIGNALS, Signals, wait_for_start
+from app.flight.watchdog import Watchdog
 
 RULES = FreshnessRules(frozen_s=0.5, max_age_s=0.25)
 HOVER = np.array([0.0, 0.0, -2.0])

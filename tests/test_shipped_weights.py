@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from models.dronet import load_dronet
-from models.perception import load_perception
+from models.nets.dronet import load_dronet
+from models.runtime.perception import load_perception
+from models.runtime.version import file_sha256
 from models.training.flights import draw_flight, fly
 from models.training.train_dronet import BASELINE_NOISE_MAX, pose_errors
-from models.version import file_sha256
 
 W = Path(__file__).resolve().parents[1] / "models" / "weights"
 
@@ -38,7 +38,7 @@ def test_cards_describe_the_shipped_files() -> None:
 
 
 def test_switcher_card_describes_the_shipped_switcher() -> None:
-    from models.switcher import load_switcher
+    from models.runtime.switcher import load_switcher
 
     card = json.loads((W / "switcher.card.json").read_text())
     assert card["sha256"] == file_sha256(W / "switcher.pt"), "switcher.card.json is stale: rerun uds eval switcher"

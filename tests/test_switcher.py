@@ -13,11 +13,11 @@ import pytest
 import torch
 
 from app.cli import main
-from app.planners import SWITCHER_CLASSES
-from models.dronet import save_checkpoint
-from models.switcher import ARCH_SWITCHER, build_mlp, export_switcher_npz, load_switcher
+from app.core.planners import SWITCHER_CLASSES
+from models.nets.dronet import save_checkpoint
+from models.runtime.switcher import ARCH_SWITCHER, build_mlp, export_switcher_npz, load_switcher
+from models.runtime.version import ModelLoadError
 from models.training.train_switcher import _Arch, split_by_flight, tune_threshold
-from models.version import ModelLoadError
 
 WEIGHTS = Path(__file__).resolve().parents[1] / "models" / "weights"
 RULE = {"thresholds": [1, 2], "strategies": ["min-vel", "min-jerk", "safe"]}  # a whole threshold rule
@@ -47,7 +47,7 @@ def test_npz_copy_matches_and_loads_without_torch(tmp_path: Path) -> None:
     np.testing.assert_array_equal(w_pt.probs(x), w_np.probs(x))
     assert meta["threshold"] == {"thresholds": [1.0, 2.0], "strategies": RULE["strategies"]}
     assert len(meta["source_sha256"]) == 64
-    code = ("import sys; from models.switcher import load_switcher; load_switcher(sys.argv[1]); "
+    code = ("import sys; from models.runtime.switcher import load_switcher; load_switcher(sys.argv[1]); "
             "assert 'torch' not in sys.modules")
     subprocess.run([sys.executable, "-c", code, str(tmp_path / "s.npz")], check=True, timeout=120)
 

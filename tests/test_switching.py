@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from app.planners import SWITCHER_CLASSES, Strategy
-from app.switching import DwellSelector
+from app.core.planners import SWITCHER_CLASSES, Strategy
+from app.core.switching import DwellSelector
 
 
 class Script:
@@ -75,7 +75,7 @@ class Scored:
 
 
 def test_hysteresis_needs_a_clear_margin() -> None:
-    from app.switching import HysteresisSelector
+    from app.core.switching import HysteresisSelector
 
     acc, jerk = [0.0, 0.52, 0.48, 0.0, 0.0], [0.0, 0.49, 0.51, 0.0, 0.0]
     clear_jerk, stop = [0.0, 0.3, 0.7, 0.0, 0.0], [0.0, 0.1, 0.1, 0.0, 0.8]

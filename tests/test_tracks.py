@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim_bridge.tracks import CourseLimits, TrackError, load_track, paper_track, random_track, save_track
+from sim_bridge.world.tracks import CourseLimits, TrackError, load_track, paper_track, random_track, save_track
 
 
 def test_paper_course_shape() -> None:

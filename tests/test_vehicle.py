@@ -5,11 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from sim_bridge.controller import Setpoint
-from sim_bridge.dynamics import GRAVITY_M_S2, QuadParams
-from sim_bridge.scripted_pilot import ScriptedPilot
-from sim_bridge.tracks import Gate, StartPose, Track, paper_track, random_track
-from sim_bridge.vehicle import FlightMode, LandedState, SimVehicle, WindConfig
+from sim_bridge.flights.scripted_pilot import ScriptedPilot
+from sim_bridge.world.controller import Setpoint
+from sim_bridge.world.dynamics import GRAVITY_M_S2, QuadParams
+from sim_bridge.world.tracks import Gate, StartPose, Track, paper_track, random_track
+from sim_bridge.world.vehicle import FlightMode, LandedState, SimVehicle, WindConfig
 
 
 def hover_sp(alt_m: float = 2.0) -> Setpoint:

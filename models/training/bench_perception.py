@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from models.perception import SEQ_LEN, Perception, default_paths, load_perception
+from models.runtime.perception import SEQ_LEN, Perception, default_paths, load_perception
 
 
 def _stats_ms(samples: list[float]) -> dict[str, float]:
@@ -56,7 +56,7 @@ def _time_naive(p: Perception, images: np.ndarray, seconds: float) -> dict[str, 
 
 _RSS_SNIPPET = """
 import json, sys, numpy as np
-from models.perception import load_perception
+from models.runtime.perception import load_perception
 p = load_perception(sys.argv[1], sys.argv[2], sys.argv[3], threads=1)
 img = np.random.default_rng(0).integers(0, 256, (200, 200, 3), dtype=np.uint8)
 for _ in range(30):

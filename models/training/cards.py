@@ -9,8 +9,8 @@ import json
 from pathlib import Path
 from typing import Any
 
-from models.dronet import read_checkpoint
-from models.version import file_sha256
+from models.nets.dronet import read_checkpoint
+from models.runtime.version import file_sha256
 
 GOALS = {"r_m": 0.3, "theta_deg": 3.0, "psi_deg": 3.0, "phi_deg": 8.0}
 REPRODUCE_DRONET = [

@@ -20,8 +20,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from models.runtime.version import file_sha256
 from models.training.dataset import DataError, SequenceSet, load_sequences
-from models.version import file_sha256
 
 _WORKER: dict[str, Any] = {}
 
@@ -30,7 +30,7 @@ def _init(dronet_path: str) -> None:
     import cv2
     import torch
 
-    from models.dronet import load_dronet
+    from models.nets.dronet import load_dronet
 
     cv2.setNumThreads(1)
     torch.set_num_threads(1)  # one process per core

@@ -104,7 +104,7 @@ def distance_band(r_m: NDArray[np.float64]) -> NDArray[np.int8]:
 
 def _rows(seed: int, frames: list[FrameRecord]) -> dict[str, NDArray[Any]]:
     spec = draw_flight(seed)
-    from sim_bridge.disturbances import PRESETS
+    from sim_bridge.world.disturbances import PRESETS
 
     n = len(frames)
     pose = np.array([f.pose for f in frames], np.float32).reshape(n, 4)

@@ -23,15 +23,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from models.covnet import load_covnet
-from models.dronet import POSE_NAMES, PoseNorm, load_dronet
+from models.nets.covnet import load_covnet
+from models.nets.dronet import POSE_NAMES, PoseNorm, load_dronet
+from models.runtime.version import file_sha256
 from models.training.covnet_data import label_sequences, load_predictions
 from models.training.dataset import DISTANCE_BANDS_M, DataError, load_frames, load_sequences
 from models.training.flights import VIS_CODES
 from models.training.severity import LEVEL_NAMES, SEVERITY_BINS, dominant_kind, severity, severity_bin
 from models.training.train_covnet import build_windows, calibration, predict_var, spearman
 from models.training.train_dronet import clean_mask, mae_dict, masks, pose_errors, predict
-from models.version import file_sha256
 
 
 def _band_names() -> list[str]:

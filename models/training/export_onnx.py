@@ -1,4 +1,4 @@
-"""`uds export onnx`: DroNet and CovNet checkpoints → ONNX files for onnxruntime (models/perception.py).
+"""`uds export onnx`: DroNet and CovNet checkpoints → ONNX files for onnxruntime (models/runtime/perception.py).
 
 Each file carries metadata: uds_arch, uds_version, uds_source_sha256 (the .pt it came from), and for DroNet
 the pose normalisation (uds_norm), for CovNet uds_dronet_sha256 and uds_loss, so the runtime needs neither
@@ -15,9 +15,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from models.covnet import ARCH_COVNET, load_covnet
-from models.dronet import ARCH_DRONET, MODEL_VERSION, ModelLoadError, load_dronet
-from models.version import file_sha256
+from models.nets.covnet import ARCH_COVNET, load_covnet
+from models.nets.dronet import ARCH_DRONET, MODEL_VERSION, ModelLoadError, load_dronet
+from models.runtime.version import file_sha256
 
 OPSET = 17
 PARITY_TOL = 1e-4

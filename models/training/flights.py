@@ -28,13 +28,13 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from app.frames import wrap_pi
-from sim_bridge.camera_sim import SimCamera
-from sim_bridge.disturbances import PRESETS
-from sim_bridge.render import CameraConfig
-from sim_bridge.scripted_pilot import PilotConfig, ScriptedPilot
-from sim_bridge.tracks import Gate, Track, random_track
-from sim_bridge.vehicle import FlightMode, LandedState, SimVehicle, WindConfig
+from app.core.frames import wrap_pi
+from sim_bridge.flights.scripted_pilot import PilotConfig, ScriptedPilot
+from sim_bridge.world.camera_sim import SimCamera
+from sim_bridge.world.disturbances import PRESETS
+from sim_bridge.world.render import CameraConfig
+from sim_bridge.world.tracks import Gate, Track, random_track
+from sim_bridge.world.vehicle import FlightMode, LandedState, SimVehicle, WindConfig
 
 TICK_HZ = 15.0  # the perception clock
 VIS_CODES = ("visible", "partial", "occluded", "not_visible")  # stored as int8 index; "no next gate" = 3

@@ -22,17 +22,17 @@ _W: dict[str, Any] = {}
 def _init() -> None:
     import cv2
 
-    from models.perception import load_perception
+    from models.runtime.perception import load_perception
 
     cv2.setNumThreads(1)
     _W["perception"] = load_perception("onnx", threads=1)
 
 
 def _job(args: tuple[int, float, str | None, str]) -> dict[str, Any]:
-    from app.assemble import make_selector
-    from app.switching import HysteresisSelector
-    from sim_bridge.lockstep_runner import RunConfig, run_lockstep
-    from sim_bridge.tracks import load_track
+    from app.core.switching import HysteresisSelector
+    from app.flight.assemble import make_selector
+    from sim_bridge.flights.lockstep_runner import RunConfig, run_lockstep
+    from sim_bridge.world.tracks import load_track
 
     seed, margin, switcher, noise = args
     sel = HysteresisSelector(make_selector("uds", switcher), margin=margin, name="uds-hyst")

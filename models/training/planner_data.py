@@ -3,7 +3,7 @@
 One flight per seed (planner seeds 900,000–989,999: disjoint from every perception seed, from the validation
 races and from the benchmark's): course `random_track(seed)`, disturbance preset none / paper / heavy with
 probability 1/3 each, the organisers' approximate gates as the prior. The flight is the lock-step race
-(`sim_bridge.race.fly_lockstep`: the flight program on the simulator's clock, reading telemetry as PX4 reports
+(`sim_bridge.flights.race.fly_lockstep`: the flight program on the simulator's clock, reading telemetry as PX4 reports
 it), flown by a behaviour policy with the learned perception in the loop: by default it draws one of the 5
 switcher classes at random and keeps it for 1–6 decision windows (so the snapshots cover the states every
 strategy leads to, sustained fast flight included); with `behaviour` set, a trained switcher flies (on-policy
@@ -11,7 +11,7 @@ data, as in DAgger) and a random class takes over for 1–2 windows with probabi
 are visited and labelled too.
 
 Every `DECISION_TICKS` ticks while the pipeline is tracking a gate, the flight is paused and branched
-(`sim_bridge.branching`): each of the 5 strategies is rolled forward from the same snapshot, with the same
+(`sim_bridge.flights.branching`): each of the 5 strategies is rolled forward from the same snapshot, with the same
 noise and the same perception, to the target gate (+ `EXIT_S`) or `HORIZON_S`, and costed by the paper's
 L (+ CRASH_PENALTY on a crash or miss). The label is the cheapest strategy; the 17 features are the
 pipeline's at the snapshot (what the switcher sees at run time). Rows keep the flight seed, so splits can be
@@ -33,17 +33,17 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from app.features import CRASH_PENALTY, N_FEATURES
-from app.flight_log import FlightLog
-from app.pipeline import FixedSelector, Selector, TickReason
-from app.planners import SWITCHER_CLASSES, Strategy
-from models.perception import Perception
-from sim_bridge.branching import DECISION_TICKS, HORIZON_S, RolloutOutcome, rollout_costs
-from sim_bridge.disturbances import PRESETS
-from sim_bridge.lockstep_loop import LockstepFlight
-from sim_bridge.lockstep_runner import RunConfig, flight_config
-from sim_bridge.race import fly_lockstep
-from sim_bridge.tracks import random_track
+from app.core.features import CRASH_PENALTY, N_FEATURES
+from app.core.pipeline import FixedSelector, Selector, TickReason
+from app.core.planners import SWITCHER_CLASSES, Strategy
+from app.flight.flight_log import FlightLog
+from models.runtime.perception import Perception
+from sim_bridge.flights.branching import DECISION_TICKS, HORIZON_S, RolloutOutcome, rollout_costs
+from sim_bridge.flights.lockstep_runner import RunConfig, flight_config
+from sim_bridge.flights.race import fly_lockstep
+from sim_bridge.world.disturbances import PRESETS
+from sim_bridge.world.lockstep_loop import LockstepFlight
+from sim_bridge.world.tracks import random_track
 
 PLANNER_SEED0 = 900_000
 PLANNER_SEED_END = 990_000  # 990,000–999,999: validation races; from 1,000,000: the benchmark
@@ -87,7 +87,7 @@ _WORKER: dict[str, Any] = {}
 def _init(weights_dir: str | None) -> None:
     import cv2
 
-    from models.perception import load_perception
+    from models.runtime.perception import load_perception
 
     cv2.setNumThreads(1)
     d = None if weights_dir is None else Path(weights_dir) / "dronet.onnx"
@@ -98,7 +98,7 @@ def _init(weights_dir: str | None) -> None:
 def _behaviour_selector(cfg: PlannerDataConfig) -> Selector | None:
     if cfg.behaviour is None:
         return None
-    from models.switcher import SwitcherSelector, load_switcher
+    from models.runtime.switcher import SwitcherSelector, load_switcher
 
     return SwitcherSelector(load_switcher(cfg.behaviour)[0])
 

@@ -84,7 +84,7 @@ $B/uds bench race --planners uds,uds-dwell,threshold --switcher models/weights/s
    --jobs 2 --out $R/paper_recipe
 $B/uds bench race --planners uds,uds-dwell,threshold --switcher models/weights/switcher_paper.pt --noise heavy \
    --jobs 2 --out $R/heavy_paper_recipe
-$B/python -m sim_bridge.bench_plots tradeoff $R/tradeoff.png $R/paper/result.json $R/heavy/result.json
-$B/python -m sim_bridge.switch_steps --flights 8 --planners uds,min-acc,min-jerk > models/cards/switch_steps.md
+$B/python -m sim_bridge.bench.plots tradeoff $R/tradeoff.png $R/paper/result.json $R/heavy/result.json
+$B/python -m sim_bridge.bench.switch_steps --flights 8 --planners uds,min-acc,min-jerk > models/cards/switch_steps.md
 $B/uds bench planner --seconds 0.5 --out models/cards/bench_planner
 echo FINISH_DONE

@@ -10,8 +10,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from app.planners import SWITCHER_CLASSES
-from models.switcher import ARCH_SWITCHER, HIDDEN
+from app.core.planners import SWITCHER_CLASSES
+from models.runtime.switcher import ARCH_SWITCHER, HIDDEN
 
 
 def confusion_png(conf: NDArray[np.int64], path: Path) -> Path:
@@ -42,8 +42,8 @@ def confusion_png(conf: NDArray[np.int64], path: Path) -> Path:
 
 def write_switcher_card(result: dict[str, Any], weights: str | Path, data_dir: str | Path, out_dir: Path) -> list[Path]:
     """switcher.card.json + switcher.md from `eval_switcher`'s result and the checkpoint's metadata."""
-    from models.dronet import read_checkpoint
-    from models.version import file_sha256
+    from models.nets.dronet import read_checkpoint
+    from models.runtime.version import file_sha256
 
     ckpt = read_checkpoint(weights, ARCH_SWITCHER)
     metas = ckpt.get("data_meta") or []

@@ -4,7 +4,7 @@ Windows: every run of 12 consecutive frames inside one flight (stride 1 for trai
 20k non-overlapping sequences; the stored sequences are the stride-12 subset), labelled at the newest
 frame, kept where that frame shows the gate. With --dronet the sets are (re)labelled first.
 
-Training: AdamW, lr 1e-3, weight decay 1e-2, batch 64, cosine decay, `--loss nll|mse` (models/covnet.py).
+Training: AdamW, lr 1e-3, weight decay 1e-2, batch 64, cosine decay, `--loss nll|mse` (models/nets/covnet.py).
 The paper used lr 5e-4, batch 2, weight decay 1e-2, ~45 epochs; batch 2 is needlessly slow on a CPU.
 Validation per epoch: the loss, and calibration per variable: mean z² (e²/σ̂²; 1 when calibrated), 1σ and
 2σ coverage (68.3 % / 95.4 % for a Gaussian) and the Spearman rank correlation of σ̂² with e².
@@ -25,12 +25,12 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
-from models.covnet import ARCH_COVNET, LOSSES, CovNet, CovnetConfig, covnet_loss
-from models.dronet import POSE_NAMES, PoseNorm, count_params, read_checkpoint, save_checkpoint
+from models.nets.covnet import ARCH_COVNET, LOSSES, CovNet, CovnetConfig, covnet_loss
+from models.nets.dronet import POSE_NAMES, PoseNorm, count_params, read_checkpoint, save_checkpoint
+from models.runtime.version import file_sha256
 from models.training.covnet_data import label_sequences, load_predictions
 from models.training.dataset import SEQ_LEN, DataError, load_sequences
 from models.training.train_dronet import masks
-from models.version import file_sha256
 
 
 @dataclass(frozen=True)

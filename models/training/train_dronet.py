@@ -29,7 +29,7 @@ import torch
 from numpy.typing import NDArray
 from torch import nn
 
-from models.dronet import (
+from models.nets.dronet import (
     ARCH_DRONET,
     MIN_PIXELS,
     DroNet,

@@ -25,8 +25,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from app.planners import SWITCHER_CLASSES
-from models.switcher import ARCH_SWITCHER, HIDDEN, build_mlp, load_switcher
+from app.core.planners import SWITCHER_CLASSES
+from models.runtime.switcher import ARCH_SWITCHER, HIDDEN, build_mlp, load_switcher
 from models.training.dataset import DataError
 
 SPLIT_SHARE = (0.8, 0.1, 0.1)
@@ -163,7 +163,7 @@ def train_switcher(data_dir: Path, out_dir: Path, cfg: SwitcherTrainConfig = Swi
                    progress: bool = True) -> dict[str, Any]:
     import torch
 
-    from models.dronet import count_params, save_checkpoint
+    from models.nets.dronet import count_params, save_checkpoint
 
     torch.manual_seed(cfg.seed)
     data = load_samples(data_dir)
@@ -227,7 +227,7 @@ def train_switcher(data_dir: Path, out_dir: Path, cfg: SwitcherTrainConfig = Swi
                              "split_seed": cfg.seed, "data_meta": _meta(data_dir)})
         if cfg.max_steps is not None and step >= cfg.max_steps:
             break
-    from models.switcher import export_switcher_npz
+    from models.runtime.switcher import export_switcher_npz
 
     export_switcher_npz(out_dir / "switcher.pt", out_dir / "switcher.npz")  # the torch-free copy for the drone
     return {"steps": step, "best_val_loss": best, "train_wall_s": round(time.perf_counter() - t0, 1),

@@ -45,7 +45,7 @@ def run_variants(data: str, out: Path, flights: int, seed0: int, noise: str, job
                  names: list[str], runs_dir: Path, baselines: tuple[str, ...] = BASELINES,
                  methods: tuple[str, ...] = METHODS) -> dict[str, Any]:
     from models.training.train_switcher import SwitcherTrainConfig, eval_switcher, train_switcher
-    from sim_bridge.bench_race import run_bench_race, write_outputs
+    from sim_bridge.bench.race import run_bench_race, write_outputs
 
     summary: dict[str, Any] = {"data": data, "flights": flights, "seed0": seed0, "noise": noise, "variants": {}}
     summary["baselines"] = {}

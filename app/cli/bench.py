@@ -1,0 +1,79 @@
+"""`uds bench`: the benchmarks that print figures (race, runtime, planner, perception, sim)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from app.cli.common import MAX_SEED, NOISE, PLANNERS, UserError, emit, float_in, int_in, outputs
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    if args.what == "race":
+        from sim_bridge.bench.race import run_bench_race, table_md, write_outputs
+
+        planners = [p for p in args.planners.split(",") if p]
+        for p in planners:
+            if p not in PLANNERS:
+                raise UserError(f"unknown planner {p!r}; valid: {', '.join(PLANNERS)}")
+        rresult = run_bench_race(args.flights, planners, seed0=args.seed0, noise=args.noise, jobs=args.jobs,
+                                 use_filter=not args.no_filter, progress=not args.quiet,
+                                 switcher=args.switcher)
+        print(table_md(rresult), end="", flush=True)
+        if args.out:
+            write_outputs(rresult, Path(args.out))
+        if args.json:
+            print(json.dumps({k: v for k, v in rresult.items() if k not in ("runs", "traces")}))
+        print(f"uds bench race: {len(rresult['runs'])} flights in {rresult['wall_time_s']} s", file=sys.stderr)
+        return 0
+    if args.what == "planner":
+        from models.training.bench_planner import print_bench as print_planner
+        from models.training.bench_planner import run_bench_planner
+
+        presult = run_bench_planner(seconds=args.seconds)
+        print_planner(presult)
+        emit(presult, args)
+        return 0
+    if args.what == "runtime":
+        from sim_bridge.bench.runtime import print_bench as print_runtime
+        from sim_bridge.bench.runtime import run_bench_runtime
+
+        rt = run_bench_runtime(track=args.track, noise=args.noise, planner=args.planner)
+        print_runtime(rt)
+        emit(rt, args)
+        return 0
+    if args.what == "perception":
+        from models.training.bench_perception import print_bench, run_bench_perception
+
+        result = run_bench_perception(seconds=args.seconds)
+        print_bench(result)
+        emit(result, args)
+        return 0
+    from sim_bridge.bench.sim import run_bench_sim
+
+    result = run_bench_sim(seconds=args.seconds)
+    emit(result, args)
+    return 0
+
+
+def add_commands(sub: Any) -> None:
+    b = sub.add_parser("bench", help="benchmarks that print figures")
+    b.add_argument("what", choices=("sim", "perception", "planner", "race", "runtime"))
+    b.add_argument("--seconds", type=float_in(0.0, 3600.0, above=True), default=3.0,
+                   help="duration of each timed section")
+    b.add_argument("--flights", type=int_in(1, 100_000), default=40)
+    b.add_argument("--planners", default=",".join(PLANNERS))
+    b.add_argument("--planner", choices=[p for p in PLANNERS if p != "oracle"], default="uds",
+                   help="runtime: the planner the timed flight uses")
+    b.add_argument("--track", default="paper", help="runtime: the course of the timed flight")
+    b.add_argument("--seed0", type=int_in(0, MAX_SEED - 100_000), default=1_000_000)
+    b.add_argument("--jobs", type=int_in(1, 256), default=2)
+    b.add_argument("--noise", choices=NOISE, default="paper", help="race: disturbance preset")
+    b.add_argument("--no-filter", action="store_true", help="race: plan on raw DroNet measurements")
+    b.add_argument("--switcher", default=None, help="race: switcher checkpoint for uds/threshold (default: shipped)")
+    b.add_argument("--quiet", action="store_true")
+    outputs(b)
+    b.set_defaults(func=_cmd_bench)

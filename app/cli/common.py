@@ -1,0 +1,103 @@
+"""What every `uds` command group shares: the user-error type, the JSON result writer, the parser whose usage
+errors are one line, the argument validators, and the names a command line may give a planner.
+
+Imports nothing above the core, so every command module may import it; heavy imports (torch, the simulator)
+happen inside the command handlers, so `uds --help` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, NoReturn
+
+from app.core.planners import SELECTORS
+
+PLANNERS = SELECTORS + ("oracle",)  # the oracle branches the simulator: benchmarks only
+# `scripted` is the simulator's demo pilot (it knows the true gates), not UDS.
+PILOTS = ("scripted",) + PLANNERS
+NOISE = ("none", "paper", "heavy")
+
+
+class UserError(Exception):
+    """A mistake the user can fix: printed as one line, exit code 2."""
+
+
+def emit(result: dict[str, Any], args: argparse.Namespace) -> None:
+    """`--out DIR` writes DIR/result.json; `--json` prints the result as the last line of stdout."""
+    if getattr(args, "out", None):
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "result.json").write_text(json.dumps(result, indent=2) + "\n")
+    if getattr(args, "json", False):
+        print(json.dumps(result))
+
+
+def outputs(sp: argparse.ArgumentParser) -> None:
+    """The two result options every command that produces a result takes."""
+    sp.add_argument("--out", metavar="DIR", help="write DIR/result.json")
+    sp.add_argument("--json", action="store_true", help="print the result JSON as the last line")
+
+
+def not_yet(what: str, why: str) -> Callable[[argparse.Namespace], int]:
+    def run(_args: argparse.Namespace) -> int:
+        print(f"uds {what}: not yet implemented ({why})", file=sys.stderr)
+        return 2
+
+    return run
+
+
+def weights_switcher(args: argparse.Namespace) -> str | None:
+    """`--weights DIR`: the switcher in DIR (uds/threshold only); None: the shipped one."""
+    if args.weights is None or args.planner not in ("uds", "uds-dwell", "uds-hyst", "threshold"):
+        return None
+    from models.runtime.switcher import default_switcher_path
+
+    return str(default_switcher_path(args.weights))
+
+
+# ---------------------------------------------------------------------------- argument validators
+# Command-line values cross a boundary: each is checked where it is parsed (finite, in range), so a bad
+# value is one line on stderr and exit code 2, before anything starts.
+
+MAX_SEED = 2**64 - 1
+
+
+def int_in(lo: int, hi: int) -> Callable[[str], int]:
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text[:40]!r}") from None
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"{value} is out of range {lo}..{hi}")
+        return value
+
+    return parse
+
+
+def float_in(lo: float, hi: float, above: bool = False) -> Callable[[str], float]:
+    """A finite number in [lo, hi] (in (lo, hi] with above=True); NaN and inf are refused."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text[:40]!r}") from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"expected a finite number, got {text[:40]!r}")
+        if not (lo < value if above else lo <= value) or value > hi:
+            raise argparse.ArgumentTypeError(f"{value:g} is out of range {'(' if above else '['}{lo:g}, {hi:g}]")
+        return value
+
+    return parse
+
+
+class Parser(argparse.ArgumentParser):
+    """Usage mistakes are one line on stderr and exit code 2, like every other user error (-h shows usage)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} -h)\n")

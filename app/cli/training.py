@@ -1,0 +1,253 @@
+"""`uds data|train|eval|export`: the model pipeline's commands (parsing here; the work in `models.training`).
+
+Heavy imports (torch) happen inside the handlers, so `uds --help` and the simulator commands stay fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from app.cli.common import emit, outputs
+
+# ------------------------------------------------------------------------ handlers
+
+
+def _classes(text: str | None) -> tuple[str, ...] | None:
+    return tuple(c for c in text.split(",") if c) if text else None
+
+
+def _cmd_data(args: argparse.Namespace) -> int:
+    if args.what == "planner":
+        from models.training.planner_data import PlannerDataConfig, generate_planner_data
+
+        pcfg = PlannerDataConfig(flights=args.flights, seed0=args.seed0, workers=args.workers,
+                                 horizon_s=args.horizon, flight_limit_s=args.flight_limit,
+                                 realizations=args.realizations, behaviour=args.behaviour, epsilon=args.epsilon,
+                                 classes=_classes(args.label_classes))
+        meta = generate_planner_data(pcfg, Path(args.out or "data/planner"), weights_dir=args.weights,
+                                     progress=not args.quiet)
+        print(f"uds data planner: {meta['samples']} samples from {meta['flights']} flights in {meta['wall_time_s']} s "
+              f"({meta['samples_per_min']} samples/min); class share {meta['class_share']}", flush=True)
+        if args.json:
+            print(json.dumps(meta))
+        return 0
+    from models.training.dataset import SPLITS, gen_config, generate
+
+    products = ("dronet", "covnet") if args.product == "all" else (args.product,)
+    splits = SPLITS if args.split == "all" else (args.split,)
+    result: dict[str, Any] = {}
+    for product in products:
+        for split in splits:
+            size = args.frames if product == "dronet" else args.sequences
+            cfg = gen_config(product, split, size, workers=args.workers)
+            meta = generate(cfg, Path(args.out or "data/perception") / f"{product}_{split}", progress=not args.quiet)
+            result[f"{product}_{split}"] = meta
+            print(f"uds data perception: {product} {split}: {meta['frames']} frames from {meta['flights']} flights "
+                  f"in {meta['wall_time_s']} s ({meta['frames_per_s']} frames/s) -> {args.out or 'data/perception'}/"
+                  f"{product}_{split}", flush=True)
+    if args.json:
+        print(json.dumps(result))
+    return 0
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    if args.what != "switcher" and args.data is None:
+        args.data = "data/perception"
+    if args.what == "switcher":
+        from models.training.train_switcher import SwitcherTrainConfig, train_switcher
+
+        res = train_switcher(Path(args.data or "data/planner"), Path(args.out), SwitcherTrainConfig(
+            epochs=args.epochs or 60, seed=args.seed, max_steps=args.max_steps, objective=args.objective,
+            label_cost=args.label_cost, crash_penalty_s=args.crash_penalty,
+            classes=_classes(args.classes)),
+            progress=not args.quiet)
+        print(f"uds train switcher: best val loss {res['best_val_loss']:.4f} -> {res['weights']}", flush=True)
+        if args.json:
+            print(json.dumps(res))
+        return 0
+    if args.what == "perception":
+        return _train_perception(args)
+    if args.what == "dronet":
+        from models.training.train_dronet import DronetTrainConfig, train_dronet
+
+        cfg = DronetTrainConfig(epochs=args.epochs or 15, seed=args.seed, batch_size=args.batch_size, lr=args.lr,
+                                weight_decay=args.weight_decay, threads=args.threads, flip=not args.no_flip,
+                                max_steps=args.max_steps, max_train_frames=args.max_train_frames,
+                                bf16=not args.fp32)
+        result = train_dronet(Path(args.data), Path(args.out), cfg, resume=args.resume, progress=not args.quiet)
+    else:
+        from models.training.train_covnet import CovnetTrainConfig, train_covnet
+
+        ccfg = CovnetTrainConfig(epochs=args.epochs or 20, seed=args.seed, loss=args.loss,
+                                 batch_size=args.batch_size or 64, lr=args.lr or 1e-3,
+                                 weight_decay=args.weight_decay, threads=args.threads,
+                                 max_steps=args.max_steps)
+        result = train_covnet(Path(args.data), Path(args.out), ccfg, dronet_path=args.dronet,
+                              progress=not args.quiet)
+    if args.json:
+        print(json.dumps(result))
+    return 0
+
+
+def _train_perception(args: argparse.Namespace) -> int:
+    """DroNet, then CovNet on it (--loss), then covnet.pt = covnet_{loss}.pt and the ONNX export."""
+    import shutil
+
+    from models.training.export_onnx import export_onnx
+    from models.training.train_covnet import CovnetTrainConfig, train_covnet
+    from models.training.train_dronet import DronetTrainConfig, train_dronet
+
+    out = Path(args.out)
+    dres = train_dronet(Path(args.data), out, DronetTrainConfig(
+        epochs=args.epochs or 15, seed=args.seed, batch_size=args.batch_size, lr=args.lr,
+        weight_decay=args.weight_decay, threads=args.threads, flip=not args.no_flip, max_steps=args.max_steps,
+        max_train_frames=args.max_train_frames, bf16=not args.fp32), resume=args.resume, progress=not args.quiet)
+    cres = train_covnet(Path(args.data), out, CovnetTrainConfig(
+        epochs=args.covnet_epochs, seed=args.seed, loss=args.loss, threads=args.threads, max_steps=args.max_steps),
+        dronet_path=str(out / "dronet.pt"), progress=not args.quiet)
+    shutil.copyfile(out / f"covnet_{args.loss}.pt", out / "covnet.pt")
+    xres = export_onnx(out / "dronet.pt", out / "covnet.pt", out)
+    result = {"dronet": dres, "covnet": cres, "onnx": xres}
+    if args.json:
+        print(json.dumps(result))
+    return 0
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    if args.what == "switcher":
+        from models.training.train_switcher import eval_switcher
+
+        sres = eval_switcher(args.data or "data/planner", args.switcher, figure=args.figure)
+        if args.card:
+            from models.training.switcher_card import write_switcher_card
+
+            sres["card"] = [str(p) for p in write_switcher_card(sres, args.switcher, args.data or "data/planner",
+                                                                 Path(args.card))]
+        print(f"uds eval switcher: test accuracy {sres['test']['accuracy']} (majority baseline "
+              f"{sres['majority_baseline_accuracy']}); test mean cost {sres['test_mean_cost']}", flush=True)
+        emit(sres, args)
+        return 0
+    from models.training.eval_perception import eval_perception
+
+    result = eval_perception(args.data or "data/perception", args.dronet, args.covnet, figure=args.figure,
+                             workers=args.workers, progress=not args.quiet, compare_covnet=args.compare_covnet)
+    if args.cards:
+        from models.training.cards import write_cards
+
+        bench = json.loads(Path(args.bench_json).read_text()) if args.bench_json else None
+        result["cards"] = [str(p) for p in write_cards(result, Path(args.cards), bench)]
+    d, c = result["dronet"], result["covnet"]
+    g = d["mae_clean_visible_2_10m"]
+    print(f"uds eval perception: DroNet clean visible 2-10 m MAE r {g['r_m']} m, theta {g['theta_deg']} deg, "
+          f"psi {g['psi_deg']} deg, phi {g['phi_deg']} deg; CovNet mean z2 {c['mean_z2']}, 1-sigma "
+          f"{c['coverage_1sigma']}, disturbed/clean var ratio {c['disturbed_to_clean_var_ratio']}", flush=True)
+    emit(result, args)
+    return 0
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    from models.training.export_onnx import export_onnx
+
+    result = export_onnx(args.dronet, args.covnet, args.out_dir)
+    print(f"uds export onnx: {result['dronet_onnx']}, {result['covnet_onnx']} (max |onnx - torch| "
+          f"{max(result['max_abs_diff_dronet'], result['max_abs_diff_covnet']):.1e})", flush=True)
+    emit(result, args)
+    return 0
+
+
+# ------------------------------------------------------------------------ parsers
+
+
+def add_commands(sub: Any) -> None:
+    d = sub.add_parser("data", help="generate training data (perception, planner labels)")
+    d.add_argument("what", choices=("perception", "planner"))
+    d.add_argument("--out", default=None, help="output folder (default data/perception, one subfolder per "
+                   "product/split; planner: data/planner)")
+    d.add_argument("--split", choices=("train", "val", "test", "all"), default="all")
+    d.add_argument("--product", choices=("dronet", "covnet", "all"), default="dronet",
+                   help="dronet: single frames with images; covnet: 12-frame sequences (ground truth only)")
+    d.add_argument("--frames", type=int, default=None, help="DroNet frames (default 60000 train, 6000 val/test)")
+    d.add_argument("--sequences", type=int, default=None, help="CovNet sequences (default 20000 train, 2000 val/test)")
+    d.add_argument("--workers", type=int, default=2)
+    d.add_argument("--flights", type=int, default=400, help="planner: flights to branch (seeds from --seed0)")
+    d.add_argument("--seed0", type=int, default=900_000, help="planner: first flight seed (900,000-989,999)")
+    d.add_argument("--horizon", type=float, default=2.0, help="planner: rollout horizon in seconds")
+    d.add_argument("--flight-limit", type=float, default=60.0, help="planner: seconds of each behaviour flight")
+    d.add_argument("--realizations", type=int, default=1, help="planner: sensor-noise draws per strategy and "
+                   "snapshot; > 1 labels by the mean cost")
+    d.add_argument("--behaviour", default=None, metavar="SWITCHER", help="planner: fly this switcher file while "
+                   "collecting (on-policy data); default: random strategies held 1-6 decisions")
+    d.add_argument("--epsilon", type=float, default=0.25, help="planner: with --behaviour, the share of decisions "
+                   "flown by a random strategy instead")
+    d.add_argument("--classes", dest="label_classes", default=None, metavar="A,B",
+                   help="planner: roll out and label only these classes (e.g. min-acc,min-jerk: 2.5x faster); "
+                   "the others are stored as NaN, so only a switcher restricted to these can train on them")
+    d.add_argument("--weights", default=None, help="planner: folder with dronet.onnx and covnet.onnx "
+                   "(default: the shipped models/weights)")
+    d.add_argument("--quiet", action="store_true", help="no progress bar")
+    d.add_argument("--json", action="store_true", help="print the data summaries as the last line")
+    d.set_defaults(func=_cmd_data)
+
+    t = sub.add_parser("train", help="train a network: dronet, covnet, switcher")
+    t.add_argument("what", choices=("dronet", "covnet", "perception", "switcher"))
+    t.add_argument("--data", default=None, help="the folder `uds data` wrote (default data/perception; "
+                   "switcher: data/planner)")
+    t.add_argument("--out", default="models/weights", help="checkpoint folder")
+    t.add_argument("--epochs", type=int, default=None, help="default: dronet 15, covnet 20")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--batch-size", type=int, default=None, help="default 64")
+    t.add_argument("--lr", type=float, default=None, help="peak learning rate (default 1e-3)")
+    t.add_argument("--weight-decay", type=float, default=1e-2)
+    t.add_argument("--threads", type=int, default=2)
+    t.add_argument("--max-steps", type=int, default=None, help="stop after this many steps (smoke tests)")
+    t.add_argument("--max-train-frames", type=int, default=None, help="use only the first N training frames")
+    t.add_argument("--fp32", action="store_true", help="dronet: train in float32 (no bf16 autocast; slower)")
+    t.add_argument("--no-flip", action="store_true", help="dronet: no horizontal-flip augmentation")
+    t.add_argument("--resume", action="store_true", help="dronet: continue from OUT/dronet_last.pt")
+    t.add_argument("--loss", choices=("nll", "mse"), default="nll",
+                   help="covnet: Gaussian NLL on the error, or the paper's MSE on the squared error (Eq. 7)")
+    t.add_argument("--objective", choices=("ce", "cost", "regress", "regress-l1"), default="ce",
+                   help="switcher: cross-entropy on the cheapest class (paper), the expected realised cost, or "
+                   "a regression of each class's cost (the lowest expected cost flies)")
+    t.add_argument("--label-cost", choices=("paper", "time"), default="paper",
+                   help="switcher: the paper's L (+1000 on a crash) or time to the gate (+ --crash-penalty s)")
+    t.add_argument("--classes", default=None, metavar="A,B,...", help="switcher: the classes it may choose "
+                   "(default all five; e.g. min-acc,min-jerk)")
+    t.add_argument("--crash-penalty", type=float, default=30.0,
+                   help="switcher, --label-cost time: the seconds a crash or miss costs")
+    t.add_argument("--dronet", default=None, help="covnet: DroNet checkpoint that labels the sequences")
+    t.add_argument("--quiet", action="store_true")
+    t.add_argument("--json", action="store_true")
+    t.set_defaults(func=_cmd_train)
+
+    t.add_argument("--covnet-epochs", type=int, default=20, help="perception: CovNet epochs after DroNet's")
+
+    e = sub.add_parser("eval", help="evaluate networks on held-out data")
+    e.add_argument("what", choices=("perception", "switcher"))
+    e.add_argument("--data", default=None, help="perception: the folder with dronet_test and covnet_test "
+                   "(default data/perception); switcher: the `uds data planner` folder (default data/planner)")
+    e.add_argument("--switcher", default="models/weights/switcher.pt")
+    e.add_argument("--dronet", default="models/weights/dronet.pt")
+    e.add_argument("--covnet", default="models/weights/covnet.pt")
+    e.add_argument("--figure", default=None, metavar="PNG", help="write the noise-level figure here")
+    e.add_argument("--workers", type=int, default=2, help="processes that replay covnet_test flights (once)")
+    e.add_argument("--compare-covnet", default=None, metavar="PT", help="perception: also score this CovNet "
+                   "(e.g. the other loss) and report it as covnet_other")
+    e.add_argument("--cards", default=None, metavar="DIR", help="perception: write the model cards here")
+    e.add_argument("--card", default=None, metavar="DIR", help="switcher: write switcher.md + .card.json here")
+    e.add_argument("--bench-json", default=None, metavar="FILE", help="perception: `uds bench perception` JSON "
+                   "for the cards' speed and memory figures")
+    e.add_argument("--quiet", action="store_true")
+    outputs(e)
+    e.set_defaults(func=_cmd_eval)
+
+    x = sub.add_parser("export", help="export the perception networks to ONNX (for onnxruntime)")
+    x.add_argument("what", choices=("onnx",))
+    x.add_argument("--dronet", default="models/weights/dronet.pt")
+    x.add_argument("--covnet", default="models/weights/covnet.pt")
+    x.add_argument("--out-dir", default="models/weights", help="writes dronet.onnx and covnet.onnx here")
+    outputs(x)
+    x.set_defaults(func=_cmd_export)

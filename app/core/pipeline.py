@@ -1,0 +1,314 @@
+"""The per-tick pipeline core: frame + vehicle state → the trajectory to follow.
+
+    perception (DroNet → ring buffer → CovNet) → gate estimate in NED (Kalman filter with CovNet's R)
+    → 17 features → selector (switcher MLP, a fixed strategy, or the threshold rule) → planner
+
+No I/O and no clocks: the caller passes each tick's time, frame and state, and samples the returned
+trajectory at its own setpoint rate. The lock-step runner, label generation and (later) the asyncio flight
+runtime all drive this one class.
+
+Rules the paper leaves open (decided as a user flying a real drone would expect):
+
+- **Target gate.** The core keeps its own index of the gate it is flying to. It advances when the drone
+  crosses the estimated gate plane (forward, within `pass_radius_m` of the estimated centre); then the
+  filter restarts from the track file's approximate position of the next gate, used only as a prior.
+- **The last gate is passed, not assumed.** Crossing the last gate's *estimated* plane does not end the
+  course: the drone flies on to a point `confirm_beyond_m` beyond it, and the course is done when it
+  crosses that point's plane. Should the gate be seen ahead of the drone meanwhile (within
+  `revert_within_m` of the estimate, facing the same way), the estimate was short: the target goes back
+  to the gate, re-estimated from that sighting. Without this a short estimate of the last gate ends the
+  course in front of it.
+- **Commit.** Closer than `commit_within_m` to the estimated centre the gate overflows the view and DroNet's
+  errors grow, so the estimate is frozen and the current trajectory flown through the gate unchanged.
+  After a pass, a measurement within `previous_gate_m` of the gate just passed is that gate seen again,
+  not the next one, and is dropped; so is a first sighting closer than `first_range_min_m` (the next gate
+  is never that close after a pass). If the gate just passed is seen again *ahead* of the drone, the pass
+  was counted too early: the target goes back to it.
+- **No gate in view.** When DroNet's visibility output is below 0.5 (or the frame is missing), the last
+  estimate is flown for `coast_s`; after that, or when the target has never been seen, the strategy is
+  `safe` (brake to a hover) with yaw toward the filter's estimate (the prior until a measurement arrives),
+  so the camera turns to find the gate. A perception fault (NaN) is treated the same way.
+- **Warming up.** Until CovNet has 12 predictions the features carry `WARMUP_VARIANCE` (maximal uncertainty).
+- **Continuity.** Each plan starts from the previous plan's commanded (p, v, a) at the tick's time, so the
+  setpoint stream stays continuous (the first plan starts from the measured state).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from enum import Enum
+from typing import TYPE_CHECKING, Protocol
+
+import numpy as np
+
+from app.core.features import WARMUP_VARIANCE, features
+from app.core.frames import FloatArray, quat_to_rot, rot_z, wrap_pi
+from app.core.gate_filter import FilterConfig, GateEstimator, GateMeasurement, measurement
+from app.core.planners import KinematicState, Strategy, Trajectory, plan
+
+if TYPE_CHECKING:  # types only: the core never imports the run-time models
+    from models.runtime.perception import Perception, PerceptionEstimate
+
+
+class TickReason(str, Enum):
+    """Why a tick flies what it flies (`TickOutput.reason`); the value is what logs and JSON carry."""
+
+    TRACK = "track"  # the target was measured this tick: the selector's strategy
+    COAST = "coast"  # not seen this tick, but within `coast_s` of the last sighting: the last estimate flown on
+    COMMIT = "commit"  # inside `commit_within_m`: the current trajectory flown through the gate unchanged
+    SEARCH = "search"  # not seen for `coast_s` (or never): `safe`, yawing toward the estimate
+    FAULT = "fault"  # perception reported a fault (non-finite output): `safe`
+    DONE = "done"  # every gate passed: `safe` (hover)
+
+
+CONFIRM_TOL_M = 0.3
+
+
+def passage_dir(gate_yaw_rad: float) -> FloatArray:
+    """The direction of passage through a gate (its frame's x axis), horizontal, in NED."""
+    return rot_z(gate_yaw_rad)[:, 0]
+# The reasons after which a close gate is committed to: the drone was flying toward a measured gate.
+_COMMITTABLE = (TickReason.TRACK, TickReason.COAST, TickReason.COMMIT)
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    pos_ned_m: FloatArray
+    vel_ned_m_s: FloatArray
+    quat_wxyz: FloatArray
+    omega_body_rad_s: FloatArray
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    use_filter: bool = True
+    gate_prob_min: float = 0.5
+    coast_s: float = 0.6  # keep flying the last estimate this long after the gate leaves the view
+    pass_radius_m: float = 1.5  # a plane crossing this close to the estimated centre counts as a pass
+    commit_within_m: float = 1.5  # closer than this the gate fills the view: stop updating its estimate
+    previous_gate_m: float = 2.0  # a measurement this close to the gate just passed is that gate, not the next
+    first_range_min_m: float = 2.5  # a target not yet seen is never this close (gates stand ≥ 3.5 m apart)
+    revert_margin_m: float = 0.5  # the passed gate seen this far ahead of the drone: the pass did not happen
+    confirm_beyond_m: float = 1.5  # the last gate counts once the drone is this far beyond its estimated plane
+    revert_within_m: float = 4.0  # while confirming, a gate seen ahead this close to the estimate is that gate
+    filter: FilterConfig = field(default_factory=FilterConfig)
+
+
+class Selector(Protocol):
+    @property
+    def name(self) -> str: ...
+
+    def select(self, feats: FloatArray, est: PerceptionEstimate | None) -> tuple[Strategy, FloatArray | None]:
+        """The strategy for this tick, and class probabilities when the selector has them."""
+        ...
+
+
+@dataclass(frozen=True)
+class FixedSelector:
+    strategy: Strategy
+
+    @property
+    def name(self) -> str:
+        return self.strategy.value
+
+    def select(self, feats: FloatArray, est: PerceptionEstimate | None) -> tuple[Strategy, FloatArray | None]:
+        return self.strategy, None
+
+
+@dataclass(frozen=True)
+class TickOutput:
+    trajectory: Trajectory
+    t0_s: float  # the trajectory's time origin: sample it at (now − t0_s)
+    strategy: Strategy  # what flies (safe when the gate is lost)
+    chosen: Strategy | None  # what the selector chose (None when the no-gate rule overrode it)
+    probs: FloatArray | None
+    estimate: PerceptionEstimate | None
+    features: FloatArray
+    target_gate: int
+    gate_pos_ned_m: FloatArray
+    gate_yaw_rad: float
+    reason: TickReason
+
+    def setpoint(self, t_s: float) -> KinematicState:
+        return self.trajectory.sample(t_s - self.t0_s)
+
+
+class Pipeline:
+    """One instance per flight. `tick(t, frame, state)` at 15 Hz."""
+
+    def __init__(self, perception: Perception, selector: Selector, gate_priors: list[tuple[FloatArray, float]],
+                 config: PipelineConfig = PipelineConfig()) -> None:
+        if not gate_priors:
+            raise ValueError("pipeline: the course has no gates")
+        self.perception = perception
+        self.selector = selector
+        self.priors = [(np.asarray(p, float), float(y)) for p, y in gate_priors]
+        self.config = config
+        self.target = 0
+        self.filter = GateEstimator(config.filter)
+        self.filter.reset(*self.priors[0])
+        self._seen_target = False
+        self._last_seen_t: float | None = None
+        self._last_t: float | None = None
+        self._last_raw: tuple[FloatArray, float] | None = None
+        self._out: TickOutput | None = None
+        self._prev_side: float | None = None
+        self._passed: FloatArray | None = None  # estimated centre of the gate passed last
+        self._confirming: tuple[FloatArray, float] | None = None  # the last gate's estimate, plane crossed
+        self.reverts = 0
+
+    @property
+    def done(self) -> bool:
+        return self.target >= len(self.priors)
+
+    def _gate(self) -> tuple[FloatArray, float]:
+        if self._confirming is not None:  # the point beyond the last gate that confirms its pass
+            pos, yaw = self._confirming
+            return pos + self.config.confirm_beyond_m * passage_dir(yaw), yaw
+        if self.config.use_filter or self._last_raw is None:
+            return self.filter.pos_ned_m, self.filter.yaw_rad
+        return self._last_raw
+
+    @property
+    def confirming(self) -> bool:
+        """The last gate's estimated plane is crossed; the pass is not confirmed yet."""
+        return self._confirming is not None
+
+    def _advance_if_passed(self, pos_ned_m: FloatArray) -> None:
+        gate_pos, gate_yaw = self._gate()
+        normal = passage_dir(gate_yaw)
+        rel = np.asarray(pos_ned_m) - gate_pos
+        side = float(rel @ normal)
+        lateral = float(np.linalg.norm(rel - side * normal))
+        if self._confirming is not None:
+            # The confirming point is a place to reach, not a plane to fly through (a strategy that stops
+            # there, min-jerk-stop, ends on it): within `CONFIRM_TOL_M` of its plane counts, however late the
+            # tick that sees it.
+            if side >= -CONFIRM_TOL_M:
+                self._confirming = None
+                self._advance(gate_pos)
+            return
+        crossed = self._prev_side is not None and self._prev_side < 0.0 <= side
+        self._prev_side = side
+        if crossed and lateral <= self.config.pass_radius_m and self._seen_target:
+            if self.target == len(self.priors) - 1:
+                self._confirming = (np.array(gate_pos, float), float(gate_yaw))
+                return
+            self._advance(gate_pos)
+
+    def _advance(self, gate_pos: FloatArray) -> None:
+        self._passed = gate_pos
+        self.target += 1
+        self._prev_side = None
+        self._seen_target = False
+        self._last_seen_t = None
+        self._last_raw = None
+        if not self.done:
+            self.filter.reset(*self.priors[self.target])
+
+    def _still_ahead(self, m: GateMeasurement, pos_ned_m: FloatArray) -> bool:
+        """The gate counted as passed is seen again ahead of the drone: the pass was counted too early."""
+        if self._passed is None or self.target == 0:
+            return False
+        normal = passage_dir(m.yaw_rad)
+        return float((np.asarray(pos_ned_m) - m.pos_ned_m) @ normal) < -self.config.revert_margin_m
+
+    def _last_gate_ahead(self, m: GateMeasurement, pos_ned_m: FloatArray) -> bool:
+        """While confirming: `m` is the last gate, still ahead of the drone (its estimate was short)."""
+        assert self._confirming is not None
+        est_pos, est_yaw = self._confirming
+        normal = passage_dir(m.yaw_rad)
+        facing = abs(float(wrap_pi(m.yaw_rad - est_yaw))) < math.radians(45.0)
+        near = float(np.linalg.norm(m.pos_ned_m - est_pos)) <= self.config.revert_within_m
+        # ... and not another gate of the course (the first of a circuit may stand just past the last):
+        # of all the course's approximate positions, the last gate's is the nearest to the sighting.
+        dist = [float(np.linalg.norm(m.pos_ned_m - p)) for p, _ in self.priors]
+        ours = dist[self.target] <= min(dist) + 1e-9
+        ahead = float((np.asarray(pos_ned_m) - m.pos_ned_m) @ normal) < -self.config.revert_margin_m
+        return facing and near and ours and ahead
+
+    def _revert(self, m: GateMeasurement) -> None:
+        self.target -= 1
+        self.filter.reset(*self.priors[self.target])
+        self.filter.update(m)
+        self._last_raw = (m.pos_ned_m, m.yaw_rad)
+        self._passed = None
+        self._seen_target = True
+        self._prev_side = None
+        self.reverts += 1
+
+    def _start(self, t_s: float, state: VehicleState) -> KinematicState:
+        if self._out is None:
+            return KinematicState(np.asarray(state.pos_ned_m, float), np.asarray(state.vel_ned_m_s, float),
+                                  np.zeros(3))
+        return self._out.setpoint(t_s)
+
+    def tick(self, t_s: float, image_rgb: np.ndarray | None, state: VehicleState) -> TickOutput:
+        rot = quat_to_rot(np.asarray(state.quat_wxyz, float))
+        start = self._start(t_s, state)
+        self._advance_if_passed(state.pos_ned_m)
+        est = self.perception.step(image_rgb) if image_rgb is not None else None
+        if self._last_t is not None:
+            self.filter.predict(max(0.0, t_s - self._last_t))
+        self._last_t = t_s
+        fault = est is not None and est.fault is not None
+        if self.done:
+            return self._emit(t_s, start, Strategy.SAFE, None, None, est, self._feats(state, rot, est),
+                              TickReason.DONE)
+        # While confirming the last gate every sighting counts (it may show the gate still ahead).
+        committed = self._confirming is None and self._seen_target and \
+            float(np.linalg.norm(self._gate()[0] - state.pos_ned_m)) \
+            < self.config.commit_within_m
+        if committed and not fault and self._out is not None and self._out.reason in _COMMITTABLE:
+            # Close to the gate: fly the current trajectory through it; re-timing it here only adds jitter.
+            self._out = replace(self._out, estimate=est, features=self._feats(state, rot, est),
+                                reason=TickReason.COMMIT)
+            return self._out
+        if est is not None and est.gate_visible:
+            var = est.var if est.var is not None else WARMUP_VARIANCE
+            m = measurement(est.pose, var, state.pos_ned_m, rot, self.config.filter.min_var)
+            stale = (self._passed is not None and float(np.linalg.norm(m.pos_ned_m - self._passed))
+                     < self.config.previous_gate_m) or (not self._seen_target
+                                                        and est.pose[0] < self.config.first_range_min_m)
+            if self._confirming is not None:
+                if self._last_gate_ahead(m, state.pos_ned_m):
+                    self._confirming = None
+                    self.filter.reset(*self.priors[self.target])
+                    self.filter.update(m)
+                    self._last_raw = (m.pos_ned_m, m.yaw_rad)
+                    self._prev_side = None
+                    self._last_seen_t = t_s
+                    self.reverts += 1
+            elif stale and self._still_ahead(m, state.pos_ned_m):
+                self._revert(m)
+                self._last_seen_t = t_s
+            elif not stale and self.filter.update(m):
+                self._last_raw = (m.pos_ned_m, m.yaw_rad)
+                self._seen_target = True
+                self._last_seen_t = t_s
+        feats = self._feats(state, rot, est)
+        chosen, probs = self.selector.select(feats, est)
+        visible_recently = self._last_seen_t is not None and t_s - self._last_seen_t <= self.config.coast_s
+        visible_recently = visible_recently or self._confirming is not None  # the gate is behind: fly on
+        if fault:
+            return self._emit(t_s, start, Strategy.SAFE, None, probs, est, feats, TickReason.FAULT)
+        if not visible_recently:
+            return self._emit(t_s, start, Strategy.SAFE, None, probs, est, feats, TickReason.SEARCH)
+        reason = TickReason.TRACK if self._last_seen_t == t_s else TickReason.COAST
+        return self._emit(t_s, start, chosen, chosen, probs, est, feats, reason)
+
+    def _feats(self, state: VehicleState, rot: FloatArray, est: PerceptionEstimate | None) -> FloatArray:
+        gate_pos, gate_yaw = self._gate()
+        var = None if est is None or est.var is None or est.fault is not None else est.var
+        return features(state.pos_ned_m, rot, state.vel_ned_m_s, state.omega_body_rad_s, gate_pos, gate_yaw, var)
+
+    def _emit(self, t_s: float, start: KinematicState, strategy: Strategy, chosen: Strategy | None,
+              probs: FloatArray | None, est: PerceptionEstimate | None, feats: FloatArray,
+              reason: TickReason) -> TickOutput:
+        gate_pos, gate_yaw = self._gate()
+        traj = plan(strategy, start, gate_pos, gate_yaw)  # safe: brake and hover, yaw toward the estimate
+        self._out = TickOutput(traj, t_s, strategy, chosen, probs, est, feats, self.target, gate_pos, gate_yaw,
+                               reason)
+        return self._out
+

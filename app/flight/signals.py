@@ -1,0 +1,92 @@
+"""The process's signals for a whole `uds fly`, the start trigger, and racing a wait against the stop."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import signal
+import time
+from collections.abc import Awaitable, Callable
+from pathlib import Path
+from typing import Any
+
+from app.flight.flight_log import FlightLog
+
+# Signals that end the flight the way SIGTERM does (hold, land, disarm, exit 0), and signals that are
+# ignored (logged) because their default action would kill or stop the process mid-flight. SIGUSR1 starts
+# the flight when it is the configured start trigger and is ignored otherwise, and after the start.
+SHUTDOWN_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
+IGNORED_SIGNALS = (signal.SIGUSR1, signal.SIGUSR2, signal.SIGALRM, signal.SIGTSTP, signal.SIGTTIN, signal.SIGTTOU)
+
+
+class Signals:
+    """The process's signals for a whole `uds fly`: installed once on the event loop (main thread only), so
+    that no signal's default action can kill the process between phases. Each one is logged."""
+
+    def __init__(self, stop: asyncio.Event, log: FlightLog, clock: Callable[[], float] = time.monotonic) -> None:
+        self.stop = stop
+        self.log = log
+        self.clock = clock
+        self.started = asyncio.Event()
+        self.accept_start = False  # SIGUSR1 is the start trigger and the flight waits for it
+        self.received: list[str] = []
+        self._installed: list[signal.Signals] = []
+
+    def install(self, loop: asyncio.AbstractEventLoop) -> None:
+        for sig in SHUTDOWN_SIGNALS + IGNORED_SIGNALS:
+            loop.add_signal_handler(sig, self.on_signal, sig)
+            self._installed.append(sig)
+
+    def uninstall(self, loop: asyncio.AbstractEventLoop) -> None:
+        for sig in self._installed:
+            loop.remove_signal_handler(sig)
+        self._installed.clear()
+
+    def on_signal(self, sig: signal.Signals) -> None:
+        name = signal.Signals(sig).name
+        self.received.append(name)
+        if sig in SHUTDOWN_SIGNALS:
+            self.log.write("safety", self.clock(), event="signal", signal=name, detail="stop: hold, land, disarm")
+            self.stop.set()
+        elif sig == signal.SIGUSR1 and self.accept_start:
+            self.log.write("safety", self.clock(), event="signal", signal=name, detail="start trigger")
+            self.started.set()
+        else:
+            self.log.write("safety", self.clock(), event="signal_ignored", signal=name)
+
+
+async def wait_for_start(trigger: str, stop: asyncio.Event, poll_s: float = 0.2,
+                         signals: Signals | None = None) -> bool:
+    """True once the start trigger fires, False if `stop` is set first. `sigusr1` needs `signals`."""
+    if trigger == "immediately":
+        return not stop.is_set()
+    fired = asyncio.Event() if signals is None else signals.started
+    if signals is not None and trigger == "sigusr1":
+        signals.accept_start = True
+    try:
+        while not stop.is_set() and not fired.is_set():
+            if trigger.startswith("file:") and Path(trigger[5:]).exists():
+                return True
+            with contextlib.suppress(asyncio.TimeoutError):
+                await asyncio.wait_for(fired.wait(), poll_s)
+        return fired.is_set() and not stop.is_set()
+    finally:
+        if signals is not None:
+            signals.accept_start = False
+
+
+async def unless_stopped(stop: asyncio.Event, aw: Awaitable[Any]) -> tuple[bool, Any]:
+    """(True, its result) when `aw` finishes first (its exception propagates), (False, None) when `stop` is
+    set first: `aw` is then cancelled and awaited."""
+    task = asyncio.ensure_future(aw)
+    stopper = asyncio.ensure_future(stop.wait())
+    try:
+        done, _ = await asyncio.wait({task, stopper}, return_when=asyncio.FIRST_COMPLETED)
+    finally:
+        stopper.cancel()
+    if task in done:
+        return True, task.result()
+    task.cancel()
+    with contextlib.suppress(BaseException):
+        await task
+    return False, None

@@ -1,0 +1,313 @@
+"""Runtime perception: DroNet on the newest frame, a ring buffer of its 12 latest predictions, CovNet on it.
+
+One `Perception.step(image)` per 15 Hz tick costs one DroNet call and one CovNet call (never re-run
+DroNet over 12 frames: that costs ten times as much). Two interchangeable backends sit behind
+`PerceptionBackend`:
+
+- `TorchBackend`: the training checkpoints (`.pt`), eager PyTorch, channels_last;
+- `OnnxBackend`: the files `uds export onnx` writes, run by onnxruntime (faster on a CPU; no torch import,
+  so a process that flies with it stays small).
+
+Output (`PerceptionEstimate`), physical units: the gate pose (r m, θ/ψ/φ rad, body frame, spherical), the
+probability that the gate is in view (DroNet's fifth output; below 0.5 the pose is meaningless), and the
+variances σ²_r (m²), σ²_θ, σ²_ψ, σ²_φ (rad²) of the newest prediction's error. While fewer than 12
+predictions exist `warming_up` is true and `var` is None (the switcher then uses its maximal-uncertainty
+ceiling, `app.core.features.WARMUP_VARIANCE`). A non-finite network output is not pushed into the buffer; it
+comes back as `fault` (one line), and the caller goes to its safe state.
+
+`step` holds a lock: one instance may be shared by worker threads; calls are serialised.
+
+Weight files are untrusted. `load_perception` refuses a missing, truncated or foreign file, a FIFO or a
+device, a file over 64 MiB (before onnxruntime or torch opens it), pose
+normalisation that is not four finite numbers (std > 0), and networks that fail a self-test on fixed
+inputs: DroNet on a mid-grey 200×200 frame must return 5 finite numbers, CovNet on a 12×4 zero sequence
+4 finite positive variances. Every refusal is one PerceptionLoadError (a ModelLoadError) naming the file.
+The default files are the shipped ones inside the installed package (`models/weights`), wherever the
+process runs; `weights_dir` picks another folder with the same file names.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from app.core.files import excerpt
+from models.runtime.version import ModelLoadError, check_weights_file
+
+SEQ_LEN = 12
+IMAGE_SHAPE = (200, 200, 3)
+ONNX_DOMAIN = "uds"
+
+
+class PerceptionLoadError(ModelLoadError):
+    """Weights that are missing, corrupt, mismatched or of another version: one line for the CLI."""
+
+
+@dataclass(frozen=True)
+class PerceptionMeta:
+    norm_mean: tuple[float, float, float, float]
+    norm_std: tuple[float, float, float, float]
+    dronet_sha256: str  # of the DroNet .pt the networks come from
+    covnet_sha256: str
+    covnet_loss: str
+
+
+@dataclass(frozen=True)
+class PerceptionEstimate:
+    pose: tuple[float, float, float, float]  # r_m, theta_rad, psi_rad, phi_rad of the newest frame
+    gate_prob: float  # P(gate in view); the pose is meaningful only above 0.5
+    var: tuple[float, float, float, float] | None  # m², rad², rad², rad²; None while warming up
+    warming_up: bool
+    fault: str | None = None  # set when a network returned non-finite numbers; nothing else is valid then
+
+    @property
+    def gate_visible(self) -> bool:
+        return self.fault is None and self.gate_prob >= 0.5
+
+    @property
+    def var_sum(self) -> float | None:
+        return None if self.var is None else float(sum(self.var))
+
+
+class PerceptionBackend(Protocol):
+    meta: PerceptionMeta
+
+    def dronet(self, image_rgb: NDArray[np.uint8]) -> NDArray[np.float32]:
+        """(200, 200, 3) uint8 RGB → (5,): normalised (r, θ, ψ, φ) and the visibility logit."""
+        ...
+
+    def covnet(self, seq_norm: NDArray[np.float32]) -> NDArray[np.float32]:
+        """(12, 4) normalised predictions, oldest first → (4,) normalised variances."""
+        ...
+
+
+ONNX_WHAT = "ONNX file (make it with `uds export onnx`)"
+
+
+def _check_file(path: Path, what: str) -> None:
+    """Missing, a directory, a FIFO, a device or over 64 MiB: PerceptionLoadError before any library opens it."""
+    try:
+        check_weights_file(path, what)
+    except ModelLoadError as exc:
+        raise PerceptionLoadError(str(exc)) from None
+
+
+def check_image(image_rgb: NDArray[Any]) -> None:
+    if not isinstance(image_rgb, np.ndarray) or image_rgb.shape != IMAGE_SHAPE or image_rgb.dtype != np.uint8:
+        shape = getattr(image_rgb, "shape", None)
+        dtype = getattr(image_rgb, "dtype", type(image_rgb).__name__)
+        raise ValueError(f"perception expects a (200, 200, 3) uint8 RGB frame, got {shape} {dtype}")
+
+
+# ------------------------------------------------------------------------ backends
+
+
+class TorchBackend:
+    def __init__(self, dronet_path: str | Path, covnet_path: str | Path, threads: int | None = None) -> None:
+        import torch
+
+        from models.nets.covnet import load_covnet
+        from models.nets.dronet import ModelLoadError, load_dronet
+        from models.runtime.version import file_sha256
+
+        if threads is not None:
+            torch.set_num_threads(threads)
+        try:
+            self._dronet, norm, _ = load_dronet(dronet_path)
+            self._covnet, cck = load_covnet(covnet_path)
+        except ModelLoadError as exc:
+            raise PerceptionLoadError(str(exc)) from None
+        d_sha = file_sha256(dronet_path)
+        if cck.get("dronet_sha256") != d_sha:
+            raise PerceptionLoadError(f"{covnet_path}: trained on another DroNet than {dronet_path} "
+                                      f"(sha256 {str(cck.get('dronet_sha256'))[:12]}… vs {d_sha[:12]}…)")
+        self._dronet = self._dronet.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
+        self._torch = torch
+        self.meta = PerceptionMeta(norm.mean, norm.std, d_sha, file_sha256(covnet_path), str(cck.get("loss")))
+
+    def dronet(self, image_rgb: NDArray[np.uint8]) -> NDArray[np.float32]:
+        torch = self._torch
+        # HWC → NCHW as a view: its strides are already channels_last.
+        x = torch.from_numpy(image_rgb).permute(2, 0, 1).unsqueeze(0).float()
+        with torch.inference_mode():
+            return self._dronet(x)[0].numpy().astype(np.float32, copy=False)
+
+    def covnet(self, seq_norm: NDArray[np.float32]) -> NDArray[np.float32]:
+        torch = self._torch
+        with torch.inference_mode():
+            return self._covnet(torch.from_numpy(seq_norm[None]))[0].numpy().astype(np.float32, copy=False)
+
+
+def _onnx_meta(session: Any, path: Path, arch: str) -> dict[str, str]:
+    from models.runtime.version import MODEL_VERSION
+
+    props = dict(session.get_modelmeta().custom_metadata_map)
+    if props.get("uds_arch") != arch:
+        raise PerceptionLoadError(f"{path}: architecture {excerpt(props.get('uds_arch'))}, expected {arch!r}")
+    if props.get("uds_version") != str(MODEL_VERSION):
+        raise PerceptionLoadError(f"{path}: model version {excerpt(props.get('uds_version'))}, "
+                                  f"expected {MODEL_VERSION}")
+    return props
+
+
+class OnnxBackend:
+    def __init__(self, dronet_path: str | Path, covnet_path: str | Path, threads: int = 1) -> None:
+        import onnxruntime as ort
+
+        so = ort.SessionOptions()
+        so.intra_op_num_threads = threads
+        so.inter_op_num_threads = 1
+        so.log_severity_level = 3
+        sessions = []
+        for p in (Path(dronet_path), Path(covnet_path)):
+            _check_file(p, ONNX_WHAT)
+            try:
+                sessions.append(ort.InferenceSession(str(p), so, providers=["CPUExecutionProvider"]))
+            except Exception as exc:  # noqa: BLE001 - onnxruntime raises its own types for a damaged file
+                raise PerceptionLoadError(f"{p}: corrupt or not an ONNX model ({type(exc).__name__})") from None
+        self._d, self._c = sessions
+        dm = _onnx_meta(self._d, Path(dronet_path), "dronet-resnet8")
+        cm = _onnx_meta(self._c, Path(covnet_path), "covnet-lstm")
+        if cm.get("uds_dronet_sha256") != dm.get("uds_source_sha256"):
+            raise PerceptionLoadError(f"{covnet_path}: trained on another DroNet than {dronet_path}")
+        try:
+            norm = json.loads(dm["uds_norm"])
+            mean, std = tuple(float(x) for x in norm["mean"]), tuple(float(x) for x in norm["std"])
+            self.meta = PerceptionMeta(mean, std, dm["uds_source_sha256"],  # type: ignore[arg-type]
+                                       cm["uds_source_sha256"], cm.get("uds_loss", "?"))
+        except (KeyError, TypeError, ValueError, OverflowError, RecursionError):
+            raise PerceptionLoadError(f"{dronet_path}: pose normalisation (uds_norm) missing or malformed") from None
+
+    def dronet(self, image_rgb: NDArray[np.uint8]) -> NDArray[np.float32]:
+        x = np.ascontiguousarray(image_rgb.transpose(2, 0, 1)[None], dtype=np.float32)
+        return self._d.run(None, {"images": x})[0][0]
+
+    def covnet(self, seq_norm: NDArray[np.float32]) -> NDArray[np.float32]:
+        return self._c.run(None, {"seq": np.ascontiguousarray(seq_norm[None], dtype=np.float32)})[0][0]
+
+
+# ------------------------------------------------------------------------ the component
+
+
+class Perception:
+    """DroNet + ring buffer + CovNet. Construct with a backend; `load_perception` picks one from files."""
+
+    def __init__(self, backend: PerceptionBackend) -> None:
+        self.backend = backend
+        self.meta = backend.meta
+        self._mean = np.asarray(self.meta.norm_mean, np.float32)
+        self._std = np.asarray(self.meta.norm_std, np.float32)
+        self._buffer: deque[NDArray[np.float32]] = deque(maxlen=SEQ_LEN)
+        self._lock = threading.Lock()
+
+    def reset(self) -> None:
+        """Forget the buffer (e.g. after a gap in the frames): the next 11 ticks warm up again."""
+        with self._lock:
+            self._buffer.clear()
+
+    def snapshot(self) -> list[NDArray[np.float32]]:
+        """The ring buffer's contents (for branching a simulated flight; the arrays are never mutated)."""
+        with self._lock:
+            return list(self._buffer)
+
+    def restore(self, buffer: list[NDArray[np.float32]]) -> None:
+        with self._lock:
+            self._buffer.clear()
+            self._buffer.extend(buffer[-SEQ_LEN:])
+
+    @property
+    def buffered(self) -> int:
+        return len(self._buffer)
+
+    def step(self, image_rgb: NDArray[np.uint8]) -> PerceptionEstimate:
+        check_image(image_rgb)
+        with self._lock:
+            out = self.backend.dronet(image_rgb)
+            if not np.all(np.isfinite(out)):
+                return PerceptionEstimate((math.nan,) * 4, 0.0, None, len(self._buffer) < SEQ_LEN,
+                                          "DroNet returned non-finite output")
+            pose_n = np.asarray(out[:4], np.float32)
+            self._buffer.append(pose_n)
+            pose = pose_n * self._std + self._mean
+            gate_prob = float(1.0 / (1.0 + math.exp(-float(np.clip(out[4], -60.0, 60.0)))))
+            pose_t = (float(pose[0]), float(pose[1]), float(pose[2]), float(pose[3]))
+            if len(self._buffer) < SEQ_LEN:
+                return PerceptionEstimate(pose_t, gate_prob, None, True)
+            var_n = self.backend.covnet(np.stack(self._buffer))
+            if not np.all(np.isfinite(var_n)) or np.any(var_n <= 0):
+                return PerceptionEstimate(pose_t, gate_prob, None, False, "CovNet returned non-finite output")
+            var = var_n * self._std**2  # σ²_phys = σ²_norm · std²
+            return PerceptionEstimate(pose_t, gate_prob, (float(var[0]), float(var[1]), float(var[2]),
+                                                          float(var[3])), False)
+
+
+BACKENDS = ("onnx", "torch")
+DEFAULT_WEIGHTS = Path(__file__).resolve().parents[1] / "weights"  # models/weights, whatever the cwd
+
+
+def default_paths(backend: str, weights_dir: str | Path | None = None) -> tuple[Path, Path]:
+    """DroNet's and CovNet's files for backend in weights_dir (default: the shipped weights)."""
+    w = Path(DEFAULT_WEIGHTS if weights_dir is None else weights_dir)
+    ext = "onnx" if backend == "onnx" else "pt"
+    return w / f"dronet.{ext}", w / f"covnet.{ext}"
+
+
+def check_meta(meta: PerceptionMeta, dronet_path: str | Path) -> None:
+    """The pose normalisation must be 4 finite means and 4 finite positive stds."""
+    mean, std = np.asarray(meta.norm_mean, np.float64), np.asarray(meta.norm_std, np.float64)
+    if mean.shape != (4,) or std.shape != (4,) or not np.all(np.isfinite(mean)) or not np.all(np.isfinite(std)) \
+            or not np.all(std > 0.0):
+        raise PerceptionLoadError(f"{dronet_path}: pose normalisation must be 4 finite means and 4 finite "
+                                  "positive stds")
+
+
+SELF_TEST_GREY = 128  # DroNet's self-test frame: mid-grey
+
+
+def self_test(backend: PerceptionBackend, dronet_path: str | Path, covnet_path: str | Path) -> None:
+    """DroNet on a mid-grey frame → 5 finite numbers; CovNet on a 12×4 zero sequence → 4 finite variances > 0."""
+    frame = np.full(IMAGE_SHAPE, SELF_TEST_GREY, np.uint8)
+    for path, net, run, shape in ((dronet_path, "DroNet", lambda: backend.dronet(frame), (5,)),
+                                  (covnet_path, "CovNet", lambda: backend.covnet(np.zeros((SEQ_LEN, 4), np.float32)),
+                                   (4,))):
+        try:
+            with np.errstate(all="ignore"):
+                out = np.asarray(run(), np.float64)
+        except Exception as exc:  # noqa: BLE001 - onnxruntime/torch raise their own types for a wrong graph
+            raise PerceptionLoadError(f"{path}: self-test failed: {net} does not run on its input "
+                                      f"({type(exc).__name__})") from None
+        if out.shape != shape:
+            raise PerceptionLoadError(f"{path}: self-test failed: {net} returned shape {out.shape}, expected {shape}")
+        if not np.all(np.isfinite(out)):
+            raise PerceptionLoadError(f"{path}: self-test failed: {net} returned non-finite output (NaN or inf)")
+        if net == "CovNet" and not np.all(out > 0.0):
+            raise PerceptionLoadError(f"{path}: self-test failed: CovNet returned a variance <= 0")
+
+
+def load_perception(backend: str = "onnx", dronet: str | Path | None = None, covnet: str | Path | None = None,
+                    threads: int | None = None, weights_dir: str | Path | None = None) -> Perception:
+    """DroNet + CovNet from weights_dir (default: the shipped weights) unless paths are given.
+
+    The files are checked (format, architecture, version, DroNet/CovNet pairing, pose normalisation)
+    and self-tested before use; PerceptionLoadError naming the file otherwise.
+    """
+    if backend not in BACKENDS:
+        raise PerceptionLoadError(f"perception backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or not 1 <= threads <= 256):
+        raise PerceptionLoadError(f"perception threads must be an integer in 1..256, got {threads!r}")
+    d_def, c_def = default_paths(backend, weights_dir)
+    d, c = Path(dronet or d_def), Path(covnet or c_def)
+    for p in (d, c):
+        _check_file(p, ONNX_WHAT if backend == "onnx" else "weights file")
+    impl: PerceptionBackend = OnnxBackend(d, c, threads or 1) if backend == "onnx" else TorchBackend(d, c, threads)
+    check_meta(impl.meta, d)
+    self_test(impl, d, c)
+    return Perception(impl)
