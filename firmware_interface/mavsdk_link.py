@@ -50,12 +50,13 @@ from mavsdk.plugins.offboard import (
 )
 from mavsdk.plugins.param import Param, ParamError, ParamResult
 
+from app.core.modes import FlightMode, LandedState
 from firmware_interface.protocol import AutopilotError, FloatArray, Health, NedSetpoint, VehicleTelemetry
 
 log = logging.getLogger(__name__)
 _mavsdk_log = logging.getLogger("mavsdk")
 _LOG_LEVELS = {0: logging.DEBUG, 1: logging.INFO, 2: logging.WARNING, 3: logging.ERROR}
-_MODE_NAMES = {"RETURN_TO_LAUNCH": "RTL"}  # MAVSDK's names → protocol.FLIGHT_MODES
+_MODE_NAMES = {"RETURN_TO_LAUNCH": "RTL"}  # MAVSDK's names that differ from FlightMode's
 _log_routed = False
 TIMESYNC_KEEP = 8  # the offset comes from the fastest of this many recent round trips
 
@@ -89,8 +90,8 @@ class _Cache:
         self.quat_wxyz: tuple[float, ...] = (math.nan,) * 4
         self.omega_body_rad_s: tuple[float, ...] = nan3
         self.armed = False
-        self.flight_mode = "UNKNOWN"
-        self.landed_state = "UNKNOWN"
+        self.flight_mode = FlightMode.UNKNOWN
+        self.landed_state = LandedState.UNKNOWN
         self.in_air = False
         self.connected = False
         self.battery_pct = math.nan
@@ -227,10 +228,10 @@ class MavsdkAutopilot:
         self._cache.armed = bool(armed)
 
     def _on_flight_mode(self, mode: Any) -> None:
-        self._cache.flight_mode = _MODE_NAMES.get(mode.name, mode.name)
+        self._cache.flight_mode = FlightMode.named(_MODE_NAMES.get(mode.name, mode.name))
 
     def _on_landed_state(self, state: Any) -> None:
-        self._cache.landed_state = state.name
+        self._cache.landed_state = LandedState.named(state.name)
 
     def _on_in_air(self, in_air: bool) -> None:
         self._cache.in_air = bool(in_air)
@@ -397,7 +398,7 @@ class MavsdkAutopilot:
 
     async def hold(self) -> None:
         await self._call("hold", self._require(self._action, "hold").hold_async)
-        await self._confirm("hold", "HOLD mode", lambda c: c.flight_mode == "HOLD")
+        await self._confirm("hold", "HOLD mode", lambda c: c.flight_mode is FlightMode.HOLD)
 
     async def land(self) -> None:
         await self._call("land", self._require(self._action, "land").land_async)
@@ -433,7 +434,7 @@ class MavsdkAutopilot:
         if wait_s > 0:
             await asyncio.sleep(wait_s)
         await self._call("start_offboard", offboard.start_async)
-        await self._confirm("start_offboard", "OFFBOARD mode", lambda c: c.flight_mode == "OFFBOARD")
+        await self._confirm("start_offboard", "OFFBOARD mode", lambda c: c.flight_mode is FlightMode.OFFBOARD)
 
     async def stop_offboard(self) -> None:
         offboard = self._require(self._offboard, "stop_offboard")
@@ -442,7 +443,7 @@ class MavsdkAutopilot:
         finally:
             self._stream_since_s = None
         await self._confirm("stop_offboard", "mode other than OFFBOARD",
-                            lambda c: c.flight_mode != "OFFBOARD")
+                            lambda c: c.flight_mode is not FlightMode.OFFBOARD)
 
     # ------------------------------------------------------------------ setpoints (synchronous)
     def _setpoint(self, origin: str, send: Callable[[], Any]) -> None:

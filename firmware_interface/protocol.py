@@ -18,12 +18,10 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
+from app.core.modes import FlightMode, LandedState
+
 FloatArray = NDArray[np.float64]
 
-# Flight-mode names every implementation reports (PX4 modes; anything else passes through by name).
-FLIGHT_MODES = ("MANUAL", "HOLD", "TAKEOFF", "LAND", "RTL", "OFFBOARD", "MISSION", "POSCTL", "ALTCTL",
-                "STABILIZED", "ACRO", "READY", "UNKNOWN")
-LANDED_STATES = ("ON_GROUND", "TAKING_OFF", "IN_AIR", "LANDING", "UNKNOWN")
 
 
 class AutopilotError(RuntimeError):
@@ -68,8 +66,7 @@ class VehicleTelemetry:
 
     t_s: local monotonic time (time.monotonic()) at which the newest position
     sample arrived, NaN before the first one. Arrays are read-only; NaN until
-    their first message. flight_mode is one of FLIGHT_MODES, landed_state one of
-    LANDED_STATES. quat_wxyz rotates body (FRD) vectors into NED.
+    their first message. quat_wxyz rotates body (FRD) vectors into NED.
 
     Freshness, from the autopilot's own clock (NaN where the link cannot tell):
     autopilot_t_s is the autopilot's timestamp of the newest position sample
@@ -85,8 +82,8 @@ class VehicleTelemetry:
     quat_wxyz: FloatArray
     omega_body_rad_s: FloatArray
     armed: bool
-    flight_mode: str
-    landed_state: str
+    flight_mode: FlightMode
+    landed_state: LandedState
     in_air: bool
     connected: bool = True  # False once heartbeats stop (MAVSDK: after ~3 s)
     battery_pct: float = float("nan")  # remaining charge, 0–100; NaN when unknown

@@ -11,9 +11,10 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
+from app.core.modes import FlightMode, LandedState
 from sim_bridge.px4 import codec as codec
 from sim_bridge.px4.mavlink_io import FaultConfig, FaultyUdpLink, MavlinkUrl, parse_mavlink_url
-from sim_bridge.world.vehicle import FlightMode, LandedState
+from sim_bridge.world.vehicle import mode_from_px4
 
 NAN3 = (math.nan, math.nan, math.nan)
 
@@ -113,7 +114,7 @@ def test_heartbeat_mode_words_read_back_with_pymavlink(mode: FlightMode, name: s
                               codec.base_mode_of(mode, True), codec.custom_mode_of(mode), 4)
     assert mavutil.mode_string_v10(hb) == name
     assert hb.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
-    assert FlightMode.from_px4((hb.custom_mode >> 16) & 0xFF, hb.custom_mode >> 24) is mode
+    assert mode_from_px4((hb.custom_mode >> 16) & 0xFF, hb.custom_mode >> 24) is mode
 
 
 def test_landed_state_mapping() -> None:

@@ -19,7 +19,7 @@ from app.core.freshness import FrameFreshness, FreshnessRules, TelemetryFreshnes
 from app.core.safety import box_fence, course_fence, cylinder_fence
 from app.flight.flight_log import FlightLog
 from app.flight.preflight import fence_problems, latency_problem, position_problem, px4_param_problems
-from app.flight.signals import IGNORED_SIGNALS, SHUTDOWN_SIGNALS, Signals, wait_for_start
+from app.flight.signals import IGNORED_SIGNALS, SHUTDOWN_SIGNALS, Signals, StartTrigger, wait_for_start
 from app.flight.watchdog import Watchdog
 
 RULES = FreshnessRules(frozen_s=0.5, max_age_s=0.25)
@@ -242,7 +242,7 @@ def test_sigusr1_starts_only_while_the_start_waits_for_it() -> None:
             signal.raise_signal(signal.SIGUSR1)  # before the wait: ignored
             await asyncio.sleep(0.02)
             asyncio.get_running_loop().call_later(0.1, signal.raise_signal, signal.SIGUSR1)
-            started = await asyncio.wait_for(wait_for_start("sigusr1", stop, signals=sigs), 5.0)
+            started = await asyncio.wait_for(wait_for_start(StartTrigger.parse("sigusr1"), stop, signals=sigs), 5.0)
             signal.raise_signal(signal.SIGUSR1)  # after the start: ignored again
             await asyncio.sleep(0.02)
         finally:

@@ -44,10 +44,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from enum import Enum
+
+from app.core.modes import PILOT_MODES, FlightMode, NamedEnum
 
 
-class Phase(str, Enum):
+class Phase(NamedEnum):
     PREFLIGHT = "preflight"
     CLIMB = "climb"
     RACE = "race"
@@ -58,7 +59,7 @@ class Phase(str, Enum):
     ABORTED = "aborted"
 
 
-class Command(str, Enum):
+class Command(NamedEnum):
     NONE = "none"
     STREAM = "stream"
     HOLD = "hold"
@@ -67,7 +68,7 @@ class Command(str, Enum):
     STOP = "stop"
 
 
-class Reason(str, Enum):
+class Reason(NamedEnum):
     STARTED = "started"
     CLIMBED = "climbed"
     CLIMB_TIMEOUT = "climb_timeout"
@@ -98,7 +99,6 @@ STREAMING = (Phase.CLIMB, Phase.RACE, Phase.FINISH)
 FLYING = STREAMING + (Phase.HOLD, Phase.LANDING)
 TERMINAL = (Phase.LANDED, Phase.ABORTED)
 # Modes only a pilot (RC or ground station) or the autopilot's own failsafe selects.
-PILOT_MODES = frozenset({"MANUAL", "POSCTL", "ALTCTL", "STABILIZED", "ACRO", "RTL", "MISSION", "TAKEOFF"})
 CLEAN_ENDINGS = (Reason.COURSE_DONE, Reason.SHUTDOWN)
 
 
@@ -128,7 +128,7 @@ class MissionInputs:
     telemetry_age_s: float  # since the newest position sample (inf before the first)
     telemetry_finite: bool
     armed: bool
-    flight_mode: str
+    flight_mode: FlightMode
     battery_pct: float  # NaN when unknown
     in_fence: bool
     climb_reached: bool
@@ -237,7 +237,7 @@ class Mission:
         if x.watchdog_tripped and self.phase in STREAMING:
             return self._fault(t, Reason.WATCHDOG, "streamer or perception stalled")
         # 4. any other mode the app did not ask for while it streams
-        if self.phase in STREAMING and mode != "OFFBOARD":
+        if self.phase in STREAMING and mode is not FlightMode.OFFBOARD:
             return self._abort(t, Reason.TAKEOVER, f"flight mode {mode} in phase {self.phase.value}")
         if x.internal_fault and self.phase in STREAMING:
             return self._fault(t, Reason.INTERNAL_FAULT, x.internal_fault)
@@ -295,7 +295,7 @@ class Mission:
                 self._go(t, Phase.LANDING, Reason.HELD)
                 self._last_command_t_s = t
                 return Command.LAND
-            if x.flight_mode == "OFFBOARD":
+            if x.flight_mode is FlightMode.OFFBOARD:
                 if t - self._last_command_t_s > r.retry_s:
                     self._last_command_t_s = t
                     return Command.HOLD
@@ -312,10 +312,10 @@ class Mission:
                     return Command.NONE
             else:
                 self._ground_since = None
-            if x.flight_mode != "LAND" and t - self._last_command_t_s > r.retry_s:
+            if x.flight_mode is not FlightMode.LAND and t - self._last_command_t_s > r.retry_s:
                 self._last_command_t_s = t
                 return Command.LAND
-            if x.flight_mode == "OFFBOARD":
+            if x.flight_mode is FlightMode.OFFBOARD:
                 return Command.STREAM  # until LAND shows, as for HOLD: a fresh hover target, never a stale one
             return Command.NONE
         return Command.STREAM if self.phase in STREAMING else Command.NONE

@@ -20,10 +20,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from app.core.frames import FloatArray
+from app.core.modes import NamedEnum
 
 G_M_S2 = 9.81
 FLOOR_ALT_M = 0.3  # setpoints never ask for less than this height above home
 SANE_ABS = 1e4  # a component larger than this (10 km, 10 km/s) is garbage, treated like NaN
+
+
+class GeofenceKind(NamedEnum):
+    COURSE = "course"  # a box around the gates and the start, grown by a margin
+    BOX = "box"  # north, east and altitude limits relative to home
+    CYLINDER = "cylinder"  # a radius around home, and an altitude limit
 
 
 @dataclass(frozen=True)

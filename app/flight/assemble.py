@@ -18,13 +18,14 @@ from app.core.freshness import FreshnessRules
 from app.core.mission import MissionRules
 from app.core.pipeline import FixedSelector, Pipeline, PipelineConfig, Selector
 from app.core.planners import Strategy
-from app.core.safety import Fence, Limits, box_fence, course_fence, cylinder_fence
+from app.core.safety import Fence, GeofenceKind, Limits, box_fence, course_fence, cylinder_fence
 from app.flight.config import ConfigError, FlyConfig, GeofenceConfig, SafetyConfig
 from app.flight.course import Course
 from app.flight.flight_core import FlightCore
 from app.flight.flight_log import FlightLog
 from app.flight.preflight import fence_problems
 from app.flight.program import FlightSettings
+from app.flight.signals import StartTrigger
 from models.runtime.perception import Perception
 
 
@@ -70,9 +71,9 @@ def load_models(cfg: FlyConfig) -> tuple[Perception, Selector]:
 
 
 def fence_for(cfg: GeofenceConfig, course: Course) -> Fence:
-    if cfg.kind == "box":
+    if cfg.kind is GeofenceKind.BOX:
         return box_fence(cfg.north_m, cfg.east_m, cfg.alt_max_m)
-    if cfg.kind == "cylinder":
+    if cfg.kind is GeofenceKind.CYLINDER:
         return cylinder_fence(cfg.radius_m, cfg.alt_max_m)
     pts = np.array([g.pos for g in course.gates] + [course.start.pos])
     return course_fence(pts, cfg.margin_m)
@@ -109,7 +110,8 @@ def flight_settings(cfg: FlyConfig) -> FlightSettings:
     link, s = cfg.link, cfg.safety
     return FlightSettings(link_url=link.url, connect_timeout_s=link.connect_timeout_s,
                           health_timeout_s=link.health_timeout_s, command_timeout_s=link.command_timeout_s,
-                          start_trigger=cfg.mission.start, setpoint_hz=cfg.planner.setpoint_hz,
+                          start_trigger=StartTrigger.parse(cfg.mission.start),
+                          setpoint_hz=cfg.planner.setpoint_hz,
                           tick_hz=cfg.planner.tick_hz, camera_fps=cfg.camera.fps, watchdog_s=s.watchdog_s,
                           px4_offboard_loss_max_s=s.px4_offboard_loss_max_s,
                           link_latency_max_s=s.link_latency_max_s, record_video=cfg.log.record,

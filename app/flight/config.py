@@ -23,11 +23,14 @@ import math
 import re
 import sys
 from dataclasses import dataclass, field, fields, is_dataclass, replace
+from enum import Enum
 from pathlib import Path
 from typing import Any
 
 from app.core.files import UserFileError, excerpt, read_user_file, shown_path
 from app.core.planners import SELECTORS
+from app.core.safety import GeofenceKind
+from app.flight.signals import StartTrigger
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -35,7 +38,6 @@ else:  # pragma: no cover
     import tomli as tomllib  # type: ignore[no-redef,import-not-found,unused-ignore]
 
 BACKENDS = ("onnx", "torch")
-GEOFENCE_KINDS = ("course", "box", "cylinder")
 MAX_CONFIG_BYTES = 1 << 20  # like a track file: a flight config is a few hundred bytes
 MAX_CONFIG_DEPTH = 16  # tables and arrays inside one another; the deepest key is 3 levels down
 
@@ -104,7 +106,7 @@ class MissionConfig:
 
 @dataclass(frozen=True)
 class GeofenceConfig:
-    kind: str = field(default="course", metadata=_choice(*GEOFENCE_KINDS))
+    kind: GeofenceKind = GeofenceKind.COURSE
     margin_m: float = field(default=5.0, metadata=_rng(0.5, 1000.0))  # course: around the gates and start
     north_m: tuple[float, float] = (-50.0, 50.0)  # box: NED limits relative to home
     east_m: tuple[float, float] = (-50.0, 50.0)
@@ -159,6 +161,11 @@ def _finite(number: float) -> bool:
 
 
 def _check_value(where: str, value: Any, default: Any, meta: Any) -> Any:
+    if isinstance(default, Enum):  # written as its value
+        options = [m.value for m in type(default)]
+        if not isinstance(value, str) or value not in options:
+            raise ConfigError(f"{where}: {excerpt(value)} is not one of {', '.join(options)}")
+        return type(default)(value)
     if isinstance(default, bool):
         if not isinstance(value, bool):
             raise ConfigError(f"{where}: expected true or false, got {excerpt(value)}")
@@ -221,9 +228,10 @@ def _build(cls: type, table: Any, where: str) -> Any:
 
 
 def _check_start(start: str) -> None:
-    if start in ("immediately", "sigusr1") or (start.startswith("file:") and len(start) > 5):
-        return
-    raise ConfigError(f"mission.start: {excerpt(start)} is not one of immediately, sigusr1, file:PATH")
+    try:
+        StartTrigger.parse(start)
+    except ValueError as exc:
+        raise ConfigError(f"mission.start: {exc}") from None
 
 
 LINK_FORMS = "udpin://HOST:PORT, udpout://HOST:PORT, tcpin://HOST:PORT, tcpout://HOST:PORT, serial:///dev/PATH[:BAUD]"

@@ -32,6 +32,7 @@ import numpy as np
 from app.core.frames import FloatArray
 from app.core.freshness import FrameFreshness, FreshnessRules, TelemetryFreshness
 from app.core.mission import Command, Mission, MissionInputs, MissionRules, Phase
+from app.core.modes import LandedState
 from app.core.pipeline import Pipeline, TickOutput, VehicleState
 from app.core.safety import LimitedSetpoint, Limits, limit_setpoint
 from app.flight.flight_log import FlightLog
@@ -190,14 +191,15 @@ class FlightCore:
             float(np.linalg.norm(vel)) < CLIMB_TOL_M_S
         race_t0 = self._race_t0 if math.isfinite(self._race_t0) else t_s
         cmd = self._last_sp
-        in_air = tel.landed_state in ("IN_AIR", "LANDING")  # not TAKING_OFF: still on the ground, spinning up
+        # not TAKING_OFF: still on the ground, spinning up
+        in_air = tel.landed_state in (LandedState.IN_AIR, LandedState.LANDING)
         stale = self._tel_fresh.check(t_s, pos, vel, in_air, tel.autopilot_t_s, tel.sample_age_s(t_s),
                                       None if cmd is None else cmd.pos_ned_m,
                                       None if cmd is None else cmd.vel_ned_m_s, tel.t_s) or ""
         if stale and not self._stale:
             self.log.write("safety", t_s, event="telemetry_stale", detail=stale)
         self._stale = stale
-        on_ground = finite and tel.landed_state == "ON_GROUND" and \
+        on_ground = finite and tel.landed_state is LandedState.ON_GROUND and \
             float(np.linalg.norm(vel)) < self.mission.rules.ground_speed_m_s
         return MissionInputs(
             t_s=t_s, connected=tel.connected, telemetry_age_s=max(0.0, age), telemetry_finite=finite,

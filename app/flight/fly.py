@@ -77,7 +77,7 @@ async def fly_once(cfg: FlyConfig, course: Course, perception: Perception, selec
             detail = "stopped while opening the camera"
             log.write("end", time.monotonic(), phase=Phase.PREFLIGHT, reason=Reason.SHUTDOWN, detail=detail,
                       exit_code=0, ticks=0)
-            return FlightResult(0, Phase.PREFLIGHT.value, Reason.SHUTDOWN.value, detail)
+            return FlightResult(0, Phase.PREFLIGHT, Reason.SHUTDOWN, detail)
         ap = MavsdkAutopilot(command_timeout_s=cfg.link.command_timeout_s)
         try:
             core = build_core(cfg, course, perception, selector, log, priors=priors)

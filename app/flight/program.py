@@ -41,13 +41,14 @@ from typing import Any
 
 import numpy as np
 
-from app.core.mission import PILOT_MODES, Command, Phase, Reason
+from app.core.mission import Command, Phase, Reason
+from app.core.modes import PILOT_MODES, FlightMode, LandedState
 from app.core.pipeline import TickOutput
 from app.flight.flight_core import FlightCore
 from app.flight.flight_log import FlightLog
 from app.flight.preflight import PX4_PARAMS, latency_problem, position_problem, px4_param_problems
 from app.flight.recorder import FrameRecorder
-from app.flight.signals import Signals, unless_stopped, wait_for_start
+from app.flight.signals import Signals, StartTrigger, unless_stopped, wait_for_start
 from app.flight.watchdog import Watchdog
 from firmware_interface.camera import Frame, FrameSource
 from firmware_interface.protocol import Autopilot, AutopilotError, NedSetpoint, VehicleTelemetry
@@ -64,12 +65,13 @@ STREAMER_ERRORS_MAX = 3  # consecutive failed streamer steps before the emergenc
 @dataclass(frozen=True)
 class FlightResult:
     exit_code: int
-    phase: str
-    reason: str | None
+    phase: Phase
+    reason: Reason | None
     detail: str
 
     def to_json(self) -> dict[str, Any]:
-        return {"exit_code": self.exit_code, "phase": self.phase, "reason": self.reason, "detail": self.detail}
+        return {"exit_code": self.exit_code, "phase": self.phase.value,
+                "reason": None if self.reason is None else self.reason.value, "detail": self.detail}
 
 
 @dataclass(frozen=True)
@@ -81,7 +83,7 @@ class FlightSettings:
     connect_timeout_s: float
     health_timeout_s: float
     command_timeout_s: float
-    start_trigger: str  # "immediately", "sigusr1" or "file:PATH"
+    start_trigger: StartTrigger
     setpoint_hz: float
     tick_hz: float
     camera_fps: float
@@ -216,7 +218,7 @@ class Flight:
                 self._recorder.close()
         m = self.core.mission
         self.core.end_record(self.clock())
-        return FlightResult(m.exit_code, m.phase.value, None if m.reason is None else m.reason.value, m.detail)
+        return FlightResult(m.exit_code, m.phase, m.reason, m.detail)
 
     async def _preflight_checks(self, stop: asyncio.Event) -> FlightResult | None:
         """PX4's failsafe parameters, the vehicle inside the fence (exit 2: the setup is wrong), the link's
@@ -321,13 +323,13 @@ class Flight:
                 m.force(now, Phase.ABORTED, Reason.TAKEOVER, f"flight mode {tel.flight_mode} while landing")
                 break
             ground_since = (ground_since if ground_since is not None else now) \
-                if tel.landed_state == "ON_GROUND" else None
+                if tel.landed_state is LandedState.ON_GROUND else None
             try:
                 if ground_since is not None and now - ground_since >= r.disarm_after_s and \
                         now - last_disarm > r.retry_s:
                     last_disarm = now
                     await self.ap.disarm()
-                elif tel.flight_mode != "LAND" and ground_since is None and now - last_land > r.retry_s:
+                elif tel.flight_mode is not FlightMode.LAND and ground_since is None and now - last_land > r.retry_s:
                     last_land = now
                     await self.ap.land()
             except AutopilotError as exc:
@@ -347,7 +349,7 @@ class Flight:
         # Leaving offboard also ends the setpoint stream the offboard start began; a disarmed vehicle left in
         # OFFBOARD would take the next stream it hears as commands.
         if offboard and not await self._until_settled("stop_offboard", self.ap.stop_offboard,
-                                                      lambda tel: tel.flight_mode != "OFFBOARD"):
+                                                      lambda tel: tel.flight_mode is not FlightMode.OFFBOARD):
             left.append(f"the vehicle is still in OFFBOARD after {START_SAFE_TRIES} attempts to leave it")
         if not left:
             return ""
@@ -377,7 +379,7 @@ class Flight:
     def _preflight_end(self, reason: Reason, detail: str, exit_code: int = 3) -> FlightResult:
         self.log.write("end", self.clock(), phase=Phase.PREFLIGHT, reason=reason, detail=detail,
                        exit_code=exit_code, ticks=0)
-        return FlightResult(exit_code, Phase.PREFLIGHT.value, reason.value, detail)
+        return FlightResult(exit_code, Phase.PREFLIGHT, reason, detail)
 
     def _command_log(self, command: str, result: str) -> None:
         self.log.write("command", self.clock(), command=command, result=result)

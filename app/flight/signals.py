@@ -7,9 +7,12 @@ import contextlib
 import signal
 import time
 from collections.abc import Awaitable, Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from app.core.files import excerpt
+from app.core.modes import NamedEnum
 from app.flight.flight_log import FlightLog
 
 # Signals that end the flight the way SIGTERM does (hold, land, disarm, exit 0), and signals that are
@@ -55,17 +58,40 @@ class Signals:
             self.log.write("safety", self.clock(), event="signal_ignored", signal=name)
 
 
-async def wait_for_start(trigger: str, stop: asyncio.Event, poll_s: float = 0.2,
+class StartKind(NamedEnum):
+    IMMEDIATELY = "immediately"
+    SIGUSR1 = "sigusr1"
+    FILE = "file"  # starts when the file exists
+
+
+@dataclass(frozen=True)
+class StartTrigger:
+    """When the flight starts, once connected and healthy: the config's `start`."""
+
+    kind: StartKind
+    path: Path | None = None  # FILE: the file whose appearance starts the flight
+
+    @classmethod
+    def parse(cls, text: str) -> StartTrigger:
+        """`immediately`, `sigusr1` or `file:PATH`; ValueError otherwise."""
+        if text.startswith("file:") and len(text) > 5:
+            return cls(StartKind.FILE, Path(text[5:]))
+        if text in (StartKind.IMMEDIATELY.value, StartKind.SIGUSR1.value):
+            return cls(StartKind(text))
+        raise ValueError(f"{excerpt(text)} is not one of immediately, sigusr1, file:PATH")
+
+
+async def wait_for_start(trigger: StartTrigger, stop: asyncio.Event, poll_s: float = 0.2,
                          signals: Signals | None = None) -> bool:
     """True once the start trigger fires, False if `stop` is set first. `sigusr1` needs `signals`."""
-    if trigger == "immediately":
+    if trigger.kind is StartKind.IMMEDIATELY:
         return not stop.is_set()
     fired = asyncio.Event() if signals is None else signals.started
-    if signals is not None and trigger == "sigusr1":
+    if signals is not None and trigger.kind is StartKind.SIGUSR1:
         signals.accept_start = True
     try:
         while not stop.is_set() and not fired.is_set():
-            if trigger.startswith("file:") and Path(trigger[5:]).exists():
+            if trigger.path is not None and trigger.path.exists():
                 return True
             with contextlib.suppress(asyncio.TimeoutError):
                 await asyncio.wait_for(fired.wait(), poll_s)

@@ -113,7 +113,7 @@ def write_cards(result: dict[str, Any], out_dir: Path, bench: dict[str, Any] | N
         *[f"| {k} | {v['frames']} | {v['said_gate']} |" for k, v in dr["visibility"]["by_class"].items()],
     ]
     if fastest:
-        lines += ["", "## Speed and memory (`uds bench perception`, this 2-vCPU machine)", "",
+        lines += ["", "## Speed and memory (`uds bench perception`, a 2-vCPU x86-64 machine, no GPU)", "",
                   f"Per tick (DroNet + CovNet), fastest backend {fastest['backend']} {fastest['config']}: median "
                   f"{fastest['median_ms']} ms, p99 {fastest['p99_ms']} ms (goal ≤ 2 / ≤ 5 ms: "
                   f"{_goal(fastest['median_ms'], 2.0)} / {_goal(fastest['p99_ms'], 5.0)}). Memory: "

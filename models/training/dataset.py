@@ -8,19 +8,7 @@ Layout under OUT (one folder per product and split):
     OUT/covnet_{train,val,test}/labels.npz   the same per-frame arrays for every 15 Hz frame of each flight
                                /meta.json    + flight_start offsets; sequences = windows of 12 frames
 
-Sizes (defaults) and why:
-- DroNet: 60,000 train frames (7.2 GB as uint8), 6,000 val, 6,000 test. Training runs at ~280 images/s
-  on this 2-vCPU machine, so one epoch is ~3.6 min and the ~1 h budget buys ~15 epochs; more frames would buy
-  fewer passes. Frames are taken every 3rd tick of the 15 Hz clock (5 Hz): at 1–4 m/s neighbouring 15 Hz
-  frames are 7–27 cm apart and nearly duplicate, so a stride of 3 gives ~3× more flights (courses, styles,
-  disturbance schedules) for the same number of frames. ~600 flights for train.
-- CovNet: 20,000 train sequences (2,000 val, 2,000 test) of 12 consecutive 15 Hz frames, taken as
-  non-overlapping windows of every 15 Hz frame of ~900 flights (240k frames). Only DroNet's *predictions*
-  on them are needed, so images are not stored (240k × 120 KB = 29 GB): the flight is replayed from its
-  seed, which reproduces every frame bit for bit (models/training/flights.py draws everything from the seed, the
-  camera draws per frame from (seed, frame index)), when DroNet labels the set (`models/training/covnet_data.py`).
-  JPEG storage was the alternative; it would add compression artefacts that the lock-step camera never
-  produces, exactly in the errors CovNet learns to predict.
+The default sizes, and why they are what they are: models/README.md.
 
 Seeds (each flight's seed is also its course id, renderer style and disturbance schedule seed): DroNet
 train from 0, val from 500,000, test from 700,000; CovNet train from 100,000, val from 600,000, test from

@@ -4,11 +4,10 @@ Loss: the paper's Eq. 6 on normalised targets, L = (1/N) Σ_n ||y_n − ŷ_n||²
 seen (dronet.MIN_PIXELS), plus BCE on the visibility logit over all frames (the "no gate" output).
 
 Departure from the paper (recorded in every checkpoint): the paper trained SGD, lr 1e-4, batch 16,
-weight decay 1e-2, 100 epochs on 175k sequences. On this 2-core CPU that would take days; AdamW (lr 1e-3,
+weight decay 1e-2, 100 epochs on 175k sequences. On a 2-core CPU that would take days; AdamW (lr 1e-3,
 decoupled weight decay 1e-2), batch 64, 300 warm-up steps then a cosine decay, channels_last, 2 threads,
-bf16 autocast on the conv trunk converges within ~15 epochs of 60k frames (~1 h at ~250 images/s; float32
-trains at ~170 images/s here). Augmentation: horizontal flip of half
-of every batch with (ψ, φ) → (−ψ, −φ), an exact symmetry of the centred camera.
+bf16 autocast on the conv trunk converges within ~15 epochs of 60k frames (the speed is in the model card).
+Augmentation: horizontal flip of half of every batch with (ψ, φ) → (−ψ, −φ), an exact symmetry of the centred camera.
 
 Files (OUT): dronet.pt (best validation loss: weights, normalisation, metrics), dronet_last.pt (+ optimizer
 and schedule, for --resume), dronet_log.jsonl (one line per epoch).

@@ -142,7 +142,7 @@ async def _run_mavlink(course: Track, seed: int, noise: str, verbose: bool) -> d
         "lap_time_s": vehicle.lap_time_s,
         "gates_passed": snap.gates_passed,
         "gates_total": snap.gates_total,
-        "crash": None if snap.outcome in (None, "success") else snap.outcome,
+        "crash": None if snap.outcome in (None, "success") else str(snap.outcome),
         "planner_share": {"scripted": 1.0},
         "sim_time_s": round(snap.t_s, 3),
         "wall_time_s": round(time.perf_counter() - t_wall, 3),

@@ -23,6 +23,7 @@ from app.flight.config import FlyConfig
 from app.flight.flight_core import FlightCore
 from app.flight.flight_log import FlightLog, planner_share
 from app.flight.fly import fly_once
+from app.flight.program import FlightResult
 from models.runtime.perception import Perception
 from sim_bridge.flights.race import RESULT_EVENTS, SimResult, crash_of
 from sim_bridge.px4.camera_stream import StreamedCamera
@@ -84,7 +85,7 @@ def fly_mavlink(track: Track, cfg: FlyConfig, perception: Perception, selector: 
     if verbose:
         print(f"fake PX4 on {fake.bound_url}, camera on {camera.url}", flush=True)
 
-    async def main() -> object:
+    async def main() -> FlightResult:
         stop = asyncio.Event()
         watcher = asyncio.create_task(_watch(fake, vehicle, stop, verbose))
         timer = None
@@ -112,13 +113,13 @@ def fly_mavlink(track: Track, cfg: FlyConfig, perception: Perception, selector: 
         fake.close()
     snap = fake.snapshot()
     outcome = snap.outcome
-    ended = getattr(result, "reason", None)
+    ended = None if result.reason is None else result.reason.value
     crash = crash_of(outcome, ended)
     return SimResult(
         success=outcome == "success", lap_time_s=vehicle.lap_time_s, gates_passed=snap.gates_passed,
         gates_total=snap.gates_total, crash=crash, planner_share=planner_share(log.records),
         sim_time_s=snap.t_s, wall_time_s=time.perf_counter() - t_wall, ended=ended,
-        exit_code=getattr(result, "exit_code", None),
-        extra={"phase": getattr(result, "phase", None), "detail": getattr(result, "detail", ""),
+        exit_code=result.exit_code,
+        extra={"phase": result.phase.value, "detail": result.detail,
                "final_mode": snap.mode.name, "armed_at_end": snap.armed,
                "log": None if log_path is None else str(log_path)})

@@ -27,9 +27,10 @@ from models.runtime.perception import Perception
 from sim_bridge.flights.crash_anatomy import crash_anatomy
 from sim_bridge.world.lockstep import LockstepConfig, LockstepSim
 from sim_bridge.world.lockstep_loop import LockstepFlight
+from sim_bridge.world.referee import Outcome
 from sim_bridge.world.tracks import Track, approximate_gates
 
-RESULT_EVENTS = ("success", "gate_collision", "missed_gate", "ground", "geofence", "timeout", "failsafe")
+RESULT_EVENTS = frozenset(o.value for o in Outcome)  # the referee's event kinds that end a flight
 POST_RESULT_S = 5.0  # after the referee's verdict, the program gets this long (sim time) to start landing
 
 
@@ -59,11 +60,11 @@ class SimResult:
         return out
 
 
-def crash_of(outcome: str | None, ended: str | None) -> str | None:
+def crash_of(outcome: Outcome | None, ended: str | None) -> str | None:
     """The result's `crash`: the referee's verdict, or — when it has none, because the program stopped racing on
     its own — `timeout` (time limit, or no ending) or `failsafe` (any other fault)."""
     if outcome is not None:
-        return None if outcome == "success" else outcome
+        return None if outcome is Outcome.SUCCESS else outcome.value
     return "timeout" if ended in (None, "time_limit") else "failsafe"
 
 
@@ -177,7 +178,7 @@ def fly_lockstep(track: Track, cfg: FlyConfig, perception: Perception, selector:
     ended = None if m.reason is None else m.reason.value
     crash = crash_of(outcome, ended)
     return SimResult(
-        success=outcome == "success", lap_time_s=v.lap_time_s, gates_passed=v.gates_passed,
+        success=outcome is Outcome.SUCCESS, lap_time_s=v.lap_time_s, gates_passed=v.gates_passed,
         gates_total=v.gates_total, crash=crash, planner_share=planner_share(log.records) if log.records else {},
         sim_time_s=v.t_s, wall_time_s=time.perf_counter() - t_wall,
         ended=ended, exit_code=m.exit_code if m.done else None,

@@ -26,8 +26,9 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from app.core.frames import FloatArray, ned_to_geodetic, quat_to_rot, rot_to_euler
+from app.core.modes import FlightMode, LandedState
 from sim_bridge.world.controller import Setpoint
-from sim_bridge.world.vehicle import FlightMode, LandedState
+from sim_bridge.world.vehicle import PX4_MODES
 
 SYSTEM_ID = 1
 COMPONENT_ID = mavlink2.MAV_COMP_ID_AUTOPILOT1
@@ -181,7 +182,8 @@ def param_id_text(param_id: bytes | str) -> str:
 
 def custom_mode_of(mode: FlightMode) -> int:
     """PX4 custom_mode: main mode in byte 2, sub mode in byte 3."""
-    return (mode.px4_main << 16) | (mode.px4_sub << 24)
+    main, sub = PX4_MODES[mode]
+    return (main << 16) | (sub << 24)
 
 
 def base_mode_of(mode: FlightMode, armed: bool) -> int:

@@ -46,6 +46,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink2
 
 from app.core.frames import FloatArray
+from app.core.modes import FlightMode, LandedState
 from sim_bridge.px4 import codec as codec
 from sim_bridge.px4.mavlink_io import (
     NO_FAULTS,
@@ -64,7 +65,8 @@ from sim_bridge.px4.streams import (
     vehicle_message,
 )
 from sim_bridge.world.controller import Setpoint
-from sim_bridge.world.vehicle import OBL_ACTION_HOLD, FlightMode, LandedState, SimVehicle
+from sim_bridge.world.referee import Outcome
+from sim_bridge.world.vehicle import OBL_ACTION_HOLD, SimVehicle, mode_from_px4
 
 _JOIN_TIMEOUT_S = 5.0
 
@@ -124,7 +126,7 @@ class VehicleSnapshot:
     landed_state: LandedState
     gates_passed: int
     gates_total: int
-    outcome: str | None
+    outcome: Outcome | None
 
 
 @dataclass(frozen=True)
@@ -536,7 +538,7 @@ class FakePx4:
                 return denied, f"mode {p[0]:g}/{p[1]:g}/{p[2]:g}: expected whole numbers 0..255", None
             if not base & mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 return denied, "only PX4 custom modes are supported", None
-            mode = FlightMode.from_px4(main, sub)
+            mode = mode_from_px4(main, sub)
             if mode is None:
                 return denied, f"mode {main}/{sub} not simulated", None
             res = v.set_mode(mode)

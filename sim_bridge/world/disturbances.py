@@ -40,20 +40,11 @@ Presets (`draw_schedule(preset, seed, duration_s)`):
   kinds at up to 1.5× the `paper` maxima (brightness/contrast up to 6,
   saturation up to 0.05, exposure ±3.5, blur up to 8, noise up to 5);
   baseline noise 0.6 (σ ≈ 3.6).
-Over 200 seeds, `paper` is disturbed ~28 % of the time (~3 episodes in a
-20 s lap), `heavy` ~81 % (~6 episodes; `preset_stats`, printed by `uds bench sim`). Overlapping episodes combine by the
+Overlapping episodes combine by the
 per-channel maximum (exposure: the value of largest magnitude); the baseline
 noise adds to the episodes' noise.
-
-How they move image statistics: brightness raises the mean (+30·b, less where
-pixels clip); contrast lowers the standard deviation by 1/(1 + c) and keeps the
-mean; saturation lowers the mean HSV saturation by ≈ min(1, 20·s); positive
-exposure raises the mean (×2^(e/2), clipping highlights), negative exposure
-lowers mean and std; noise raises high-frequency energy (the variance of the
-grey image's Laplacian grows by ≈ 9·σ²); blur (with motion) lowers it, mostly
-along the motion. `paper` moves them
-during its episodes only (plus the light baseline noise), `heavy` more often
-and further, `none` not at all.
+How each level moves the image statistics, and how much of a flight each preset disturbs:
+sim_bridge/README.md.
 """
 
 from __future__ import annotations

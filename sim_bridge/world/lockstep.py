@@ -17,12 +17,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from app.core.modes import FlightMode, LandedState
 from firmware_interface.protocol import AutopilotError, FloatArray, Health, NedSetpoint, VehicleTelemetry
 from sim_bridge.world.camera_sim import SimCamera, SimFrame
 from sim_bridge.world.controller import Setpoint
+from sim_bridge.world.referee import Outcome
 from sim_bridge.world.render import CameraConfig
 from sim_bridge.world.tracks import Track
-from sim_bridge.world.vehicle import OBL_ACTION_HOLD, CommandResult, FlightMode, LandedState, SimVehicle, WindConfig
+from sim_bridge.world.vehicle import OBL_ACTION_HOLD, CommandResult, SimVehicle, WindConfig
 
 RESEND_PERIOD_S = 0.05  # MAVSDK re-sends the last setpoint at 20 Hz
 
@@ -96,8 +98,8 @@ class LockstepSim:
         v, st = self.vehicle, self.vehicle.state
         return VehicleTelemetry(
             t_s=v.t_s, pos_ned_m=st.pos_ned_m, vel_ned_m_s=st.vel_ned_m_s, quat_wxyz=st.quat_wxyz,
-            omega_body_rad_s=st.omega_body_rad_s, armed=v.armed, flight_mode=v.mode.name,
-            landed_state=v.landed_state.name, in_air=v.landed_state is not LandedState.ON_GROUND,
+            omega_body_rad_s=st.omega_body_rad_s, armed=v.armed, flight_mode=v.mode,
+            landed_state=v.landed_state, in_air=v.landed_state is not LandedState.ON_GROUND,
             battery_pct=100.0 * v.battery_remaining, autopilot_t_s=v.t_s, clock_offset_s=0.0, link_rtt_s=0.0)
 
     def get_param(self, name: str) -> float | None:
@@ -169,11 +171,11 @@ class LockstepSim:
         v = self.vehicle
         outcome = v.outcome
         return {
-            "success": outcome == "success",
+            "success": outcome is Outcome.SUCCESS,
             "lap_time_s": v.lap_time_s,
             "gates_passed": v.gates_passed,
             "gates_total": v.gates_total,
-            "crash": None if outcome in (None, "success") else outcome,
+            "crash": None if outcome in (None, Outcome.SUCCESS) else str(outcome),
             "planner_share": planner_share,
             "sim_time_s": round(v.t_s, 4),
             "wall_time_s": round(wall_time_s, 4),

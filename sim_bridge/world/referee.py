@@ -19,6 +19,7 @@ from enum import Enum
 import numpy as np
 
 from app.core.frames import FloatArray
+from app.core.modes import NamedEnum
 from sim_bridge.world.tracks import GATE_BAR_M, GATE_OPENING_M, Gate
 
 DRONE_RADIUS_M = 0.3
@@ -29,7 +30,7 @@ _H_OUT = _H_OPEN + GATE_BAR_M
 _H_BAR = GATE_BAR_M / 2
 
 
-class Outcome(str, Enum):
+class Outcome(NamedEnum):
     SUCCESS = "success"
     GATE_COLLISION = "gate_collision"
     MISSED_GATE = "missed_gate"

@@ -19,47 +19,33 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from enum import Enum
 
 import numpy as np
 
 from app.core.frames import FloatArray, quat_to_rot
+from app.core.modes import FlightMode, LandedState
 from sim_bridge.world.controller import ControllerGains, ControllerState, Setpoint, control
 from sim_bridge.world.dynamics import QuadParams, QuadState, initial_state, step
 from sim_bridge.world.referee import Outcome, Referee
 from sim_bridge.world.tracks import Track
 
-
-class FlightMode(Enum):
-    MANUAL = (1, 0)
-    HOLD = (4, 3)
-    TAKEOFF = (4, 2)
-    LAND = (4, 6)
-    RTL = (4, 5)
-    OFFBOARD = (6, 0)
-    POSCTL = (3, 0)  # a pilot on the RC sticks (centred: hold position)
-
-    @property
-    def px4_main(self) -> int:
-        return self.value[0]
-
-    @property
-    def px4_sub(self) -> int:
-        return self.value[1]
-
-    @classmethod
-    def from_px4(cls, main: int, sub: int) -> FlightMode | None:
-        for mode in cls:
-            if mode.px4_main == main and (mode.px4_sub == sub or (main in (1, 6) and sub == 0)):
-                return mode
-        return None
+# PX4's custom modes (main, sub) of the modes the simulator flies.
+PX4_MODES: dict[FlightMode, tuple[int, int]] = {
+    FlightMode.MANUAL: (1, 0),
+    FlightMode.HOLD: (4, 3),
+    FlightMode.TAKEOFF: (4, 2),
+    FlightMode.LAND: (4, 6),
+    FlightMode.RTL: (4, 5),
+    FlightMode.OFFBOARD: (6, 0),
+    FlightMode.POSCTL: (3, 0),  # a pilot on the RC sticks (centred: hold position)
+}
 
 
-class LandedState(Enum):
-    ON_GROUND = 1
-    IN_AIR = 2
-    TAKING_OFF = 3
-    LANDING = 4
+def mode_from_px4(main: int, sub: int) -> FlightMode | None:
+    for mode, (m, s) in PX4_MODES.items():
+        if m == main and (s == sub or (main in (1, 6) and sub == 0)):
+            return mode
+    return None
 
 
 @dataclass(frozen=True)
@@ -167,8 +153,8 @@ class SimVehicle:
 
     # ------------------------------------------------------------------ read-outs
     @property
-    def outcome(self) -> str | None:
-        return None if self.referee.outcome is None else self.referee.outcome.value
+    def outcome(self) -> Outcome | None:
+        return self.referee.outcome
 
     @property
     def gates_passed(self) -> int:

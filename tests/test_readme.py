@@ -1,0 +1,147 @@
+"""Every command in the README runs as written: each one is run here, or, where it needs hardware or hours
+(the drone, training, the full benchmark), parsed by the real `uds` parser with the files it names checked.
+A README command this file does not know fails the first test, so none can drift unseen."""
+
+from __future__ import annotations
+
+import os
+import re
+import shlex
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+UDS = [sys.executable, "-m", "app"]
+
+# Needs the drone, hours of CPU, or runs the suite itself: parsed, not run.
+PARSED_ONLY = {
+    "make test",
+    "uds fly --config /etc/uds/uds.toml",
+    "uds bench race --noise paper --jobs 2 --out models/cards/race/paper",
+    "uds data perception --product dronet --split all --out data/perception",
+    "uds train dronet --data data/perception --out models/weights --epochs 15 --seed 0",
+    "uds data planner --flights 400 --seed0 900000 --out data/planner",
+    "uds train switcher --data data/planner --out models/weights",
+}
+RUN_LOCKSTEP = {
+    "make sim",
+    ".venv/bin/uds sim --planner uds --transport lockstep --track random:1000001 --noise paper --json",
+}
+RUN_REALTIME = {
+    ".venv/bin/uds sim --planner uds --transport mavlink --track paper --noise none --json",
+}
+TWO_TERMINALS = (
+    ".venv/bin/uds sitl --mavlink udpout://127.0.0.1:14540 --track paper --noise paper",
+    ".venv/bin/uds fly --config systemd/uds-sitl.toml",
+)
+
+
+def readme_commands() -> list[str]:
+    text = (ROOT / "README.md").read_text()
+    out: list[str] = []
+    for block in re.findall(r"```sh\n(.*?)```", text, flags=re.S):
+        for line in block.splitlines():
+            line = re.split(r"\s+#\s", line, maxsplit=1)[0].strip()
+            if line:
+                out.append(line)
+    return out
+
+
+def _uds_argv(command: str) -> list[str]:
+    words = shlex.split(command)
+    assert words[0] in ("uds", ".venv/bin/uds"), command
+    return words[1:]
+
+
+def test_every_readme_command_is_checked_here() -> None:
+    known = PARSED_ONLY | RUN_LOCKSTEP | RUN_REALTIME | set(TWO_TERMINALS)
+    commands = readme_commands()
+    assert set(commands) == known, f"unchecked: {set(commands) - known}; gone: {known - set(commands)}"
+
+
+@pytest.mark.parametrize("command", sorted(c for c in PARSED_ONLY if c.startswith("uds ")))
+def test_a_command_that_cannot_run_here_parses(command: str) -> None:
+    from app.cli import build_parser
+
+    args = build_parser().parse_args(_uds_argv(command))
+    assert callable(args.func)
+    if args.command == "fly":  # the drone's config is systemd/uds.toml, copied to /etc/uds/
+        from app.flight.config import load_config
+
+        load_config(str(ROOT / "systemd" / "uds.toml"))
+
+
+def _make(target: str, dry: bool) -> subprocess.CompletedProcess[str]:
+    # -o: never reinstall the environment from inside a test (the stamp counts as up to date)
+    cmd = ["make", "-o", ".venv/.installed"] + (["-n"] if dry else []) + [target]
+    return subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
+
+
+def test_make_test_runs_pytest() -> None:
+    out = _make("test", dry=True)
+    assert out.returncode == 0 and "pytest" in out.stdout, out.stdout + out.stderr
+
+
+def _lockstep_argv(command: str) -> list[str]:
+    if command.startswith("make "):
+        recipe = _make(command.split()[1], dry=True).stdout.strip().splitlines()[-1]
+        return _uds_argv(recipe.replace(".venv/bin/uds", "uds"))
+    return _uds_argv(command)
+
+
+@pytest.mark.parametrize("command", sorted(RUN_LOCKSTEP))
+def test_a_lockstep_race_command_flies(command: str) -> None:
+    import json
+
+    if command.startswith("make ") and Path(ROOT / ".venv" / "bin" / "uds").is_file():
+        out = _make(command.split()[1], dry=False)  # as written, through make
+    else:
+        out = subprocess.run(UDS + _lockstep_argv(command), cwd=ROOT, capture_output=True, text=True,
+                             timeout=300)
+    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    assert result["success"] and result["gates_passed"] == result["gates_total"], result
+
+
+@pytest.mark.e2e
+@pytest.mark.parametrize("command", sorted(RUN_REALTIME))
+def test_a_realtime_race_command_flies(command: str) -> None:
+    import json
+
+    out = subprocess.run(UDS + _uds_argv(command), cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    assert result["success"], result
+
+
+@pytest.mark.e2e
+def test_the_two_terminal_flight_lands_and_exits_0(tmp_path: Path) -> None:
+    """`uds sitl` in one terminal, `uds fly --config systemd/uds-sitl.toml` in the other: the config names
+    fixed ports (14540, 8554), so this test runs alone on them (the rest use ephemeral ports)."""
+    sitl = subprocess.Popen(UDS + _uds_argv(TWO_TERMINALS[0]), cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60.0
+        assert sitl.stdout is not None
+        seen = ""
+        while "camera on" not in seen and time.monotonic() < deadline and sitl.poll() is None:
+            seen += sitl.stdout.readline()
+        assert "camera on" in seen, seen
+        env = dict(os.environ)
+        fly = subprocess.run(UDS + _uds_argv(TWO_TERMINALS[1]) + ["--log-dir", str(tmp_path)], cwd=ROOT,
+                             capture_output=True, text=True, timeout=240, env=env)
+        assert fly.returncode == 0, fly.stderr[-3000:]
+        assert "landed" in fly.stderr, fly.stderr[-2000:]
+        assert list(tmp_path.glob("flight-*.jsonl")), "no flight log written"
+    finally:
+        os.killpg(sitl.pid, signal.SIGINT)
+        try:
+            sitl.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            os.killpg(sitl.pid, signal.SIGKILL)
+            sitl.wait()
