@@ -51,7 +51,7 @@ def test_scripted_flight_succeeds_on_a_random_course() -> None:
     pilot = ScriptedPilot(course)
     sim, _ = fly(5, pilot.duration_s + 1.0, track=course)
     assert sim.vehicle.outcome == "success"
-    res = sim.result(1.0, {"scripted": 1.0})
+    res = sim.result(1.0, {"scripted": 1.0}).to_json()
     assert set(res) >= {"success", "lap_time_s", "gates_passed", "gates_total", "crash", "planner_share",
                         "sim_time_s", "wall_time_s"}
     assert res["success"] and res["crash"] is None and res["gates_passed"] == res["gates_total"]

@@ -30,7 +30,7 @@ def perception():  # type: ignore[no-untyped-def]
 
 
 def test_min_vel_flies_the_paper_course_clean(perception) -> None:  # type: ignore[no-untyped-def]
-    r = run_lockstep(load_track("paper"), "min-vel", perception, RunConfig(noise="none", seed=1_000_000))
+    r = run_lockstep(load_track("paper"), "min-vel", perception, RunConfig(noise="none", seed=1_000_000)).to_json()
     assert SIM_KEYS <= set(r)
     assert r["success"] and r["gates_passed"] == r["gates_total"] == 7 and r["crash"] is None
     assert abs(sum(r["planner_share"].values()) - 1.0) < 1e-3 and r["planner_share"]["min-vel"] > 0.9
@@ -76,7 +76,7 @@ def test_missing_switcher_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixt
 
 @pytest.mark.parametrize("planner", ["uds", "threshold"])
 def test_learned_and_threshold_selectors_fly(planner: str, perception) -> None:  # type: ignore[no-untyped-def]
-    r = run_lockstep(load_track("paper"), planner, perception, RunConfig(noise="none", seed=1_000_000))
+    r = run_lockstep(load_track("paper"), planner, perception, RunConfig(noise="none", seed=1_000_000)).to_json()
     assert SIM_KEYS <= set(r) and r["gates_passed"] >= 1
     classes = {"min-vel", "min-acc", "min-jerk", "min-jerk-stop", "safe"}
     assert set(r["planner_share"]) <= classes and abs(sum(r["planner_share"].values()) - 1.0) < 1e-3

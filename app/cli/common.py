@@ -13,7 +13,7 @@ import math
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any, NoReturn, Protocol
 
 from app.core.planners import SELECTORS
 
@@ -27,8 +27,15 @@ class UserError(Exception):
     """A mistake the user can fix: printed as one line, exit code 2."""
 
 
-def emit(result: dict[str, Any], args: argparse.Namespace) -> None:
+class JsonResult(Protocol):
+    """A command's typed result: written as JSON once, here at the command line."""
+
+    def to_json(self) -> dict[str, Any]: ...
+
+
+def emit(result: JsonResult | dict[str, Any], args: argparse.Namespace) -> None:
     """`--out DIR` writes DIR/result.json; `--json` prints the result as the last line of stdout."""
+    result = result if isinstance(result, dict) else result.to_json()
     if getattr(args, "out", None):
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -23,15 +24,14 @@ def _cmd_sim(args: argparse.Namespace) -> int:
         result = run_lockstep(course, args.planner, perception,
                               RunConfig(seed=args.seed, noise=args.noise, use_filter=not args.no_filter),
                               verbose=not args.quiet, switcher_path=args.switcher or weights_switcher(args))
-        result.pop("trace", None)  # per-tick, for the benchmark's plots; the flight log has it all
         emit(result, args)
-        return 0 if result["success"] else 1
+        return 0 if result.success else 1
     from sim_bridge.flights.demo import run_demo
 
-    result = run_demo(track=args.track, seed=args.seed, noise=args.noise, transport=args.transport,
-                      verbose=not args.quiet)
-    emit(result, args)
-    return 0 if result["success"] else 1
+    demo = run_demo(track=args.track, seed=args.seed, noise=args.noise, transport=args.transport,
+                    verbose=not args.quiet)
+    emit(demo, args)
+    return 0 if demo.success else 1
 
 
 def _sim_mavlink(args: argparse.Namespace) -> int:
@@ -49,11 +49,11 @@ def _sim_mavlink(args: argparse.Namespace) -> int:
     cfg = flight_config(args.planner, RunConfig(seed=args.seed, noise=args.noise, use_filter=not args.no_filter))
     log_path = Path(args.out) / "flight.jsonl" if args.out else None
     result = fly_mavlink(course, cfg, perception, selector, args.seed, args.noise, log_path=log_path,
-                         verbose=not args.quiet).to_json()
-    result.update({"planner": args.planner, "seed": args.seed, "noise": args.noise, "track": course.name,
-                   "transport": "mavlink"})
+                         verbose=not args.quiet)
+    result = replace(result, planner=args.planner, seed=args.seed, noise=args.noise, track=course.name,
+                     transport="mavlink")
     emit(result, args)
-    return 0 if result["success"] else 1
+    return 0 if result.success else 1
 
 
 def _param_assignment(text: str) -> tuple[str, float]:

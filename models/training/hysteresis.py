@@ -38,11 +38,11 @@ def _job(args: tuple[int, float, str | None, str]) -> dict[str, Any]:
     sel = HysteresisSelector(make_selector("uds", switcher), margin=margin, name="uds-hyst")
     r = run_lockstep(load_track(f"random:{seed}"), "uds", _W["perception"], RunConfig(seed=seed, noise=noise),
                      selector=sel, stop_at_landing=True)
-    trace = r.get("trace") or {"t_s": [], "strategy": []}
+    trace = r.trace or {"t_s": [], "strategy": []}
     strat, ts = trace["strategy"], trace["t_s"]
     changes = sum(1 for a, b in zip(strat[:-1], strat[1:], strict=True) if a != b)
     race_s = ts[-1] - ts[0] if len(ts) > 1 else 0.0
-    return {"seed": seed, "margin": margin, "success": r["success"], "lap_time_s": r["lap_time_s"],
+    return {"seed": seed, "margin": margin, "success": r.success, "lap_time_s": r.lap_time_s,
             "changes_per_s": changes / race_s if race_s > 0 else 0.0}
 
 

@@ -95,7 +95,7 @@ def _job(args: tuple[int, str, str, bool, str | None]) -> dict[str, Any]:
     r = run_lockstep(load_track(f"random:{seed}"), planner, _WORKER["perception"],
                      RunConfig(seed=seed, noise=noise, use_filter=use_filter), switcher_path=switcher,
                      stop_at_landing=True)  # PX4's descent adds nothing to the score
-    return {**r, "seed": seed, "planner": planner}
+    return {**r.to_json(with_trace=True), "seed": seed, "planner": planner}
 
 
 def _mean_std(xs: list[float]) -> tuple[float | None, float | None]:

@@ -17,13 +17,15 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from typing import Any
+from dataclasses import replace
 
 import numpy as np
 
 from firmware_interface.protocol import NedSetpoint
 from sim_bridge.flights.scripted_pilot import ScriptedPilot
 from sim_bridge.world.controller import Setpoint
+from sim_bridge.world.race_result import SimResult
+from sim_bridge.world.referee import Outcome
 from sim_bridge.world.tracks import Track, load_track
 from sim_bridge.world.vehicle import SimVehicle, VehicleEvent
 
@@ -47,16 +49,18 @@ def _initial(sp: Setpoint) -> NedSetpoint:
 
 
 def run_demo(track: str = "paper", seed: int = 1_000_000, noise: str = "paper", transport: str = "lockstep",
-             verbose: bool = True) -> dict[str, Any]:
+             verbose: bool = True) -> SimResult:
     course = load_track(track)
     if transport == "lockstep":
-        return _run_lockstep(course, seed, noise, verbose)
+        return replace(_run_lockstep(course, seed, noise, verbose), planner="scripted", seed=seed, noise=noise,
+                       track=course.name, transport=transport)
     if transport == "mavlink":
-        return asyncio.run(_run_mavlink(course, seed, noise, verbose))
+        return replace(asyncio.run(_run_mavlink(course, seed, noise, verbose)), planner="scripted", seed=seed,
+                       noise=noise, track=course.name, transport=transport)
     raise ValueError(f"transport {transport!r}: expected lockstep or mavlink")
 
 
-def _run_lockstep(course: Track, seed: int, noise: str, verbose: bool) -> dict[str, Any]:
+def _run_lockstep(course: Track, seed: int, noise: str, verbose: bool) -> SimResult:
     from sim_bridge.world.lockstep import LockstepConfig, LockstepSim
 
     t_wall = time.perf_counter()
@@ -81,7 +85,7 @@ def _run_lockstep(course: Track, seed: int, noise: str, verbose: bool) -> dict[s
     return sim.result(time.perf_counter() - t_wall, {"scripted": 1.0})
 
 
-async def _run_mavlink(course: Track, seed: int, noise: str, verbose: bool) -> dict[str, Any]:
+async def _run_mavlink(course: Track, seed: int, noise: str, verbose: bool) -> SimResult:
     from firmware_interface.mavsdk_link import MavsdkAutopilot
     from sim_bridge.px4.camera_stream import MjpegStreamServer
     from sim_bridge.px4.fake_px4 import FakePx4
@@ -137,16 +141,10 @@ async def _run_mavlink(course: Track, seed: int, noise: str, verbose: bool) -> d
         fake.close()
         stream.close()
     snap = fake.snapshot()
-    return {
-        "success": snap.outcome == "success",
-        "lap_time_s": vehicle.lap_time_s,
-        "gates_passed": snap.gates_passed,
-        "gates_total": snap.gates_total,
-        "crash": None if snap.outcome in (None, "success") else str(snap.outcome),
-        "planner_share": {"scripted": 1.0},
-        "sim_time_s": round(snap.t_s, 3),
-        "wall_time_s": round(time.perf_counter() - t_wall, 3),
-    }
+    return SimResult(success=snap.outcome is Outcome.SUCCESS, lap_time_s=vehicle.lap_time_s,
+                     gates_passed=snap.gates_passed, gates_total=snap.gates_total,
+                     crash=None if snap.outcome in (None, Outcome.SUCCESS) else str(snap.outcome),
+                     planner_share={"scripted": 1.0}, sim_time_s=snap.t_s, wall_time_s=time.perf_counter() - t_wall)
 
 
 def course_time_limit(pilot: ScriptedPilot) -> float:
@@ -154,4 +152,4 @@ def course_time_limit(pilot: ScriptedPilot) -> float:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    print(run_demo(transport=sys.argv[1] if len(sys.argv) > 1 else "lockstep"))
+    print(run_demo(transport=sys.argv[1] if len(sys.argv) > 1 else "lockstep").to_json())

@@ -12,8 +12,7 @@ so the in-between renders would cost half the wall time and change nothing but t
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, replace
 
 from app.core.pipeline import FixedSelector, Selector
 from app.core.planners import SELECTORS, Strategy
@@ -23,6 +22,7 @@ from app.flight.flight_log import FlightLog
 from models.runtime.perception import Perception
 from sim_bridge.flights.race import RESULT_EVENTS, fly_lockstep
 from sim_bridge.world.lockstep import LockstepSim
+from sim_bridge.world.race_result import SimResult
 from sim_bridge.world.tracks import Track
 
 
@@ -65,7 +65,7 @@ class _Printer:
 def run_lockstep(track: Track, planner: str, perception: Perception, cfg: RunConfig = RunConfig(),
                  selector: Selector | None = None, verbose: bool = False,
                  switcher_path: str | None = None, log_path: str | None = None,
-                 stop_at_landing: bool = False) -> dict[str, Any]:
+                 stop_at_landing: bool = False) -> SimResult:
     sel = selector or make_selector(planner, switcher_path)
     on_window = None
     if planner == "oracle":
@@ -77,10 +77,9 @@ def run_lockstep(track: Track, planner: str, perception: Perception, cfg: RunCon
         result = fly_lockstep(track, flight_config(planner, cfg), perception, sel, cfg.seed, cfg.noise,
                               log=log, stop_at_landing=stop_at_landing, on_step=_Printer() if verbose else None,
                               window_ticks=DECISION_TICKS if on_window is not None else 0,
-                              on_window=on_window).to_json()
+                              on_window=on_window)
     finally:
         if log is not None:
             log.close()
-    result.update({"planner": planner, "seed": cfg.seed, "noise": cfg.noise, "track": track.name,
-                   "filter": cfg.use_filter})
-    return result
+    return replace(result, planner=planner, seed=cfg.seed, noise=cfg.noise, track=track.name,
+                   use_filter=cfg.use_filter)

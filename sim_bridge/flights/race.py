@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -27,37 +26,12 @@ from models.runtime.perception import Perception
 from sim_bridge.flights.crash_anatomy import crash_anatomy
 from sim_bridge.world.lockstep import LockstepConfig, LockstepSim
 from sim_bridge.world.lockstep_loop import LockstepFlight
+from sim_bridge.world.race_result import SimResult
 from sim_bridge.world.referee import Outcome
 from sim_bridge.world.tracks import Track, approximate_gates
 
 RESULT_EVENTS = frozenset(o.value for o in Outcome)  # the referee's event kinds that end a flight
 POST_RESULT_S = 5.0  # after the referee's verdict, the program gets this long (sim time) to start landing
-
-
-@dataclass(frozen=True)
-class SimResult:
-    """One simulated race, scored by the referee; `ended`/`exit_code` are the flight program's own view.
-    `extra` carries the crash anatomy, the mean ground speed and the per-tick `Trace` (for the benchmark)."""
-
-    success: bool
-    lap_time_s: float | None
-    gates_passed: int
-    gates_total: int
-    crash: str | None
-    planner_share: dict[str, float]
-    sim_time_s: float
-    wall_time_s: float
-    ended: str | None = None
-    exit_code: int | None = None
-    extra: dict[str, Any] = field(default_factory=dict)
-
-    def to_json(self) -> dict[str, Any]:
-        out = {"success": self.success, "lap_time_s": self.lap_time_s, "gates_passed": self.gates_passed,
-               "gates_total": self.gates_total, "crash": self.crash, "planner_share": self.planner_share,
-               "sim_time_s": round(self.sim_time_s, 4), "wall_time_s": round(self.wall_time_s, 4),
-               "ended": self.ended, "exit_code": self.exit_code}
-        out.update(self.extra)
-        return out
 
 
 def crash_of(outcome: Outcome | None, ended: str | None) -> str | None:
@@ -184,5 +158,6 @@ def fly_lockstep(track: Track, cfg: FlyConfig, perception: Perception, selector:
         ended=ended, exit_code=m.exit_code if m.done else None,
         extra={"phase": m.phase.value, "gates_counted": core.pipeline.target,
                "anatomy": None if crash is None or outcome is None else _anatomy(sim, track, log, truth, outcome),
-               "mean_speed_m_s": trace.mean_speed_m_s(), "trace": trace.to_json(v.state.pos_ned_m)})
+               "mean_speed_m_s": trace.mean_speed_m_s()},
+        trace=trace.to_json(v.state.pos_ned_m))
 

@@ -21,6 +21,7 @@ from app.core.modes import FlightMode, LandedState
 from firmware_interface.protocol import AutopilotError, FloatArray, Health, NedSetpoint, VehicleTelemetry
 from sim_bridge.world.camera_sim import SimCamera, SimFrame
 from sim_bridge.world.controller import Setpoint
+from sim_bridge.world.race_result import SimResult
 from sim_bridge.world.referee import Outcome
 from sim_bridge.world.render import CameraConfig
 from sim_bridge.world.tracks import Track
@@ -167,19 +168,13 @@ class LockstepSim:
         self._next_resend_t_s += RESEND_PERIOD_S
 
     # ------------------------------------------------------------------ result
-    def result(self, wall_time_s: float, planner_share: dict[str, float]) -> dict[str, object]:
+    def result(self, wall_time_s: float, planner_share: dict[str, float]) -> SimResult:
         v = self.vehicle
         outcome = v.outcome
-        return {
-            "success": outcome is Outcome.SUCCESS,
-            "lap_time_s": v.lap_time_s,
-            "gates_passed": v.gates_passed,
-            "gates_total": v.gates_total,
-            "crash": None if outcome in (None, Outcome.SUCCESS) else str(outcome),
-            "planner_share": planner_share,
-            "sim_time_s": round(v.t_s, 4),
-            "wall_time_s": round(wall_time_s, 4),
-        }
+        return SimResult(success=outcome is Outcome.SUCCESS, lap_time_s=v.lap_time_s, gates_passed=v.gates_passed,
+                         gates_total=v.gates_total,
+                         crash=None if outcome in (None, Outcome.SUCCESS) else str(outcome),
+                         planner_share=planner_share, sim_time_s=v.t_s, wall_time_s=wall_time_s)
 
 
 def _check(res: CommandResult, what: str) -> None:
