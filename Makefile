@@ -21,12 +21,15 @@ sim: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/uds sim --planner scripted --transport mavlink --track paper --json
 
+# The whole suite in two passes: the CPU-bound tests on two workers, then the real-time flights over MAVLink
+# (the `e2e` marker), which mostly wait on the clock, on four.
 test: $(STAMP)
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -m "not e2e" -n 2
+	$(BIN)/python -m pytest -m e2e -n 4
 
-# The edit loop: everything but the real-time flights over MAVLink (the `e2e` marker), about 3 min here.
+# The edit loop: the unit and property tests (neither `e2e` nor `slow`), under a minute.
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -m "not e2e"
+	$(BIN)/python -m pytest -m "not e2e and not slow" -n 2
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
