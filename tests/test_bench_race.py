@@ -101,6 +101,7 @@ def bench(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], Pat
     return r, out
 
 
+@pytest.mark.slow
 def test_smoke_traces(bench: tuple[dict[str, Any], Path]) -> None:
     r, _ = bench
     assert len(r["traces"]) == 4
@@ -116,6 +117,7 @@ def test_smoke_traces(bench: tuple[dict[str, Any], Path]) -> None:
         assert run["mean_speed_m_s"] is not None and 0.5 < run["mean_speed_m_s"] < 20.0
 
 
+@pytest.mark.slow
 def test_smoke_outputs(bench: tuple[dict[str, Any], Path]) -> None:
     _, out = bench
     saved = json.loads((out / "result.json").read_text())
@@ -133,6 +135,7 @@ def test_smoke_outputs(bench: tuple[dict[str, Any], Path]) -> None:
     assert "paper lap time" in (out / "table.md").read_text()
 
 
+@pytest.mark.slow
 def test_tradeoff_cli_draws_several_presets(bench: tuple[dict[str, Any], Path], tmp_path: Path) -> None:
     from sim_bridge.bench.plots import main
 

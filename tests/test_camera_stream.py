@@ -128,6 +128,7 @@ def test_stream_delivers_rgb_frames_resized(server: MjpegStreamServer) -> None:
     assert bar_length(frames[-1]) != bar_length(frames[0])
 
 
+@pytest.mark.slow
 def test_newest_frame_wins_over_buffered_ones(server: MjpegStreamServer) -> None:
     with Publisher(server) as pub, OpenCVCamera(server.url) as cam:
         wait_frame(cam)
@@ -227,6 +228,7 @@ def test_close_joins_all_threads() -> None:
     assert not cam.healthy
 
 
+@pytest.mark.slow
 def test_stream_loss_is_visible_and_reconnects() -> None:
     srv = MjpegStreamServer().start()
     port = srv.port
@@ -296,6 +298,7 @@ def test_video_file_realtime_is_paced(tmp_path: Path) -> None:
     assert last is not None and last.image_rgb.shape == (48, 64, 3)
 
 
+@pytest.mark.slow
 def test_bench_stream_smoke() -> None:
     result = bench_stream(seconds=1.0)
     assert result["fps_delivered"] > 10

@@ -15,6 +15,7 @@ def run_cli(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess[s
     return subprocess.run([sys.executable, "-m", "app", *args], capture_output=True, text=True, timeout=timeout)
 
 
+@pytest.mark.slow
 def test_sim_lockstep_json_contract(tmp_path: Path) -> None:
     proc = run_cli("sim", "--transport", "lockstep", "--track", "paper", "--noise", "none", "--quiet",
                    "--json", "--out", str(tmp_path))
@@ -26,6 +27,7 @@ def test_sim_lockstep_json_contract(tmp_path: Path) -> None:
     assert isinstance(result["lap_time_s"], float) and result["planner_share"] == {"scripted": 1.0}
 
 
+@pytest.mark.slow
 def test_malformed_track_file_is_one_line(tmp_path: Path) -> None:
     bad = tmp_path / "bad.json"
     bad.write_text('{"name": "x", "gates": [{"position_ned_m": [1, 2], "yaw_rad": 0}], '

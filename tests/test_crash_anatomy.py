@@ -62,6 +62,7 @@ def test_switching_and_commit_estimate() -> None:
     assert a.cause == "perception" and a.estimate_error_m == pytest.approx(0.9)
 
 
+@pytest.mark.slow
 def test_bench_race_smoke_reports_causes_for_every_crash(tmp_path: Any) -> None:
     from sim_bridge.bench.race import run_bench_race, write_outputs
 

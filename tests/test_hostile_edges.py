@@ -332,6 +332,7 @@ CHATTER = [  # (case, kind, file name): before the fix each printed dozens to hu
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case, kind, name", CHATTER, ids=[c[0] for c in CHATTER])
 def test_a_camera_fault_is_not_a_flood(tmp_path: Path, case: str, kind: str, name: str) -> None:
     env = {k: v for k, v in os.environ.items() if k not in ("OPENCV_FFMPEG_LOGLEVEL", "OPENCV_LOG_LEVEL",
@@ -616,6 +617,7 @@ def test_fly_bad_input_is_one_line_and_exit_2(tmp_path: Path, capsys: pytest.Cap
     assert len(err[0]) <= MAX_MESSAGE_CHARS + 40 and words in err[0] and "Traceback" not in err[0], err[0][:300]
 
 
+@pytest.mark.slow
 def test_fly_with_a_fifo_config_does_not_hang(tmp_path: Path) -> None:
     fifo = make_fifo(tmp_path / "uds.toml")
     proc = subprocess.run([sys.executable, "-m", "app", "fly", "--config", str(fifo)], cwd=ROOT,

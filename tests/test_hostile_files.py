@@ -444,6 +444,7 @@ def weights_copy(tmp_path: Path) -> Path:
     return d
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case, edit, bad, words", ONNX_CASES, ids=[c[0] for c in ONNX_CASES])
 def test_onnx_perception_files(weights_copy: Path, case: str, edit: Callable[[Path], None], bad: str,
                                words: str) -> None:

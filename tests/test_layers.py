@@ -42,6 +42,7 @@ FLIGHT_PATH = ("app.core", "app.flight", "firmware_interface", "models.runtime")
 OFFLINE = ("torch", "sim_bridge", "models.training", "models.nets", "app.cli")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("package", FLIGHT_PATH)
 def test_flight_path_loads_no_torch_simulator_or_training(package: str) -> None:
     modules = _modules(package)
@@ -50,6 +51,7 @@ def test_flight_path_loads_no_torch_simulator_or_training(package: str) -> None:
     assert not bad, f"importing {package} loads {bad[:8]}"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("package", ["app.core", "firmware_interface"])
 def test_core_and_edges_load_no_model_code(package: str) -> None:
     bad = [m for m in _loaded_after_import(_modules(package)) if _under(m, "models", "app.flight", *OFFLINE)]

@@ -23,6 +23,7 @@ def fly(seed: int, seconds: float, noise: str = "paper", track=None) -> tuple[Lo
     return sim, frames
 
 
+@pytest.mark.slow
 def test_same_seed_same_flight_and_pixels() -> None:
     a, fa = fly(11, 3.0)
     b, fb = fly(11, 3.0)
@@ -46,6 +47,7 @@ def test_camera_rate_and_ground_truth() -> None:
     assert 0.0 < r < 10 and 0 < theta < np.pi and -np.pi <= psi <= np.pi
 
 
+@pytest.mark.slow
 def test_scripted_flight_succeeds_on_a_random_course() -> None:
     course = random_track(5)
     pilot = ScriptedPilot(course)
@@ -57,6 +59,7 @@ def test_scripted_flight_succeeds_on_a_random_course() -> None:
     assert res["success"] and res["crash"] is None and res["gates_passed"] == res["gates_total"]
 
 
+@pytest.mark.slow
 def test_last_setpoint_is_resent_like_mavsdk() -> None:
     sim, _ = fly(1, 2.0)
     sim.step(3.0)  # the "planner" stalls: the stale setpoint keeps the vehicle in OFFBOARD

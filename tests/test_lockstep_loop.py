@@ -46,6 +46,7 @@ def _started_flight(perception: Perception, strategy: Strategy,
     return LockstepFlight(sim, cfg, core, on_tick=on_tick).start(), sim
 
 
+@pytest.mark.slow
 def test_the_lockstep_race_is_the_flight_program(perception: Perception) -> None:
     log = FlightLog(None)
     result = fly_lockstep(load_track("paper"), flight_config("min-vel", RunConfig(noise="none")), perception,
@@ -59,6 +60,7 @@ def test_the_lockstep_race_is_the_flight_program(perception: Perception) -> None
     assert phases[:3] == ["climb", "race", "finish"] and phases[-1] == "landed"
 
 
+@pytest.mark.slow
 def test_a_branch_resumes_the_flight_exactly(perception: Perception) -> None:
     """From the same state, a branch and the flight it was copied from make the same decisions, tick for tick."""
     main_ticks: list[tuple[Any, ...]] = []
@@ -79,6 +81,7 @@ def test_a_branch_resumes_the_flight_exactly(perception: Perception) -> None:
     assert np.array_equal(twin.sim.vehicle.state.pos_ned_m, sim.vehicle.state.pos_ned_m)
 
 
+@pytest.mark.slow
 def test_labelling_a_flight_does_not_change_it(perception: Perception) -> None:
     """The label generation flies the race: pausing it every 10 ticks and rolling a strategy out from each
     pause leaves the race as it was, and each rollout's first tick is the race's next tick."""

@@ -37,6 +37,7 @@ def weights(data_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
+@pytest.mark.slow
 def test_generated_sets_are_complete_and_replayable(data_dir: Path) -> None:
     fs = load_frames(data_dir / "dronet_train")
     assert fs.images.shape == (32, 200, 200, 3) and fs.images.dtype == np.uint8
@@ -50,6 +51,7 @@ def test_generated_sets_are_complete_and_replayable(data_dir: Path) -> None:
     assert np.allclose(first.pose, fs.labels["pose"][0])
 
 
+@pytest.mark.slow
 def test_dronet_overfits_one_batch(data_dir: Path) -> None:
     torch.manual_seed(0)
     fs = load_frames(data_dir / "dronet_train")
@@ -67,6 +69,7 @@ def test_dronet_overfits_one_batch(data_dir: Path) -> None:
     assert losses[-1] < losses[0]
 
 
+@pytest.mark.slow
 def test_dronet_checkpoint_loads_and_predicts(weights: Path) -> None:
     model, norm, ckpt = load_dronet(weights / "dronet.pt")
     out = model(torch.full((2, 3, 200, 200), 128.0))
@@ -76,6 +79,7 @@ def test_dronet_checkpoint_loads_and_predicts(weights: Path) -> None:
         model(torch.zeros(1, 3, 100, 100))
 
 
+@pytest.mark.slow
 def test_covnet_labels_and_trains(data_dir: Path, weights: Path) -> None:
     cfg = CovnetTrainConfig(epochs=2, batch_size=16, max_steps=4, label_workers=1)
     result = train_covnet(data_dir, weights, cfg, dronet_path=str(weights / "dronet.pt"), progress=False)
@@ -87,6 +91,7 @@ def test_covnet_labels_and_trains(data_dir: Path, weights: Path) -> None:
     assert torch.isfinite(covnet_loss(var, sq, "mse")) and torch.isfinite(covnet_loss(var, sq, "nll"))
 
 
+@pytest.mark.slow
 def test_bad_weights_give_one_line_errors(weights: Path, tmp_path: Path, data_dir: Path,
                                           capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(ModelLoadError, match="no such weights file"):

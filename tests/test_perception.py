@@ -41,12 +41,14 @@ def _frames(n: int, seed: int = 0) -> np.ndarray:
     return np.random.default_rng(seed).integers(0, 256, (n, 200, 200, 3), dtype=np.uint8)
 
 
+@pytest.mark.slow
 def test_train_perception_writes_all_files(tiny: tuple[Path, Path]) -> None:
     _, out = tiny
     for name in ("dronet.pt", "covnet.pt", "covnet_nll.pt", "dronet.onnx", "covnet.onnx"):
         assert (out / name).is_file(), name
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("backend", ["torch", "onnx"])
 def test_ring_buffer_warms_up_then_reports_variances(tiny: tuple[Path, Path], backend: str) -> None:
     _, out = tiny
@@ -60,6 +62,7 @@ def test_ring_buffer_warms_up_then_reports_variances(tiny: tuple[Path, Path], ba
     assert p.step(_frames(1)[0]).warming_up
 
 
+@pytest.mark.slow
 def test_onnx_matches_torch_within_1e4(tiny: tuple[Path, Path]) -> None:
     _, out = tiny
     pt = load_perception("torch", out / "dronet.pt", out / "covnet.pt")
@@ -75,6 +78,7 @@ def test_onnx_matches_torch_within_1e4(tiny: tuple[Path, Path]) -> None:
             np.testing.assert_allclose(a.var, b.var, atol=1e-4, rtol=1e-4)
 
 
+@pytest.mark.slow
 def test_step_is_thread_safe(tiny: tuple[Path, Path]) -> None:
     """Concurrent steps are serialised: the buffer ends full and every call returns a whole estimate."""
     _, out = tiny
@@ -98,6 +102,7 @@ def test_step_is_thread_safe(tiny: tuple[Path, Path]) -> None:
     assert sum(not e.warming_up for e in results) == 24 - (SEQ_LEN - 1)
 
 
+@pytest.mark.slow
 def test_bad_frames_and_nan_outputs(tiny: tuple[Path, Path]) -> None:
     _, out = tiny
     p = load_perception("onnx", out / "dronet.onnx", out / "covnet.onnx")
@@ -120,6 +125,7 @@ def test_bad_frames_and_nan_outputs(tiny: tuple[Path, Path]) -> None:
     assert e.fault is not None and "non-finite" in e.fault and not e.gate_visible and q.buffered == 0
 
 
+@pytest.mark.slow
 def test_bad_weight_files_are_one_line_errors(tiny: tuple[Path, Path], tmp_path: Path,
                                               capsys: pytest.CaptureFixture[str]) -> None:
     _, out = tiny
@@ -141,6 +147,7 @@ def test_bad_weight_files_are_one_line_errors(tiny: tuple[Path, Path], tmp_path:
     assert len(err) == 1 and "no such weights file" in err[0]
 
 
+@pytest.mark.slow
 def test_export_cli_reports_parity(tiny: tuple[Path, Path], tmp_path: Path,
                                    capsys: pytest.CaptureFixture[str]) -> None:
     _, out = tiny
@@ -150,6 +157,7 @@ def test_export_cli_reports_parity(tiny: tuple[Path, Path], tmp_path: Path,
     assert res["max_abs_diff_dronet"] <= 1e-4 and res["max_abs_diff_covnet"] <= 1e-4
 
 
+@pytest.mark.slow
 def test_eval_perception_json_has_the_contract_keys(tiny: tuple[Path, Path], tmp_path: Path,
                                                     capsys: pytest.CaptureFixture[str]) -> None:
     data, out = tiny

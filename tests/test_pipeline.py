@@ -29,6 +29,7 @@ def perception():  # type: ignore[no-untyped-def]
     return load_perception("onnx", threads=1)
 
 
+@pytest.mark.slow
 def test_min_vel_flies_the_paper_course_clean(perception) -> None:  # type: ignore[no-untyped-def]
     r = run_lockstep(load_track("paper"), "min-vel", perception, RunConfig(noise="none", seed=1_000_000)).to_json()
     assert SIM_KEYS <= set(r)
@@ -36,6 +37,7 @@ def test_min_vel_flies_the_paper_course_clean(perception) -> None:  # type: igno
     assert abs(sum(r["planner_share"].values()) - 1.0) < 1e-3 and r["planner_share"]["min-vel"] > 0.9
 
 
+@pytest.mark.slow
 def test_setpoints_stay_continuous_across_ticks(perception) -> None:  # type: ignore[no-untyped-def]
     """Each new plan starts where the last one commanded: p and v never jump between ticks."""
     seed = 1_000_003
@@ -59,6 +61,7 @@ def test_setpoints_stay_continuous_across_ticks(perception) -> None:  # type: ig
     assert len(jumps) > 30 and max(jumps) < 1e-6
 
 
+@pytest.mark.slow
 def test_sim_cli_flies_a_random_course_and_writes_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     rc = main(["sim", "--planner", "min-jerk-stop", "--track", "random:1000004", "--noise", "paper", "--quiet",
                "--json", "--out", str(tmp_path)])
@@ -74,6 +77,7 @@ def test_missing_switcher_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixt
     assert len(err) == 1 and "no such weights file" in err[0]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("planner", ["uds", "threshold"])
 def test_learned_and_threshold_selectors_fly(planner: str, perception) -> None:  # type: ignore[no-untyped-def]
     r = run_lockstep(load_track("paper"), planner, perception, RunConfig(noise="none", seed=1_000_000)).to_json()

@@ -30,6 +30,7 @@ def test_cubic_meets_p_and_v(p0, v0, pf, vf, t_f) -> None:
         assert np.allclose(ps, p, atol=TOL, rtol=0) and np.allclose(vs, v, atol=TOL, rtol=0)
 
 
+@pytest.mark.slow
 @given(pos, vel, acc, pos, vel, acc, dur)
 def test_quintic_meets_p_v_a(p0, v0, a0, pf, vf, af, t_f) -> None:
     c = poly.quintic(p0, v0, a0, pf, vf, af, t_f)

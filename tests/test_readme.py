@@ -94,6 +94,7 @@ def _lockstep_argv(command: str) -> list[str]:
     return _uds_argv(command)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("command", sorted(RUN_LOCKSTEP))
 def test_a_lockstep_race_command_flies(command: str) -> None:
     import json

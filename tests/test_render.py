@@ -162,6 +162,7 @@ def test_gate_centre_projects_to_opening_centroid(dist: float, lat: float, vert:
     assert math.hypot(m["m10"] / m["m00"] - cu, m["m01"] / m["m00"] - cv_) < 1.0
 
 
+@pytest.mark.slow
 @SETTINGS
 @given(x=st.floats(-0.3, 0.3), y=st.floats(-0.65, 0.65), z=st.floats(-0.65, 0.65), roll=st.floats(-math.pi, math.pi),
        pitch=st.floats(-1.4, 1.4), yaw=st.floats(-math.pi, math.pi))
@@ -189,6 +190,7 @@ def test_inside_gate_plane_explicit(yaw: float) -> None:
     assert_bars_match(renderer, ONE_GATE, pos, rot, img)
 
 
+@pytest.mark.slow
 @SETTINGS
 @given(dist=st.floats(0.3, 12.0), lat=st.floats(-4.0, 4.0), vert=st.floats(-1.5, 1.5),
        yaw=st.floats(-math.pi, math.pi), roll=st.floats(-1.0, 1.0), pitch=st.floats(-0.8, 0.8))
@@ -271,6 +273,7 @@ def test_without_visibility_same_pixels_and_no_gate() -> None:
 # ------------------------------------------------------------------------ style
 
 
+@pytest.mark.slow
 def test_same_seed_same_pixels_different_seed_different_style() -> None:
     pos, rot = np.array([1.0, 0.0, -2.0]), euler_to_rot(0.1, -0.05, 0.1)
     imgs = [Renderer(paper_track(), CAM, seed=s, distractors=6).render(pos, rot, 0).image_rgb for s in (11, 11, 12)]

@@ -47,6 +47,7 @@ def test_switcher_card_describes_the_shipped_switcher() -> None:
     assert meta["source_sha256"] == card["sha256"], "switcher.npz was exported from another switcher.pt"
 
 
+@pytest.mark.slow
 def test_dronet_beats_a_constant_prediction(heavy_flight: list) -> None:  # type: ignore[type-arg]
     import torch
 
@@ -63,6 +64,7 @@ def test_dronet_beats_a_constant_prediction(heavy_flight: list) -> None:  # type
     assert np.all(err[1:] < 0.6 * const[1:])
 
 
+@pytest.mark.slow
 def test_covnet_variance_rises_with_disturbance(heavy_flight: list) -> None:  # type: ignore[type-arg]
     p = load_perception("onnx")
     clean, disturbed = [], []
@@ -77,6 +79,7 @@ def test_covnet_variance_rises_with_disturbance(heavy_flight: list) -> None:  # 
     assert np.mean(disturbed) > 1.5 * np.mean(clean)
 
 
+@pytest.mark.slow
 def test_onnx_and_torch_agree_on_real_frames(heavy_flight: list) -> None:  # type: ignore[type-arg]
     a, b = load_perception("torch"), load_perception("onnx")
     for f in heavy_flight[:16]:

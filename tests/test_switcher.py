@@ -84,6 +84,7 @@ def test_threshold_tuner_finds_the_regimes() -> None:
     assert th["strategies"][0] == "min-acc" and th["strategies"][-1] == "safe"
 
 
+@pytest.mark.slow
 def test_label_generation_and_training_smoke(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     data = tmp_path / "planner"
     assert main(["data", "planner", "--flights", "2", "--flight-limit", "4", "--horizon", "0.6", "--workers", "1",
@@ -147,6 +148,7 @@ def test_missing_planner_data_is_one_line(tmp_path: Path, capsys: pytest.Capture
     assert len(err) == 1 and "uds data planner" in err[0]
 
 
+@pytest.mark.slow
 def test_labels_restricted_to_two_classes_match_the_full_run(tmp_path: Path,
                                                              capsys: pytest.CaptureFixture[str]) -> None:
     # Each class is rolled out from its own copy of the snapshot, so labelling only min-acc and min-jerk
