@@ -4,19 +4,13 @@ lock-step race against the real-time MAVLink race for the same seed and course."
 from __future__ import annotations
 
 import json
-import os
-import signal
 import socket
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import pytest
 
 from app.flight.assemble import make_selector
 from app.flight.config import parse_config
-from app.flight.flight_log import read_log
 from models.runtime.perception import load_perception
 from sim_bridge.flights.mavlink_race import fly_mavlink
 from sim_bridge.flights.race import fly_lockstep
@@ -34,51 +28,6 @@ def free_port(kind: int) -> int:
     with socket.socket(socket.AF_INET, kind) as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
-
-
-def test_uds_fly_against_uds_sitl_in_two_processes(tmp_path: Path) -> None:
-    track = tmp_path / "two.json"
-    track.write_text(json.dumps(TWO_GATES))
-    udp, cam = free_port(socket.SOCK_DGRAM), free_port(socket.SOCK_STREAM)
-    cfg = tmp_path / "fly.toml"
-    cfg.write_text(f"""
-[link]
-url = "udpin://127.0.0.1:{udp}"
-connect_timeout_s = 15.0
-[camera]
-source = "http://127.0.0.1:{cam}/stream.mjpg"
-[course]
-track = "two.json"
-[mission]
-start = "immediately"
-time_limit_s = 40.0
-[log]
-dir = "logs"
-""")
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    sitl = subprocess.Popen([sys.executable, "-m", "app", "sitl", "--mavlink", f"udpout://127.0.0.1:{udp}",
-                             "--camera-port", str(cam), "--track", str(track), "--noise", "none"],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
-    try:
-        assert sitl.stdout is not None
-        deadline = time.monotonic() + 30.0
-        while time.monotonic() < deadline:
-            line = sitl.stdout.readline()
-            if "camera on" in line or not line:
-                break
-        fly = subprocess.run([sys.executable, "-m", "app", "fly", "--config", str(cfg)], capture_output=True,
-                             text=True, timeout=120, env=env)
-    finally:
-        sitl.send_signal(signal.SIGINT)
-        sitl_out, _ = sitl.communicate(timeout=20)
-    assert fly.returncode == 0, fly.stderr[-2000:]
-    assert "landed, course_done" in fly.stderr
-    logs = list((tmp_path / "logs").glob("flight-*.jsonl"))
-    assert len(logs) == 1
-    records = read_log(logs[0])
-    assert records[0]["kind"] == "start" and records[-1]["kind"] == "end" and records[-1]["exit_code"] == 0
-    assert sum(r["kind"] == "tick" for r in records) > 20
-    assert "gates 2/2, outcome success" in sitl_out
 
 
 def test_lockstep_and_mavlink_fly_the_same_program() -> None:

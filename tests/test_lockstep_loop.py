@@ -86,7 +86,7 @@ def test_labelling_a_flight_does_not_change_it(perception: Perception) -> None:
     """The label generation flies the race: pausing it every 10 ticks and rolling a strategy out from each
     pause leaves the race as it was, and each rollout's first tick is the race's next tick."""
     track = load_track(f"random:{SEED}")
-    cfg = flight_config("min-jerk", RunConfig(seed=SEED))
+    cfg = flight_config("min-jerk", RunConfig(seed=SEED, time_limit_s=7.0))  # the first gates are enough
 
     def fly(on_window: Any) -> Any:
         ticks: list[tuple[Any, ...]] = []

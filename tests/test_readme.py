@@ -32,9 +32,6 @@ RUN_LOCKSTEP = {
     "make sim",
     ".venv/bin/uds sim --planner uds --transport lockstep --track random:1000001 --noise paper --json",
 }
-RUN_REALTIME = {
-    ".venv/bin/uds sim --planner uds --transport mavlink --track paper --noise none --json",
-}
 TWO_TERMINALS = (
     ".venv/bin/uds sitl --mavlink udpout://127.0.0.1:14540 --track paper --noise paper",
     ".venv/bin/uds fly --config systemd/uds-sitl.toml",
@@ -59,7 +56,7 @@ def _uds_argv(command: str) -> list[str]:
 
 
 def test_every_readme_command_is_checked_here() -> None:
-    known = PARSED_ONLY | RUN_LOCKSTEP | RUN_REALTIME | set(TWO_TERMINALS)
+    known = PARSED_ONLY | RUN_LOCKSTEP | set(TWO_TERMINALS)
     commands = readme_commands()
     assert set(commands) == known, f"unchecked: {set(commands) - known}; gone: {known - set(commands)}"
 
@@ -78,7 +75,7 @@ def test_a_command_that_cannot_run_here_parses(command: str) -> None:
 
 def _make(target: str, dry: bool) -> subprocess.CompletedProcess[str]:
     # -o: never reinstall the environment from inside a test (the stamp counts as up to date)
-    cmd = ["make", "-o", ".venv/.installed"] + (["-n"] if dry else []) + [target]
+    cmd = ["make", "--no-print-directory", "-o", ".venv/.installed"] + (["-n"] if dry else []) + [target]
     return subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
 
 
@@ -110,20 +107,13 @@ def test_a_lockstep_race_command_flies(command: str) -> None:
 
 
 @pytest.mark.e2e
-@pytest.mark.parametrize("command", sorted(RUN_REALTIME))
-def test_a_realtime_race_command_flies(command: str) -> None:
-    import json
-
-    out = subprocess.run(UDS + _uds_argv(command), cwd=ROOT, capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
-    result = json.loads(out.stdout.strip().splitlines()[-1])
-    assert result["success"], result
-
-
-@pytest.mark.e2e
 def test_the_two_terminal_flight_lands_and_exits_0(tmp_path: Path) -> None:
-    """`uds sitl` in one terminal, `uds fly --config systemd/uds-sitl.toml` in the other: the config names
-    fixed ports (14540, 8554), so this test runs alone on them (the rest use ephemeral ports)."""
+    """`uds sitl` in one terminal, `uds fly --config systemd/uds-sitl.toml` in the other: two processes, the
+    MAVLink link and the MJPEG camera between them, the flight program landing on its own and the fake PX4's
+    referee seeing every gate. The config names fixed ports (14540, 8554); every other test uses ephemeral
+    ones."""
+    from app.flight.flight_log import read_log
+
     sitl = subprocess.Popen(UDS + _uds_argv(TWO_TERMINALS[0]), cwd=ROOT, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, start_new_session=True)
     try:
@@ -133,16 +123,20 @@ def test_the_two_terminal_flight_lands_and_exits_0(tmp_path: Path) -> None:
         while "camera on" not in seen and time.monotonic() < deadline and sitl.poll() is None:
             seen += sitl.stdout.readline()
         assert "camera on" in seen, seen
-        env = dict(os.environ)
         fly = subprocess.run(UDS + _uds_argv(TWO_TERMINALS[1]) + ["--log-dir", str(tmp_path)], cwd=ROOT,
-                             capture_output=True, text=True, timeout=240, env=env)
-        assert fly.returncode == 0, fly.stderr[-3000:]
-        assert "landed" in fly.stderr, fly.stderr[-2000:]
-        assert list(tmp_path.glob("flight-*.jsonl")), "no flight log written"
+                             capture_output=True, text=True, timeout=240)
     finally:
         os.killpg(sitl.pid, signal.SIGINT)
         try:
-            sitl.wait(timeout=20)
+            sitl_out, _ = sitl.communicate(timeout=20)
         except subprocess.TimeoutExpired:
             os.killpg(sitl.pid, signal.SIGKILL)
-            sitl.wait()
+            sitl_out, _ = sitl.communicate()
+    assert fly.returncode == 0, fly.stderr[-3000:]
+    assert "landed, course_done" in fly.stderr, fly.stderr[-2000:]
+    logs = list(tmp_path.glob("flight-*.jsonl"))
+    assert len(logs) == 1, "one flight, one log"
+    records = read_log(logs[0])
+    assert records[0]["kind"] == "start" and records[-1]["kind"] == "end" and records[-1]["exit_code"] == 0
+    assert sum(r["kind"] == "tick" for r in records) > 20
+    assert "gates 7/7, outcome success" in seen + sitl_out, (seen + sitl_out)[-2000:]
