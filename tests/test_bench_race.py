@@ -95,7 +95,7 @@ def test_table_puts_ours_beside_the_paper() -> None:
 def bench(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], Path]:
     from sim_bridge.bench.race import run_bench_race, write_outputs
 
-    r = run_bench_race(2, ["min-jerk", "uds"], jobs=1, progress=False)
+    r = run_bench_race(2, ["min-acc", "uds"], jobs=1, progress=False)  # min-acc crashes on seed 1,000,000
     out = tmp_path_factory.mktemp("bench_race")
     write_outputs(r, out)
     return r, out
@@ -111,8 +111,8 @@ def test_smoke_traces(bench: tuple[dict[str, Any], Path]) -> None:
         assert n > 10 and all(len(tr[k]) == n for k in ("sigma2_sum", "strategy", "north_m", "east_m"))
         assert all(b > a for a, b in zip(tr["t_s"], tr["t_s"][1:], strict=False))
         assert any(s is not None for s in tr["sigma2_sum"])  # CovNet warms up within the race
-        if f["planner"] == "min-jerk":
-            assert set(tr["strategy"]) <= {"min-jerk", "safe"}
+        if f["planner"] == "min-acc":
+            assert set(tr["strategy"]) <= {"min-acc", "safe"}
     for run in r["runs"]:
         assert run["mean_speed_m_s"] is not None and 0.5 < run["mean_speed_m_s"] < 20.0
 
@@ -127,12 +127,23 @@ def test_smoke_outputs(bench: tuple[dict[str, Any], Path]) -> None:
         a = m["agile_share_sigma_quartiles"]
         assert set(a) == {"low", "high", "cuts"} and a["cuts"][0] <= a["cuts"][1]
     assert saved["methods"]["uds"]["agile_share_sigma_quartiles"]["cuts"] == \
-        saved["methods"]["min-jerk"]["agile_share_sigma_quartiles"]["cuts"]
+        saved["methods"]["min-acc"]["agile_share_sigma_quartiles"]["cuts"]
     for name in ("tradeoff.png", "sigma_timeline.png", "trajectories.png"):
         img = cv2.imread(str(out / name))
         assert img is not None and img.shape[0] > 200 and img.shape[1] > 200, name
     assert not (out / "success.png").exists()
     assert "paper lap time" in (out / "table.md").read_text()
+
+
+@pytest.mark.slow
+def test_smoke_explains_every_crash(bench: tuple[dict[str, Any], Path]) -> None:
+    """Every crash the referee calls gets a cause from the crash anatomy, in the result and in the table."""
+    r, out = bench
+    assert sum(sum(m["crashes"].values()) for m in r["methods"].values()) >= 1
+    for m in r["methods"].values():
+        assert m["flights"] == 2
+        assert sum(m["crash_causes"].values()) == sum(m["crashes"].values())
+    assert "crash causes" in (out / "table.md").read_text()
 
 
 @pytest.mark.slow

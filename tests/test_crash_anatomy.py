@@ -60,15 +60,3 @@ def test_switching_and_commit_estimate() -> None:
     ticks[10]["gate_pos_ned_m"] = [6.0, 0.9, -2.0]  # the estimate it committed to was off, later ones were not
     a = crash_anatomy(ticks, truth(len(ticks)), GATES, [], 1.95)
     assert a.cause == "perception" and a.estimate_error_m == pytest.approx(0.9)
-
-
-@pytest.mark.slow
-def test_bench_race_smoke_reports_causes_for_every_crash(tmp_path: Any) -> None:
-    from sim_bridge.bench.race import run_bench_race, write_outputs
-
-    r = run_bench_race(2, ["min-acc", "threshold"], jobs=1, progress=False)
-    for m in r["methods"].values():
-        assert m["flights"] == 2
-        assert sum(m["crash_causes"].values()) == sum(m["crashes"].values())
-    write_outputs(r, tmp_path)
-    assert "crash causes" in (tmp_path / "table.md").read_text()
