@@ -24,12 +24,12 @@ demo: $(STAMP)
 # The whole suite in two passes: the CPU-bound tests on two workers, then the real-time flights over MAVLink
 # (the `e2e` marker), which mostly wait on the clock, on four.
 test: $(STAMP)
-	$(BIN)/python -m pytest -m "not e2e" -n 2
-	$(BIN)/python -m pytest -m e2e -n 4
+	$(BIN)/python -m pytest -m "not e2e" -n 2 --dist worksteal
+	$(BIN)/python -m pytest -m e2e -n 4 --dist worksteal
 
 # The edit loop: the unit and property tests (neither `e2e` nor `slow`), under a minute.
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -m "not e2e and not slow" -n 2
+	$(BIN)/python -m pytest -m "not e2e and not slow" -n 2 --dist worksteal
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
