@@ -78,15 +78,14 @@ async def fly_once(cfg: FlyConfig, course: Course, perception: Perception, selec
             log.write("end", time.monotonic(), phase=Phase.PREFLIGHT, reason=Reason.SHUTDOWN, detail=detail,
                       exit_code=0, ticks=0)
             return FlightResult(0, Phase.PREFLIGHT, Reason.SHUTDOWN, detail)
-        ap = MavsdkAutopilot(command_timeout_s=cfg.link.command_timeout_s)
         try:
-            core = build_core(cfg, course, perception, selector, log, priors=priors)
-            if on_core is not None:
-                on_core(core)
-            return await Flight(flight_settings(cfg), ap, camera, core, log, on_setpoint=on_setpoint,
-                                signals=signals).run(stop)
-        finally:
-            await ap.close()
+            async with MavsdkAutopilot(command_timeout_s=cfg.link.command_timeout_s) as ap:
+                core = build_core(cfg, course, perception, selector, log, priors=priors)
+                if on_core is not None:
+                    on_core(core)
+                return await Flight(flight_settings(cfg), ap, camera, core, log, on_setpoint=on_setpoint,
+                                    signals=signals).run(stop)
+        finally:  # after the autopilot's link is closed; closing the camera joins its reader thread
             await loop.run_in_executor(None, camera.close)
     finally:
         signals.uninstall(loop)

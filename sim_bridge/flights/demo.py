@@ -104,38 +104,37 @@ async def _run_mavlink(course: Track, seed: int, noise: str, verbose: bool) -> S
     if verbose:
         print(f"fake PX4 on {fake.bound_url}, camera on {stream.url}", flush=True)
     pilot = ScriptedPilot(course)
-    ap = MavsdkAutopilot()
     try:
-        await ap.connect(fake.client_url, timeout_s=10.0)
-        await ap.wait_healthy(timeout_s=10.0)
-        await ap.arm()
-        await ap.start_offboard(_initial(pilot.setpoint(0.0)))
-        if verbose:
-            print("armed, offboard: flying the course", flush=True)
-        t0 = time.monotonic()
-        seen = 0
-        period = 1.0 / SETPOINT_HZ
-        next_t = t0
-        while fake.snapshot().outcome is None and time.monotonic() - t0 < course_time_limit(pilot):
-            sp = pilot.setpoint(time.monotonic() - t0)
-            ap.set_position_velocity_acceleration_ned(sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2,
-                                                      sp.yaw_rad or 0.0)
-            events = vehicle.events[seen:]  # append-only list: a slice is a consistent snapshot
-            for ev in events:
+        async with MavsdkAutopilot() as ap:
+            await ap.connect(fake.client_url, timeout_s=10.0)
+            await ap.wait_healthy(timeout_s=10.0)
+            await ap.arm()
+            await ap.start_offboard(_initial(pilot.setpoint(0.0)))
+            if verbose:
+                print("armed, offboard: flying the course", flush=True)
+            t0 = time.monotonic()
+            seen = 0
+            period = 1.0 / SETPOINT_HZ
+            next_t = t0
+            while fake.snapshot().outcome is None and time.monotonic() - t0 < course_time_limit(pilot):
+                sp = pilot.setpoint(time.monotonic() - t0)
+                ap.set_position_velocity_acceleration_ned(sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2,
+                                                          sp.yaw_rad or 0.0)
+                events = vehicle.events[seen:]  # append-only list: a slice is a consistent snapshot
+                for ev in events:
+                    show(ev)
+                seen += len(events)
+                next_t += period
+                await asyncio.sleep(max(0.0, next_t - time.monotonic()))
+            for ev in vehicle.events[seen:]:
                 show(ev)
-            seen += len(events)
-            next_t += period
-            await asyncio.sleep(max(0.0, next_t - time.monotonic()))
-        for ev in vehicle.events[seen:]:
-            show(ev)
-        await ap.land()
-        deadline = time.monotonic() + 20.0
-        while ap.telemetry().armed and time.monotonic() < deadline:
-            await asyncio.sleep(0.1)
-        if verbose:
-            print(f"landed, {'disarmed' if not ap.telemetry().armed else 'still armed'}", flush=True)
+            await ap.land()
+            deadline = time.monotonic() + 20.0
+            while ap.telemetry().armed and time.monotonic() < deadline:
+                await asyncio.sleep(0.1)
+            if verbose:
+                print(f"landed, {'disarmed' if not ap.telemetry().armed else 'still armed'}", flush=True)
     finally:
-        await ap.close()
         stop.set()
         thread.join(timeout=5.0)
         fake.close()
