@@ -106,9 +106,12 @@ async def test_mavsdk_flies_paper_course_through_fake_px4(fake: FakePx4, autopil
     assert len(samples) > 200
     assert max(errors) < 0.05, f"worst telemetry error {max(errors):.3f} m"
 
-    # Hovering at the end: what MAVSDK reports now matches the simulator now.
+    # Hovering at the end: MAVSDK's newest sample is still the truth of the moment it was sent. Compared with
+    # the truth of the same 150 ms window as above, not with the simulator "now": under load the newest sample
+    # can be a few tens of milliseconds old while the drone still drifts a few cm/s.
     tel, snap = autopilot.telemetry(), fake.snapshot()
-    assert np.linalg.norm(tel.pos_ned_m - snap.pos_ned_m) < 0.05
+    t_tel = tel.t_s - fake.t0_mono_s
+    assert truth.nearest_error_m(tel.pos_ned_m, t_tel - 0.15, t_tel) < 0.05
     assert np.allclose(np.abs(tel.quat_wxyz), np.abs(snap.quat_wxyz), atol=0.01)
     assert tel.armed and tel.flight_mode == "OFFBOARD" and tel.in_air
 
