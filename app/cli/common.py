@@ -30,7 +30,8 @@ class UserError(Exception):
 class JsonResult(Protocol):
     """A command's typed result: written as JSON once, here at the command line."""
 
-    def to_json(self) -> dict[str, Any]: ...
+    def to_json(self) -> dict[str, Any]:
+        """The result as the JSON object `--out` writes and `--json` prints."""
 
 
 def emit(result: JsonResult | dict[str, Any], args: argparse.Namespace) -> None:

@@ -4,6 +4,9 @@ lock-step simulator, the fake PX4), and the modes that mean a pilot flies the ve
 from __future__ import annotations
 
 from enum import Enum
+from typing import TypeVar
+
+_R = TypeVar("_R", bound="Reported")
 
 
 class NamedEnum(str, Enum):
@@ -13,7 +16,15 @@ class NamedEnum(str, Enum):
         return str(self.value)
 
 
-class FlightMode(NamedEnum):
+class Reported(NamedEnum):
+    """A state an autopilot reports by name: a name the enum does not know reads as its UNKNOWN member."""
+
+    @classmethod
+    def named(cls: type[_R], name: str) -> _R:
+        return cls.__members__.get(name, cls.__members__["UNKNOWN"])
+
+
+class FlightMode(Reported):
     """PX4's flight modes as every autopilot implementation reports them (a mode it does not name: UNKNOWN)."""
 
     MANUAL = "MANUAL"
@@ -30,21 +41,13 @@ class FlightMode(NamedEnum):
     READY = "READY"
     UNKNOWN = "UNKNOWN"
 
-    @classmethod
-    def named(cls, name: str) -> FlightMode:
-        return cls.__members__.get(name, cls.UNKNOWN)
 
-
-class LandedState(NamedEnum):
+class LandedState(Reported):
     ON_GROUND = "ON_GROUND"
     TAKING_OFF = "TAKING_OFF"
     IN_AIR = "IN_AIR"
     LANDING = "LANDING"
     UNKNOWN = "UNKNOWN"
-
-    @classmethod
-    def named(cls, name: str) -> LandedState:
-        return cls.__members__.get(name, cls.UNKNOWN)
 
 
 # Modes the program never asks for: seeing one means a pilot (or PX4 itself) took the vehicle.
