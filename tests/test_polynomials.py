@@ -74,3 +74,23 @@ def test_closed_forms_match_linear_solve() -> None:
 def test_bad_duration(bad: float) -> None:
     with pytest.raises(ValueError):
         poly.cubic(0, 0, 1, 0, bad)
+
+
+def _sample_as_arrays(c: np.ndarray, t: float) -> tuple[np.ndarray, ...]:
+    """The array form of Horner's rule, written out: what `poly.sample` must equal bit for bit."""
+    def horner(k: np.ndarray) -> np.ndarray:
+        out = np.zeros(k.shape[0])
+        for j in range(k.shape[1] - 1, -1, -1):
+            out = out * t + k[:, j]
+        return out
+    d1 = poly.derivative(c)
+    return horner(c), horner(d1), horner(poly.derivative(d1))
+
+
+@given(arrays(np.float64, st.tuples(st.integers(1, 4), st.integers(1, 7)), elements=st.floats(-1e6, 1e6)),
+       st.floats(0.0, 20.0))
+def test_float_horner_is_the_array_form_bit_for_bit(c: np.ndarray, t: float) -> None:
+    got, want = poly.sample(c, t), _sample_as_arrays(c, t)
+    for g, w in zip(got, want, strict=True):
+        assert g.shape == w.shape and g.tobytes() == w.tobytes()
+    assert poly.evaluate(c, t).tobytes() == want[0].tobytes()

@@ -47,7 +47,12 @@ class FreshnessRules:
 
 
 def _norm(v: FloatArray) -> float:
-    return float(np.linalg.norm(np.asarray(v, float)))
+    a = np.asarray(v, float).ravel()
+    return math.sqrt(float(a.dot(a)))  # np.linalg.norm, bit for bit, without its per-call checks
+
+
+def _all_finite(*arrays: FloatArray) -> bool:
+    return all(math.isfinite(x) for a in arrays for x in a.ravel().tolist())
 
 
 class TelemetryFreshness:
@@ -66,7 +71,7 @@ class TelemetryFreshness:
         """`arrival_t_s`: when the newest sample arrived (local clock; `t_s` when not given)."""
         r = self.rules
         pos, vel = np.asarray(pos_ned_m, float), np.asarray(vel_ned_m_s, float)
-        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))):
+        if not _all_finite(pos, vel):
             return None  # non-finite telemetry has its own rule
         values = pos.tobytes() + vel.tobytes()
         if values != self._values:

@@ -69,16 +69,32 @@ def derivative(coeffs: FloatArray) -> FloatArray:
     return coeffs[:, 1:] * np.arange(1, deg + 1, dtype=float)
 
 
+# Horner's rule over plain floats: the setpoint stream samples three axes at 50 Hz, where numpy's per-call
+# cost is most of the time. The same IEEE operations in the same order as the array form, so bit for bit the
+# same values (a test checks it against `derivative` and the array form).
+
+def _horner(rows: list[list[float]], t_s: float) -> FloatArray:
+    out = []
+    for row in rows:
+        acc = 0.0
+        for c in reversed(row):
+            acc = acc * t_s + c
+        out.append(acc)
+    return np.array(out)
+
+
+def _derivative_rows(rows: list[list[float]]) -> list[list[float]]:
+    return [[k * c for k, c in enumerate(row)][1:] or [0.0] for row in rows]
+
+
 def evaluate(coeffs: FloatArray, t_s: float) -> FloatArray:
     """p(t) per axis by Horner's rule."""
-    out = np.zeros(coeffs.shape[0])
-    for k in range(coeffs.shape[1] - 1, -1, -1):
-        out = out * t_s + coeffs[:, k]
-    return out
+    return _horner(np.asarray(coeffs, float).tolist(), float(t_s))
 
 
 def sample(coeffs: FloatArray, t_s: float) -> tuple[FloatArray, FloatArray, FloatArray]:
     """(p, v, a) at t."""
-    d1 = derivative(coeffs)
-    d2 = derivative(d1)
-    return evaluate(coeffs, t_s), evaluate(d1, t_s), evaluate(d2, t_s)
+    rows = np.asarray(coeffs, float).tolist()
+    d1 = _derivative_rows(rows)
+    t = float(t_s)
+    return _horner(rows, t), _horner(d1, t), _horner(_derivative_rows(d1), t)

@@ -98,8 +98,10 @@ def limit_setpoint(pos_ned_m: FloatArray, vel_ned_m_s: FloatArray, acc_ned_m_s2:
     v = np.asarray(vel_ned_m_s, float)
     a = np.asarray(acc_ned_m_s2, float)
     flags: list[str] = []
-    # NaN fails too (the max of an array holding NaN is NaN)
-    sane = bool(np.abs(np.concatenate((p, v, a))).max() <= SANE_ABS) and abs(yaw_rad) <= SANE_ABS
+    # Plain floats where they are cheaper than numpy's per-call cost: this runs at the setpoint rate.
+    # NaN fails too (a comparison with NaN is false).
+    sane = all(abs(x) <= SANE_ABS for x in (*p.ravel().tolist(), *v.ravel().tolist(), *a.ravel().tolist())) \
+        and abs(yaw_rad) <= SANE_ABS
     if not sane:
         p = np.asarray(fallback_pos_ned_m, float).copy()
         if not np.all(np.isfinite(p)):
@@ -108,7 +110,8 @@ def limit_setpoint(pos_ned_m: FloatArray, vel_ned_m_s: FloatArray, acc_ned_m_s2:
         yaw_rad = fallback_yaw_rad if math.isfinite(fallback_yaw_rad) else 0.0
         flags.append("non_finite")
     clamped = limits.fence.clamp(p)
-    if not bool(np.all(np.abs(clamped - p) <= 1e-9 + 1e-5 * np.abs(p))):  # np.allclose(clamped, p, atol=1e-9)
+    if not all(abs(c - x) <= 1e-9 + 1e-5 * abs(x)  # np.allclose(clamped, p, atol=1e-9)
+               for c, x in zip(clamped.tolist(), p.tolist(), strict=True)):
         lo, hi = np.asarray(limits.fence.min_ned_m), np.asarray(limits.fence.max_ned_m)
         v = v.copy()
         a = a.copy()
@@ -124,7 +127,7 @@ def limit_setpoint(pos_ned_m: FloatArray, vel_ned_m_s: FloatArray, acc_ned_m_s2:
             a -= max(0.0, float(a @ out)) * out
         p = clamped
         flags.append("geofence")
-    speed = float(np.linalg.norm(v))
+    speed = math.sqrt(float(v.dot(v)))  # np.linalg.norm(v), bit for bit
     if speed > limits.max_speed_m_s:
         v = v * (limits.max_speed_m_s / speed)
         flags.append("speed")

@@ -71,7 +71,13 @@ class _TimedPerception:
 
 
 def _finite(*arrays: FloatArray) -> bool:
-    return bool(np.isfinite(np.concatenate([np.ravel(a) for a in arrays])).all())
+    # Plain floats: a dozen values at the setpoint rate, where numpy's per-call cost dominates.
+    return all(math.isfinite(x) for a in arrays for x in np.ravel(a).tolist())
+
+
+def _norm(v: FloatArray) -> float:
+    """np.linalg.norm of a float vector, bit for bit (it is √(v·v)), without its per-call checks."""
+    return math.sqrt(float(v.dot(v)))
 
 
 def vehicle_state(tel: VehicleTelemetry) -> VehicleState:
@@ -187,8 +193,8 @@ class FlightCore:
         vel = np.asarray(tel.vel_ned_m_s, float)
         finite = _finite(pos, vel, tel.quat_wxyz, tel.omega_body_rad_s)
         age = t_s - tel.t_s if math.isfinite(tel.t_s) else math.inf
-        reached = finite and abs(pos[2] - self._climb_target[2]) < CLIMB_TOL_M and \
-            float(np.linalg.norm(vel)) < CLIMB_TOL_M_S
+        speed = _norm(vel)
+        reached = finite and abs(pos[2] - self._climb_target[2]) < CLIMB_TOL_M and speed < CLIMB_TOL_M_S
         race_t0 = self._race_t0 if math.isfinite(self._race_t0) else t_s
         cmd = self._last_sp
         # not TAKING_OFF: still on the ground, spinning up
@@ -200,7 +206,7 @@ class FlightCore:
             self.log.write("safety", t_s, event="telemetry_stale", detail=stale)
         self._stale = stale
         on_ground = finite and tel.landed_state is LandedState.ON_GROUND and \
-            float(np.linalg.norm(vel)) < self.mission.rules.ground_speed_m_s
+            speed < self.mission.rules.ground_speed_m_s
         return MissionInputs(
             t_s=t_s, connected=tel.connected, telemetry_age_s=max(0.0, age), telemetry_finite=finite,
             armed=tel.armed, flight_mode=tel.flight_mode, battery_pct=tel.battery_pct,
