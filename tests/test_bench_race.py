@@ -13,7 +13,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from sim_bridge.bench.race import agile_share_by_sigma, table_md, wilson
+from sim_bridge.bench.race import RaceBench, agile_share_by_sigma, table_md, wilson
 
 
 @given(st.integers(0, 500).flatmap(lambda n: st.tuples(st.integers(0, n), st.just(n))))
@@ -92,7 +92,7 @@ def test_table_puts_ours_beside_the_paper() -> None:
 
 
 @pytest.fixture(scope="module")
-def bench(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], Path]:
+def bench(tmp_path_factory: pytest.TempPathFactory) -> tuple[RaceBench, Path]:
     from sim_bridge.bench.race import run_bench_race, write_outputs
 
     r = run_bench_race(2, ["min-acc", "uds"], jobs=1, progress=False)  # min-acc crashes on seed 1,000,000
@@ -102,10 +102,10 @@ def bench(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], Pat
 
 
 @pytest.mark.slow
-def test_smoke_traces(bench: tuple[dict[str, Any], Path]) -> None:
+def test_smoke_traces(bench: tuple[RaceBench, Path]) -> None:
     r, _ = bench
-    assert len(r["traces"]) == 4
-    for f in r["traces"]:
+    assert len(r.traces) == 4
+    for f in r.traces:
         tr = f["trace"]
         n = len(tr["t_s"])
         assert n > 10 and all(len(tr[k]) == n for k in ("sigma2_sum", "strategy", "north_m", "east_m"))
@@ -113,12 +113,12 @@ def test_smoke_traces(bench: tuple[dict[str, Any], Path]) -> None:
         assert any(s is not None for s in tr["sigma2_sum"])  # CovNet warms up within the race
         if f["planner"] == "min-acc":
             assert set(tr["strategy"]) <= {"min-acc", "safe"}
-    for run in r["runs"]:
+    for run in r.runs:
         assert run["mean_speed_m_s"] is not None and 0.5 < run["mean_speed_m_s"] < 20.0
 
 
 @pytest.mark.slow
-def test_smoke_outputs(bench: tuple[dict[str, Any], Path]) -> None:
+def test_smoke_outputs(bench: tuple[RaceBench, Path]) -> None:
     _, out = bench
     saved = json.loads((out / "result.json").read_text())
     assert "traces" not in saved and all("trace" not in run for run in saved["runs"])
@@ -136,18 +136,18 @@ def test_smoke_outputs(bench: tuple[dict[str, Any], Path]) -> None:
 
 
 @pytest.mark.slow
-def test_smoke_explains_every_crash(bench: tuple[dict[str, Any], Path]) -> None:
+def test_smoke_explains_every_crash(bench: tuple[RaceBench, Path]) -> None:
     """Every crash the referee calls gets a cause from the crash anatomy, in the result and in the table."""
     r, out = bench
-    assert sum(sum(m["crashes"].values()) for m in r["methods"].values()) >= 1
-    for m in r["methods"].values():
+    assert sum(sum(m["crashes"].values()) for m in r.methods.values()) >= 1
+    for m in r.methods.values():
         assert m["flights"] == 2
         assert sum(m["crash_causes"].values()) == sum(m["crashes"].values())
     assert "crash causes" in (out / "table.md").read_text()
 
 
 @pytest.mark.slow
-def test_tradeoff_cli_draws_several_presets(bench: tuple[dict[str, Any], Path], tmp_path: Path) -> None:
+def test_tradeoff_cli_draws_several_presets(bench: tuple[RaceBench, Path], tmp_path: Path) -> None:
     from sim_bridge.bench.plots import main
 
     _, out = bench

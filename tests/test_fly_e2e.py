@@ -54,7 +54,7 @@ def test_bench_runtime_reports_every_figure(tmp_path: Path) -> None:
 
     track = tmp_path / "two.json"
     track.write_text(json.dumps(TWO_GATES))
-    r = run_bench_runtime(track=str(track), noise="none", planner="min-jerk")
+    r = run_bench_runtime(track=str(track), noise="none", planner="min-jerk").to_json()
     assert r["flight"]["exit_code"] == 0
     for key in ("frame_to_setpoint_ms", "setpoint_period_ms", "perception_ms", "pipeline_ms"):
         assert r[key]["n"] > 5 and 0 < r[key]["median"] <= r[key]["p99"] <= r[key]["max"], key

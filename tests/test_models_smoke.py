@@ -33,7 +33,7 @@ def weights(data_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("weights")
     cfg = DronetTrainConfig(epochs=2, batch_size=8, max_steps=6, warmup_steps=1, bf16=False, eval_batch=16)
     result = train_dronet(data_dir, out, cfg, progress=False)
-    assert result["steps"] == 6 and math.isfinite(result["best_val_loss"])
+    assert result.steps == 6 and math.isfinite(result.best_val_loss)
     return out
 
 
@@ -83,7 +83,7 @@ def test_dronet_checkpoint_loads_and_predicts(weights: Path) -> None:
 def test_covnet_labels_and_trains(data_dir: Path, weights: Path) -> None:
     cfg = CovnetTrainConfig(epochs=2, batch_size=16, max_steps=4, label_workers=1)
     result = train_covnet(data_dir, weights, cfg, dronet_path=str(weights / "dronet.pt"), progress=False)
-    assert result["steps"] == 4 and math.isfinite(result["best_val_loss"])
+    assert result.steps == 4 and math.isfinite(result.best_val_loss)
     model, ckpt = load_covnet(weights / "covnet_nll.pt")
     var = model(torch.zeros(3, 12, 4))
     assert var.shape == (3, 4) and (var > 0).all() and ckpt["loss"] == "nll"

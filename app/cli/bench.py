@@ -22,12 +22,13 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         rresult = run_bench_race(args.flights, planners, seed0=args.seed0, noise=args.noise, jobs=args.jobs,
                                  use_filter=not args.no_filter, progress=not args.quiet,
                                  switcher=args.switcher)
-        print(table_md(rresult), end="", flush=True)
+        rjson = rresult.to_json()
+        print(table_md(rjson), end="", flush=True)
         if args.out:
             write_outputs(rresult, Path(args.out))
-        if args.json:
-            print(json.dumps({k: v for k, v in rresult.items() if k not in ("runs", "traces")}))
-        print(f"uds bench race: {len(rresult['runs'])} flights in {rresult['wall_time_s']} s", file=sys.stderr)
+        if args.json:  # the summary: the flights' rows are in --out's result.json
+            print(json.dumps({k: v for k, v in rjson.items() if k != "runs"}))
+        print(f"uds bench race: {len(rresult.runs)} flights in {rresult.wall_time_s} s", file=sys.stderr)
         return 0
     if args.what == "planner":
         from models.training.bench_planner import print_bench as print_planner
@@ -54,8 +55,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         return 0
     from sim_bridge.bench.sim import run_bench_sim
 
-    result = run_bench_sim(seconds=args.seconds)
-    emit(result, args)
+    sresult = run_bench_sim(seconds=args.seconds)
+    emit(sresult, args)
     return 0
 
 

@@ -34,21 +34,24 @@ class JsonResult(Protocol):
         """The result as the JSON object `--out` writes and `--json` prints."""
 
 
-def emit(result: JsonResult | dict[str, Any], args: argparse.Namespace) -> None:
-    """`--out DIR` writes DIR/result.json; `--json` prints the result as the last line of stdout."""
-    result = result if isinstance(result, dict) else result.to_json()
-    if getattr(args, "out", None):
+def emit(result: JsonResult, args: argparse.Namespace) -> None:
+    """`--out DIR` writes DIR/result.json (where `--out` is the result's folder, see `outputs`); `--json`
+    prints the result as the last line of stdout."""
+    doc = result.to_json()
+    if getattr(args, "out_is_result", False) and getattr(args, "out", None):
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        (out / "result.json").write_text(json.dumps(result, indent=2) + "\n")
+        (out / "result.json").write_text(json.dumps(doc, indent=2) + "\n")
     if getattr(args, "json", False):
-        print(json.dumps(result))
+        print(json.dumps(doc))
 
 
 def outputs(sp: argparse.ArgumentParser) -> None:
-    """The two result options every command that produces a result takes."""
+    """The two result options every command that produces a result takes. (A command whose `--out` is where
+    it writes its product, data or weights, takes only `--json`.)"""
     sp.add_argument("--out", metavar="DIR", help="write DIR/result.json")
     sp.add_argument("--json", action="store_true", help="print the result JSON as the last line")
+    sp.set_defaults(out_is_result=True)
 
 
 def not_yet(what: str, why: str) -> Callable[[argparse.Namespace], int]:

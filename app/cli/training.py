@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -29,27 +30,26 @@ def _cmd_data(args: argparse.Namespace) -> int:
                                  classes=_classes(args.label_classes))
         meta = generate_planner_data(pcfg, Path(args.out or "data/planner"), weights_dir=args.weights,
                                      progress=not args.quiet)
-        print(f"uds data planner: {meta['samples']} samples from {meta['flights']} flights in {meta['wall_time_s']} s "
-              f"({meta['samples_per_min']} samples/min); class share {meta['class_share']}", flush=True)
-        if args.json:
-            print(json.dumps(meta))
+        print(f"uds data planner: {meta.samples} samples from {meta.flights} flights in {meta.wall_time_s} s "
+              f"({meta.samples_per_min} samples/min); class share {meta.class_share}", flush=True)
+        emit(meta, args)
         return 0
     from models.training.dataset import SPLITS, gen_config, generate
+    from models.training.results import PerceptionDataRun
 
     products = ("dronet", "covnet") if args.product == "all" else (args.product,)
     splits = SPLITS if args.split == "all" else (args.split,)
-    result: dict[str, Any] = {}
+    parts = {}
     for product in products:
         for split in splits:
             size = args.frames if product == "dronet" else args.sequences
             cfg = gen_config(product, split, size, workers=args.workers)
-            meta = generate(cfg, Path(args.out or "data/perception") / f"{product}_{split}", progress=not args.quiet)
-            result[f"{product}_{split}"] = meta
-            print(f"uds data perception: {product} {split}: {meta['frames']} frames from {meta['flights']} flights "
-                  f"in {meta['wall_time_s']} s ({meta['frames_per_s']} frames/s) -> {args.out or 'data/perception'}/"
+            part = generate(cfg, Path(args.out or "data/perception") / f"{product}_{split}", progress=not args.quiet)
+            parts[f"{product}_{split}"] = part
+            print(f"uds data perception: {product} {split}: {part.frames} frames from {part.flights} flights "
+                  f"in {part.wall_time_s} s ({part.frames_per_s} frames/s) -> {args.out or 'data/perception'}/"
                   f"{product}_{split}", flush=True)
-    if args.json:
-        print(json.dumps(result))
+    emit(PerceptionDataRun(parts), args)
     return 0
 
 
@@ -64,9 +64,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
             label_cost=args.label_cost, crash_penalty_s=args.crash_penalty,
             classes=_classes(args.classes)),
             progress=not args.quiet)
-        print(f"uds train switcher: best val loss {res['best_val_loss']:.4f} -> {res['weights']}", flush=True)
-        if args.json:
-            print(json.dumps(res))
+        print(f"uds train switcher: best val loss {res.best_val_loss:.4f} -> {res.weights}", flush=True)
+        emit(res, args)
         return 0
     if args.what == "perception":
         return _train_perception(args)
@@ -87,8 +86,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
                                  max_steps=args.max_steps)
         result = train_covnet(Path(args.data), Path(args.out), ccfg, dronet_path=args.dronet,
                               progress=not args.quiet)
-    if args.json:
-        print(json.dumps(result))
+    emit(result, args)
     return 0
 
 
@@ -110,9 +108,9 @@ def _train_perception(args: argparse.Namespace) -> int:
         dronet_path=str(out / "dronet.pt"), progress=not args.quiet)
     shutil.copyfile(out / f"covnet_{args.loss}.pt", out / "covnet.pt")
     xres = export_onnx(out / "dronet.pt", out / "covnet.pt", out)
-    result = {"dronet": dres, "covnet": cres, "onnx": xres}
-    if args.json:
-        print(json.dumps(result))
+    from models.training.results import PerceptionTrainResult
+
+    emit(PerceptionTrainResult(dres, cres, xres), args)
     return 0
 
 
@@ -124,10 +122,10 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         if args.card:
             from models.training.switcher_card import write_switcher_card
 
-            sres["card"] = [str(p) for p in write_switcher_card(sres, args.switcher, args.data or "data/planner",
-                                                                 Path(args.card))]
-        print(f"uds eval switcher: test accuracy {sres['test']['accuracy']} (majority baseline "
-              f"{sres['majority_baseline_accuracy']}); test mean cost {sres['test_mean_cost']}", flush=True)
+            sres = replace(sres, card=tuple(str(p) for p in write_switcher_card(
+                sres.to_json(), args.switcher, args.data or "data/planner", Path(args.card))))
+        print(f"uds eval switcher: test accuracy {sres.test.accuracy} (majority baseline "
+              f"{sres.majority_baseline_accuracy}); test mean cost {sres.test_mean_cost}", flush=True)
         emit(sres, args)
         return 0
     from models.training.eval_perception import eval_perception
@@ -138,8 +136,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         from models.training.cards import write_cards
 
         bench = json.loads(Path(args.bench_json).read_text()) if args.bench_json else None
-        result["cards"] = [str(p) for p in write_cards(result, Path(args.cards), bench)]
-    d, c = result["dronet"], result["covnet"]
+        result = replace(result, cards=tuple(str(p) for p in write_cards(result.to_json(), Path(args.cards), bench)))
+    d, c = result.dronet, result.covnet
     g = d["mae_clean_visible_2_10m"]
     print(f"uds eval perception: DroNet clean visible 2-10 m MAE r {g['r_m']} m, theta {g['theta_deg']} deg, "
           f"psi {g['psi_deg']} deg, phi {g['phi_deg']} deg; CovNet mean z2 {c['mean_z2']}, 1-sigma "
@@ -152,8 +150,8 @@ def _cmd_export(args: argparse.Namespace) -> int:
     from models.training.export_onnx import export_onnx
 
     result = export_onnx(args.dronet, args.covnet, args.out_dir)
-    print(f"uds export onnx: {result['dronet_onnx']}, {result['covnet_onnx']} (max |onnx - torch| "
-          f"{max(result['max_abs_diff_dronet'], result['max_abs_diff_covnet']):.1e})", flush=True)
+    print(f"uds export onnx: {result.dronet_onnx}, {result.covnet_onnx} (max |onnx - torch| "
+          f"{max(result.max_abs_diff_dronet, result.max_abs_diff_covnet):.1e})", flush=True)
     emit(result, args)
     return 0
 

@@ -11,21 +11,51 @@ import json
 import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from app.core.results import Result
 from models.runtime.perception import SEQ_LEN, Perception, default_paths, load_perception
 
 
-def _stats_ms(samples: list[float]) -> dict[str, float]:
+@dataclass(frozen=True)
+class TickTiming(Result):
+    median_ms: float
+    p99_ms: float
+    mean_ms: float
+    n: int
+
+
+@dataclass(frozen=True)
+class Fastest(Result):
+    """The configuration with the lowest p99 per tick (ties: median)."""
+
+    backend: str
+    config: str  # threads_N
+    median_ms: float
+    p99_ms: float
+    mean_ms: float
+    n: int
+
+
+@dataclass(frozen=True)
+class PerceptionBench(Result):
+    seconds_per_section: float
+    # by backend: "files", one {"tick", "naive_12_frames"} entry per "threads_N", and "memory"
+    backends: dict[str, dict[str, Any]]
+    fastest: Fastest
+
+
+def _stats_ms(samples: list[float]) -> TickTiming:
     a = np.asarray(samples) * 1e3
-    return {"median_ms": round(float(np.median(a)), 3), "p99_ms": round(float(np.percentile(a, 99)), 3),
-            "mean_ms": round(float(a.mean()), 3), "n": len(a)}
+    return TickTiming(round(float(np.median(a)), 3), round(float(np.percentile(a, 99)), 3),
+                      round(float(a.mean()), 3), len(a))
 
 
-def _time_ticks(p: Perception, images: np.ndarray, seconds: float) -> dict[str, float]:
+def _time_ticks(p: Perception, images: np.ndarray, seconds: float) -> TickTiming:
     for img in images[:SEQ_LEN + 5]:  # warm up: fill the buffer, let the backend allocate
         p.step(img)
     samples: list[float] = []
@@ -39,7 +69,7 @@ def _time_ticks(p: Perception, images: np.ndarray, seconds: float) -> dict[str, 
     return _stats_ms(samples)
 
 
-def _time_naive(p: Perception, images: np.ndarray, seconds: float) -> dict[str, float]:
+def _time_naive(p: Perception, images: np.ndarray, seconds: float) -> TickTiming:
     """DroNet over the last 12 frames every tick (what the ring buffer avoids), then CovNet."""
     b = p.backend
     samples: list[float] = []
@@ -81,9 +111,9 @@ def _rss(backend: str, dronet: Path, covnet: Path) -> dict[str, Any]:
 
 
 def run_bench_perception(seconds: float = 3.0, threads: tuple[int, ...] = (1, 2),
-                         weights_dir: str | Path | None = None) -> dict[str, Any]:
+                         weights_dir: str | Path | None = None) -> PerceptionBench:
     images = np.random.default_rng(0).integers(0, 256, (32, 200, 200, 3), dtype=np.uint8)
-    result: dict[str, Any] = {"seconds_per_section": seconds, "backends": {}}
+    backends: dict[str, dict[str, Any]] = {}
     for backend in ("onnx", "torch"):
         d, c = default_paths(backend) if weights_dir is None else default_paths(backend, weights_dir)
         entry: dict[str, Any] = {"files": [str(d), str(c)]}
@@ -92,28 +122,27 @@ def run_bench_perception(seconds: float = 3.0, threads: tuple[int, ...] = (1, 2)
             entry[f"threads_{n}"] = {"tick": _time_ticks(p, images, seconds),
                                      "naive_12_frames": _time_naive(p, images, seconds / 2)}
         entry["memory"] = _rss(backend, d, c)
-        result["backends"][backend] = entry
+        backends[backend] = entry
     # "Fastest" for a real-time loop: the lowest p99 (ties: median), not the lowest median alone.
-    best = min(((b, k, (v["tick"]["p99_ms"], v["tick"]["median_ms"])) for b, e in result["backends"].items()
-                for k, v in e.items() if k.startswith("threads_")), key=lambda t: t[2])
-    result["fastest"] = {"backend": best[0], "config": best[1],
-                         **result["backends"][best[0]][best[1]]["tick"]}
-    return result
+    best = min(((b, k, v["tick"]) for b, e in backends.items() for k, v in e.items() if k.startswith("threads_")),
+               key=lambda t: (t[2].p99_ms, t[2].median_ms))
+    b, k, t = best
+    return PerceptionBench(seconds, backends, Fastest(b, k, t.median_ms, t.p99_ms, t.mean_ms, t.n))
 
 
-def print_bench(result: dict[str, Any]) -> None:
+def print_bench(result: PerceptionBench) -> None:
     print("perception per tick (DroNet + CovNet), and the naive 12-frame recompute:")
-    for b, e in result["backends"].items():
+    for b, e in result.backends.items():
         for k, v in e.items():
             if k.startswith("threads_"):
                 t, n = v["tick"], v["naive_12_frames"]
-                print(f"  {b:5s} {k.replace('_', ' '):9s}: tick median {t['median_ms']:.2f} ms, p99 "
-                      f"{t['p99_ms']:.2f} ms | naive median {n['median_ms']:.1f} ms, p99 {n['p99_ms']:.1f} ms")
+                print(f"  {b:5s} {k.replace('_', ' '):9s}: tick median {t.median_ms:.2f} ms, p99 "
+                      f"{t.p99_ms:.2f} ms | naive median {n.median_ms:.1f} ms, p99 {n.p99_ms:.1f} ms")
         m = e["memory"]
         if "error" in m:
             print(f"  {b:5s} memory: {m['error']}")
         else:
             print(f"  {b:5s} memory: RSS {m['rss_mb']} MB (peak {m['peak_rss_mb']} MB), torch imported: "
                   f"{m['torch_imported']}")
-    f = result["fastest"]
-    print(f"fastest (lowest p99): {f['backend']} {f['config']}: median {f['median_ms']} ms, p99 {f['p99_ms']} ms")
+    f = result.fastest
+    print(f"fastest (lowest p99): {f.backend} {f.config}: median {f.median_ms} ms, p99 {f.p99_ms} ms")

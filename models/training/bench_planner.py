@@ -8,6 +8,7 @@ Planning inputs are fixed-seed random states 2–8 m before a gate at up to 3 m/
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -15,6 +16,37 @@ import numpy as np
 from app.core.features import features
 from app.core.frames import euler_to_rot
 from app.core.planners import KinematicState, Strategy, plan
+from app.core.results import Result
+
+
+@dataclass(frozen=True)
+class Timing(Result):
+    median_us: float
+    p99_us: float
+    n: int
+
+
+@dataclass(frozen=True)
+class LabelThroughput(Result):
+    """One behaviour flight labelled on one core, and where its time went (shares of `wall_s`)."""
+
+    classes: tuple[str, ...] | str  # the classes rolled out, or "all"
+    samples: int
+    wall_s: float
+    samples_per_min_one_core: float
+    ticks: int
+    simulated_s: float
+    real_time_factor: float
+    time_share: dict[str, float]
+
+
+@dataclass(frozen=True)
+class PlannerBench(Result):
+    plan_per_tick: dict[str, Timing]  # by strategy
+    features_us: Timing
+    labels: LabelThroughput | None = None
+    labels_two_classes: LabelThroughput | None = None
+    labels_error: str | None = None  # why the label figures are missing (no shipped weights)
 
 
 def _states(n: int) -> list[tuple[KinematicState, np.ndarray, float]]:
@@ -27,7 +59,7 @@ def _states(n: int) -> list[tuple[KinematicState, np.ndarray, float]]:
     return out
 
 
-def _time_us(fn: Any, items: list[Any], seconds: float) -> dict[str, float]:
+def _time_us(fn: Any, items: list[Any], seconds: float) -> Timing:
     samples = []
     t_end = time.perf_counter() + seconds
     k = 0
@@ -38,57 +70,49 @@ def _time_us(fn: Any, items: list[Any], seconds: float) -> dict[str, float]:
         samples.append(time.perf_counter() - t0)
         k += 1
     a = np.asarray(samples) * 1e6
-    return {"median_us": round(float(np.median(a)), 1), "p99_us": round(float(np.percentile(a, 99)), 1),
-            "n": len(a)}
+    return Timing(round(float(np.median(a)), 1), round(float(np.percentile(a, 99)), 1), len(a))
 
 
-def planning_figures(seconds: float = 1.0) -> dict[str, Any]:
+def planning_figures(seconds: float = 1.0) -> PlannerBench:
     states = _states(64)
-    result: dict[str, Any] = {"plan_per_tick": {}}
-    for strategy in Strategy:
-        result["plan_per_tick"][strategy.value] = _time_us(lambda it, s=strategy: plan(s, it[0], it[1], it[2]),
-                                                           states, seconds)
+    per_tick = {strategy.value: _time_us(lambda it, s=strategy: plan(s, it[0], it[1], it[2]), states, seconds)
+                for strategy in Strategy}
     rot = euler_to_rot(0.05, -0.1, 0.3)
-    result["features_us"] = _time_us(lambda it: features(it[0].pos_ned_m, rot, it[0].vel_ned_m_s, np.zeros(3),
-                                                         it[1], it[2], (0.1, 0.01, 0.01, 0.05)), states, seconds)
-    return result
+    feats = _time_us(lambda it: features(it[0].pos_ned_m, rot, it[0].vel_ned_m_s, np.zeros(3), it[1], it[2],
+                                         (0.1, 0.01, 0.01, 0.05)), states, seconds)
+    return PlannerBench(per_tick, feats)
 
 
-def print_bench(result: dict[str, Any]) -> None:
+def print_bench(result: PlannerBench) -> None:
     print("planning cost per 15 Hz tick (plan() from the commanded state through the gate):")
-    for name, v in result["plan_per_tick"].items():
-        print(f"  {name:14s} median {v['median_us']:8.1f} µs   p99 {v['p99_us']:8.1f} µs")
-    f = result["features_us"]
-    print(f"17 features: median {f['median_us']} µs")
-    lab = result.get("labels")
-    if lab is None:
-        return
-    if "error" in lab:
-        print(f"label generation: {lab['error']}")
-    else:
-        print(f"label generation: {lab['samples']} samples in {lab['wall_s']} s = "
-              f"{lab['samples_per_min_one_core']} samples/min on one core")
-        if "time_share" in lab:
-            print(f"  simulator during labelling: {lab['real_time_factor']}x real time; time spent: "
-                  + ", ".join(f"{k} {100 * v:.0f} %" for k, v in lab["time_share"].items()))
-    two = result.get("labels_two_classes")
-    if two is not None and "error" not in two:
-        print(f"label generation, only {' and '.join(two['classes'])} rolled out: {two['samples']} samples in "
-              f"{two['wall_s']} s = {two['samples_per_min_one_core']} samples/min on one core")
+    for name, v in result.plan_per_tick.items():
+        print(f"  {name:14s} median {v.median_us:8.1f} µs   p99 {v.p99_us:8.1f} µs")
+    print(f"17 features: median {result.features_us.median_us} µs")
+    if result.labels_error is not None:
+        print(f"label generation: {result.labels_error}")
+    lab = result.labels
+    if lab is not None:
+        print(f"label generation: {lab.samples} samples in {lab.wall_s} s = "
+              f"{lab.samples_per_min_one_core} samples/min on one core")
+        print(f"  simulator during labelling: {lab.real_time_factor}x real time; time spent: "
+              + ", ".join(f"{k} {100 * v:.0f} %" for k, v in lab.time_share.items()))
+    two = result.labels_two_classes
+    if two is not None:
+        print(f"label generation, only {' and '.join(two.classes)} rolled out: {two.samples} samples in "
+              f"{two.wall_s} s = {two.samples_per_min_one_core} samples/min on one core")
 
 
-def run_bench_planner(seconds: float = 1.0, label_flight_s: float = 8.0) -> dict[str, Any]:
+def run_bench_planner(seconds: float = 1.0, label_flight_s: float = 8.0) -> PlannerBench:
     result = planning_figures(seconds)
     try:
-        result["labels"] = label_throughput(label_flight_s)
         # The shipped recipe chooses between two classes; labelling only those rolls out 2 of the 5.
-        result["labels_two_classes"] = label_throughput(label_flight_s, ("min-acc", "min-jerk"))
+        return replace(result, labels=label_throughput(label_flight_s),
+                       labels_two_classes=label_throughput(label_flight_s, ("min-acc", "min-jerk")))
     except Exception as exc:  # noqa: BLE001 - no shipped weights on a fresh checkout is a figure, not a crash
-        result["labels"] = {"error": f"{type(exc).__name__}: {exc}"}
-    return result
+        return replace(result, labels_error=f"{type(exc).__name__}: {exc}")
 
 
-def label_throughput(flight_s: float, classes: tuple[str, ...] | None = None) -> dict[str, Any]:
+def label_throughput(flight_s: float, classes: tuple[str, ...] | None = None) -> LabelThroughput:
     """Labels per minute on one core for one behaviour flight, and where its time went: the camera (render +
     disturbances), perception (DroNet + CovNet), physics (vehicle, controller, referee), the snapshot copies,
     the pipeline's own tick (perception excluded), and the rest (planning inside the tick is in `pipeline`).
@@ -132,7 +156,6 @@ def label_throughput(flight_s: float, classes: tuple[str, ...] | None = None) ->
     share = {k: round(v / wall, 3) for k, v in spent.items()}
     share["other"] = round(1.0 - sum(v / wall for v in spent.values()), 3)
     sim_s = calls["tick"] / 15.0  # every tick, behaviour flight and rollouts, is 1/15 s of simulated flight
-    return {"classes": list(classes) if classes else "all",
-            "samples": n, "wall_s": round(wall, 2), "samples_per_min_one_core": round(60.0 * n / wall, 1),
-            "ticks": calls["tick"], "simulated_s": round(sim_s, 1), "real_time_factor": round(sim_s / wall, 1),
-            "time_share": share}
+    return LabelThroughput(classes=tuple(classes) if classes else "all", samples=n, wall_s=round(wall, 2),
+                           samples_per_min_one_core=round(60.0 * n / wall, 1), ticks=calls["tick"],
+                           simulated_s=round(sim_s, 1), real_time_factor=round(sim_s / wall, 1), time_share=share)

@@ -33,6 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from models.training.flights import MAX_SEED, VIS_CODES, FrameRecord, draw_flight, fly
+from models.training.results import PerceptionData
 
 DATA_VERSION = 1
 IMAGE_SHAPE = (200, 200, 3)
@@ -147,8 +148,8 @@ def _concat(parts: list[dict[str, NDArray[Any]]]) -> dict[str, NDArray[Any]]:
     return {k: np.concatenate([p[k] for p in parts]) for k in FRAME_FIELDS}
 
 
-def generate(cfg: GenConfig, out_dir: Path, progress: bool = True) -> dict[str, Any]:
-    """Write one product/split to out_dir (files appear complete or not at all); returns the meta dict."""
+def generate(cfg: GenConfig, out_dir: Path, progress: bool = True) -> PerceptionData:
+    """Write one product/split to out_dir (files appear complete or not at all); returns its meta.json."""
     from tqdm import tqdm
 
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -196,18 +197,18 @@ def generate(cfg: GenConfig, out_dir: Path, progress: bool = True) -> dict[str, 
         os.replace(tmp_images, out_dir / "images.npy")
     os.replace(out_dir / "labels.tmp.npz", out_dir / "labels.npz")
     vis_counts = {name: int(np.sum(labels["vis"] == i)) for i, name in enumerate(VIS_CODES)}
-    meta = {
-        "format": "uds-perception-data", "version": DATA_VERSION, "config": asdict(cfg),
-        "frames": n, "sequences": n // SEQ_LEN if not is_frames else None, "seq_len": SEQ_LEN,
-        "images_stored": is_frames, "image_shape": list(IMAGE_SHAPE), "flights": len(seeds),
-        "seeds": [seeds[0], last_seed], "tick_hz": 15.0,
-        "visibility_counts": vis_counts,
-        "band_counts": {f"{DISTANCE_BANDS_M[i]:g}-{DISTANCE_BANDS_M[i + 1]:g}m": int(np.sum(labels["band"] == i))
-                        for i in range(len(DISTANCE_BANDS_M) - 1)},
-        "clean_frames": int(np.sum(~np.any(labels["levels"][:, [0, 1, 2, 3, 4]] != 0, axis=1))),
-        "wall_time_s": round(wall, 1), "frames_per_s": round(n / wall, 1),
-    }
-    (out_dir / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
+    meta = PerceptionData(
+        format="uds-perception-data", version=DATA_VERSION, config=asdict(cfg),
+        frames=n, sequences=n // SEQ_LEN if not is_frames else None, seq_len=SEQ_LEN,
+        images_stored=is_frames, image_shape=tuple(IMAGE_SHAPE), flights=len(seeds),
+        seeds=(seeds[0], last_seed), tick_hz=15.0,
+        visibility_counts=vis_counts,
+        band_counts={f"{DISTANCE_BANDS_M[i]:g}-{DISTANCE_BANDS_M[i + 1]:g}m": int(np.sum(labels["band"] == i))
+                     for i in range(len(DISTANCE_BANDS_M) - 1)},
+        clean_frames=int(np.sum(~np.any(labels["levels"][:, [0, 1, 2, 3, 4]] != 0, axis=1))),
+        wall_time_s=round(wall, 1), frames_per_s=round(n / wall, 1),
+    )
+    (out_dir / "meta.json").write_text(json.dumps(meta.to_json(), indent=2) + "\n")
     return meta
 
 

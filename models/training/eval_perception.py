@@ -29,6 +29,7 @@ from models.runtime.version import file_sha256
 from models.training.covnet_data import label_sequences, load_predictions
 from models.training.dataset import DISTANCE_BANDS_M, DataError, load_frames, load_sequences
 from models.training.flights import VIS_CODES
+from models.training.results import PerceptionEval
 from models.training.severity import LEVEL_NAMES, SEVERITY_BINS, dominant_kind, severity, severity_bin
 from models.training.train_covnet import build_windows, calibration, predict_var, spearman
 from models.training.train_dronet import clean_mask, mae_dict, masks, pose_errors, predict
@@ -152,22 +153,23 @@ def _round(v: float | None, nd: int = 4) -> float | None:
 
 def eval_perception(data_dir: str | Path, dronet_path: str | Path, covnet_path: str | Path,
                     figure: str | Path | None = None, workers: int = 2, progress: bool = True,
-                    compare_covnet: str | Path | None = None) -> dict[str, Any]:
+                    compare_covnet: str | Path | None = None) -> PerceptionEval:
     import torch
 
     torch.set_num_threads(2)
     data = Path(data_dir)
     dronet, norm = eval_dronet(dronet_path, data)
     covnet, extra = eval_covnet(covnet_path, dronet_path, data, norm, workers, progress)
-    result: dict[str, Any] = {"frames": dronet["frames"], "dronet": dronet, "covnet": covnet,
-                              "weights": {"dronet": str(dronet_path), "covnet": str(covnet_path)},
-                              "variables": list(POSE_NAMES)}
+    other_part = None
     if compare_covnet is not None:
         other, _ = eval_covnet(compare_covnet, dronet_path, data, norm, workers, progress)
-        result["covnet_other"] = {"weights": str(compare_covnet), "covnet": other}
+        other_part = {"weights": str(compare_covnet), "covnet": other}
+    fig_path = None
     if figure is not None:
         from models.training.perception_figure import noise_figure
 
         fig = noise_figure(extra, Path(figure))
-        result["figure"] = None if fig is None else str(fig)
-    return result
+        fig_path = None if fig is None else str(fig)
+    return PerceptionEval(frames=dronet["frames"], dronet=dronet, covnet=covnet,
+                          weights={"dronet": str(dronet_path), "covnet": str(covnet_path)},
+                          variables=tuple(POSE_NAMES), covnet_other=other_part, figure=fig_path)

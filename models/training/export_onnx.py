@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import warnings
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import torch
@@ -18,6 +17,7 @@ import torch
 from models.nets.covnet import ARCH_COVNET, load_covnet
 from models.nets.dronet import ARCH_DRONET, MODEL_VERSION, ModelLoadError, load_dronet
 from models.runtime.version import file_sha256
+from models.training.results import ExportResult
 
 OPSET = 17
 PARITY_TOL = 1e-4
@@ -44,7 +44,7 @@ def _export(module: torch.nn.Module, example: torch.Tensor, path: Path, in_name:
                           dynamic_axes={in_name: {0: "batch"}, out_name: {0: "batch"}})
 
 
-def export_onnx(dronet_pt: str | Path, covnet_pt: str | Path, out_dir: str | Path, seed: int = 0) -> dict[str, Any]:
+def export_onnx(dronet_pt: str | Path, covnet_pt: str | Path, out_dir: str | Path, seed: int = 0) -> ExportResult:
     import onnxruntime as ort
 
     out = Path(out_dir)
@@ -74,6 +74,5 @@ def export_onnx(dronet_pt: str | Path, covnet_pt: str | Path, out_dir: str | Pat
     c_diff = float(np.abs(sc.run(None, {"seq": seqs.numpy()})[0] - c_ref).max())
     if max(d_diff, c_diff) > PARITY_TOL:
         raise ModelLoadError(f"ONNX export differs from torch by {max(d_diff, c_diff):.2e} (> {PARITY_TOL})")
-    return {"dronet_onnx": str(d_path), "covnet_onnx": str(c_path), "max_abs_diff_dronet": d_diff,
-            "max_abs_diff_covnet": c_diff, "dronet_sha256": d_sha, "covnet_sha256": c_sha,
-            "bytes": {"dronet": d_path.stat().st_size, "covnet": c_path.stat().st_size}}
+    return ExportResult(str(d_path), str(c_path), d_diff, c_diff, d_sha, c_sha,
+                        {"dronet": d_path.stat().st_size, "covnet": c_path.stat().st_size})

@@ -38,6 +38,7 @@ from app.core.pipeline import FixedSelector, Selector, TickReason
 from app.core.planners import SWITCHER_CLASSES, Strategy
 from app.flight.flight_log import FlightLog
 from models.runtime.perception import Perception
+from models.training.results import PlannerData
 from sim_bridge.flights.branching import DECISION_TICKS, HORIZON_S, RolloutOutcome, rollout_costs
 from sim_bridge.flights.lockstep_runner import RunConfig, flight_config
 from sim_bridge.flights.race import fly_lockstep
@@ -166,7 +167,7 @@ def _init_job(weights_dir: str | None, cfg: PlannerDataConfig) -> None:
 
 
 def _write(out_dir: Path, cfg: PlannerDataConfig, parts: dict[int, dict[str, NDArray[Any]]], wall: float,
-           complete: bool) -> dict[str, Any]:
+           complete: bool) -> PlannerData:
     seeds = sorted(parts)
     keys = ("seed", "t_s", "features", "costs", "outcomes", "preset", "arrival_s", "crash_frac", "dist_m")
     data = {k: np.concatenate([parts[s][k] for s in seeds]) for k in keys}
@@ -174,28 +175,28 @@ def _write(out_dir: Path, cfg: PlannerDataConfig, parts: dict[int, dict[str, NDA
     rolled = [cfg.classes is None or s.value in cfg.classes for s in SWITCHER_CLASSES]
     counts = np.bincount(labels, minlength=len(SWITCHER_CLASSES))
     names = [s.value for s in SWITCHER_CLASSES]
-    meta = {"version": DATA_VERSION, "config": asdict(cfg), "complete": complete, "samples": int(len(labels)),
-            "flights": len(seeds), "flight_seeds": [int(s) for s in seeds], "classes": names,
-            "class_counts": {n: int(c) for n, c in zip(names, counts, strict=True)},
-            "class_share": {n: round(float(c) / max(1, len(labels)), 4) for n, c in zip(names, counts, strict=True)},
-            "classes_labelled": [n for n, r in zip(names, rolled, strict=True) if r],
-            "crash_share_per_class": {n: round(float(np.mean(data["outcomes"][:, k] == RolloutOutcome.CRASH.code)), 4)
-                                      if len(labels) and rolled[k] else None
-                                      for k, n in enumerate(names)},
-            "class_share_per_preset": {PRESETS[p]: {n: round(float(np.mean(labels[data["preset"] == p] == k)), 4)
-                                                    for k, n in enumerate(names)}
-                                       for p in range(len(PRESETS)) if np.any(data["preset"] == p)},
-            "wall_time_s": round(wall, 1), "samples_per_min": round(60.0 * len(labels) / max(wall, 1e-9), 1),
-            "crash_penalty": CRASH_PENALTY, "horizon_s": cfg.horizon_s}
+    meta = PlannerData(
+        version=DATA_VERSION, config=asdict(cfg), complete=complete, samples=int(len(labels)), flights=len(seeds),
+        flight_seeds=tuple(int(s) for s in seeds), classes=tuple(names),
+        class_counts={n: int(c) for n, c in zip(names, counts, strict=True)},
+        class_share={n: round(float(c) / max(1, len(labels)), 4) for n, c in zip(names, counts, strict=True)},
+        classes_labelled=tuple(n for n, r in zip(names, rolled, strict=True) if r),
+        crash_share_per_class={n: round(float(np.mean(data["outcomes"][:, k] == RolloutOutcome.CRASH.code)), 4)
+                               if len(labels) and rolled[k] else None for k, n in enumerate(names)},
+        class_share_per_preset={PRESETS[p]: {n: round(float(np.mean(labels[data["preset"] == p] == k)), 4)
+                                             for k, n in enumerate(names)}
+                                for p in range(len(PRESETS)) if np.any(data["preset"] == p)},
+        wall_time_s=round(wall, 1), samples_per_min=round(60.0 * len(labels) / max(wall, 1e-9), 1),
+        crash_penalty=CRASH_PENALTY, horizon_s=cfg.horizon_s)
     tmp = out_dir / "samples.tmp.npz"
     np.savez(tmp, labels=labels, **data)
     os.replace(tmp, out_dir / "samples.npz")
-    (out_dir / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
+    (out_dir / "meta.json").write_text(json.dumps(meta.to_json(), indent=2) + "\n")
     return meta
 
 
 def generate_planner_data(cfg: PlannerDataConfig, out_dir: Path, weights_dir: str | None = None,
-                          progress: bool = True, flush_every: int = 20) -> dict[str, Any]:
+                          progress: bool = True, flush_every: int = 20) -> PlannerData:
     """Write out_dir/samples.npz and meta.json (class distribution, throughput); flushed every few flights,
     so a stopped run keeps what it made (meta `complete: false`, `flight_seeds` lists the flights in it)."""
     from tqdm import tqdm

@@ -30,6 +30,7 @@ from models.nets.dronet import POSE_NAMES, PoseNorm, count_params, read_checkpoi
 from models.runtime.version import file_sha256
 from models.training.covnet_data import label_sequences, load_predictions
 from models.training.dataset import SEQ_LEN, DataError, load_sequences
+from models.training.results import TrainResult
 from models.training.train_dronet import masks
 
 
@@ -120,7 +121,7 @@ def _prepare(data_dir: Path, split: str, dronet_path: str | None, sha: str | Non
 
 
 def train_covnet(data_dir: Path, out_dir: Path, cfg: CovnetTrainConfig = CovnetTrainConfig(),
-                 dronet_path: str | None = None, progress: bool = True) -> dict[str, Any]:
+                 dronet_path: str | None = None, progress: bool = True) -> TrainResult:
     from tqdm import tqdm
 
     torch.set_num_threads(cfg.threads)
@@ -143,7 +144,8 @@ def train_covnet(data_dir: Path, out_dir: Path, cfg: CovnetTrainConfig = CovnetT
     log_path.unlink(missing_ok=True)
     x_all, y_all = torch.from_numpy(train.inputs), torch.from_numpy(train.sq_err)
     best, step, t0 = math.inf, 0, time.perf_counter()
-    result: dict[str, Any] = {}
+    last_val: dict[str, Any] | None = None
+    epochs_done = 0
     history: list[dict[str, Any]] = []
     for epoch in range(cfg.epochs):
         if cfg.max_steps is not None and step >= cfg.max_steps:
@@ -187,7 +189,6 @@ def train_covnet(data_dir: Path, out_dir: Path, cfg: CovnetTrainConfig = CovnetT
                              "train_wall_s": time.perf_counter() - t0, "history": history,
                              "data": {"train_windows": len(train.end), "val_windows": len(val.end),
                                       "train_meta": train_meta["config"]}})
-        result = {"epochs_done": epoch + 1, "steps": step, "best_val_loss": best, "val": metrics,
-                  "train_wall_s": round(time.perf_counter() - t0, 1),
-                  "weights": str(out_dir / f"covnet_{cfg.loss}.pt")}
-    return result
+        last_val, epochs_done = metrics, epoch + 1
+    return TrainResult("covnet", epochs_done, step, best, round(time.perf_counter() - t0, 1),
+                       str(out_dir / f"covnet_{cfg.loss}.pt"), last_val)

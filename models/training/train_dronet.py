@@ -40,6 +40,7 @@ from models.nets.dronet import (
     save_checkpoint,
 )
 from models.training.dataset import FrameSet, load_frames
+from models.training.results import TrainResult
 
 BASELINE_NOISE_MAX = 0.6  # the presets' always-on sensor noise; "clean" = no episode active
 
@@ -172,7 +173,7 @@ def _schedule(step: int, total: int, warmup: int) -> float:
 
 
 def train_dronet(data_dir: Path, out_dir: Path, cfg: DronetTrainConfig = DronetTrainConfig(),
-                 resume: bool = False, progress: bool = True) -> dict[str, Any]:
+                 resume: bool = False, progress: bool = True) -> TrainResult:
     from tqdm import tqdm
 
     torch.set_num_threads(cfg.threads)
@@ -210,7 +211,8 @@ def train_dronet(data_dir: Path, out_dir: Path, cfg: DronetTrainConfig = DronetT
     mean_t, std_t = torch.tensor(norm.mean), torch.tensor(norm.std)
     t_start = time.perf_counter()
     images_seen = 0
-    result: dict[str, Any] = {}
+    last_val: dict[str, Any] | None = None
+    epochs_done, train_wall = start_epoch, wall_before
     for epoch in range(start_epoch, cfg.epochs):
         if cfg.max_steps is not None and step >= cfg.max_steps:
             break
@@ -273,8 +275,7 @@ def train_dronet(data_dir: Path, out_dir: Path, cfg: DronetTrainConfig = DronetT
         save_checkpoint(out_dir / "dronet_last.pt", ARCH_DRONET, model.config, state,
                         {**extra, "best_val_loss": best, "optimizer": opt.state_dict(),
                          "scheduler": sched.state_dict()})
-        result = {"epochs_done": epoch + 1, "steps": step, "best_val_loss": best, "val": metrics,
-                  "train_wall_s": round(train_wall, 1), "weights": str(out_dir / "dronet.pt")}
+        last_val, epochs_done = metrics, epoch + 1
     wall = time.perf_counter() - t_start
-    result["images_per_s"] = round(images_seen / max(wall, 1e-9), 1)
-    return result
+    return TrainResult("dronet", epochs_done, step, best, round(train_wall, 1), str(out_dir / "dronet.pt"),
+                       last_val, images_per_s=round(images_seen / max(wall, 1e-9), 1))

@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 from app.core.planners import SWITCHER_CLASSES
 from models.runtime.switcher import ARCH_SWITCHER, HIDDEN, build_mlp, load_switcher
 from models.training.dataset import DataError
+from models.training.results import SplitScore, SwitcherEval, TrainResult
 
 SPLIT_SHARE = (0.8, 0.1, 0.1)
 
@@ -160,7 +161,7 @@ def tune_threshold(feats: NDArray[np.float64], costs: NDArray[np.float64]) -> di
 
 
 def train_switcher(data_dir: Path, out_dir: Path, cfg: SwitcherTrainConfig = SwitcherTrainConfig(),
-                   progress: bool = True) -> dict[str, Any]:
+                   progress: bool = True) -> TrainResult:
     import torch
 
     from models.nets.dronet import count_params, save_checkpoint
@@ -193,6 +194,7 @@ def train_switcher(data_dir: Path, out_dir: Path, cfg: SwitcherTrainConfig = Swi
     log.unlink(missing_ok=True)
     best, step, t0 = math.inf, 0, time.perf_counter()
     threshold = tune_threshold(x[va_idx], np.where(allowed_np, costs, np.inf))
+    epochs_done, last_val = 0, None
     for epoch in range(cfg.epochs):
         model.train()
         perm = np.random.default_rng([cfg.seed, epoch]).permutation(tr_idx)
@@ -216,6 +218,7 @@ def train_switcher(data_dir: Path, out_dir: Path, cfg: SwitcherTrainConfig = Swi
         with log.open("a") as fh:
             fh.write(json.dumps({"epoch": epoch + 1, "step": step, "val_loss": vl, "val_accuracy": va,
                                  "val_mean_cost": vcost}) + "\n")
+        epochs_done, last_val = epoch + 1, {"loss": vl, "accuracy": va, "mean_cost": vcost}
         if vl < best:
             best = vl
             save_checkpoint(out_dir / "switcher.pt", ARCH_SWITCHER, _Arch(), _masked_state(model, allowed_np),
@@ -230,8 +233,8 @@ def train_switcher(data_dir: Path, out_dir: Path, cfg: SwitcherTrainConfig = Swi
     from models.runtime.switcher import export_switcher_npz
 
     export_switcher_npz(out_dir / "switcher.pt", out_dir / "switcher.npz")  # the torch-free copy for the drone
-    return {"steps": step, "best_val_loss": best, "train_wall_s": round(time.perf_counter() - t0, 1),
-            "threshold": threshold, "weights": str(out_dir / "switcher.pt")}
+    return TrainResult("switcher", epochs_done, step, best, round(time.perf_counter() - t0, 1),
+                       str(out_dir / "switcher.pt"), last_val, threshold=threshold)
 
 
 def _masked_state(model: Any, allowed: NDArray[np.bool_]) -> dict[str, Any]:
@@ -261,7 +264,7 @@ def _meta(data_dir: Path) -> list[dict[str, Any]]:
     return metas
 
 
-def eval_switcher(data_dir: str | Path, weights: str | Path, figure: str | Path | None = None) -> dict[str, Any]:
+def eval_switcher(data_dir: str | Path, weights: str | Path, figure: str | Path | None = None) -> SwitcherEval:
     data = load_samples(data_dir)
     w, ckpt = load_switcher(weights)
     masks = split_by_flight(data["seed"], int(ckpt.get("split_seed", 0)))
@@ -275,8 +278,8 @@ def eval_switcher(data_dir: str | Path, weights: str | Path, figure: str | Path 
     majority = int(np.bincount(y[masks["train"]], minlength=len(SWITCHER_CLASSES)).argmax())
     result: dict[str, Any] = {}
     for name, m in masks.items():
-        result[name] = {"size": int(m.sum()), "accuracy": round(float(np.mean(pred[m] == y[m])), 4) if m.any()
-                        else None, "loss": round(_ce(probs[m], y[m]), 4) if m.any() else None}
+        result[name] = SplitScore(int(m.sum()), round(float(np.mean(pred[m] == y[m])), 4) if m.any() else None,
+                                  round(_ce(probs[m], y[m]), 4) if m.any() else None)
     test = masks["test"]
     result["majority_class"] = SWITCHER_CLASSES[majority].value
     result["majority_baseline_accuracy"] = round(float(np.mean(y[test] == majority)), 4) if test.any() else None
@@ -310,12 +313,12 @@ def eval_switcher(data_dir: str | Path, weights: str | Path, figure: str | Path 
     conf = np.zeros((len(SWITCHER_CLASSES),) * 2, np.int64)
     np.add.at(conf, (y[test], pred[test]), 1)
     result["confusion_test"] = conf.tolist()
-    result["classes"] = [s.value for s in SWITCHER_CLASSES]
+    result["classes"] = tuple(s.value for s in SWITCHER_CLASSES)
     if figure is not None:
         from models.training.switcher_card import confusion_png
 
         result["figure"] = str(confusion_png(conf, Path(figure)))
-    return result
+    return SwitcherEval(**result)
 
 
 FEATURE_GROUPS: dict[str, tuple[int, ...]] = {"dpos": (0, 1, 2), "drot": (3, 4, 5), "velocity": (6, 7, 8),

@@ -52,14 +52,14 @@ def run_variants(data: str, out: Path, flights: int, seed0: int, noise: str, job
     if baselines:
         base = run_bench_race(flights, list(baselines), seed0=seed0, noise=noise, jobs=jobs, progress=False)
         write_outputs(base, out / "baselines")
-        summary["baselines"] = {p: _race_row(m) for p, m in base["methods"].items()}
+        summary["baselines"] = {p: _race_row(m) for p, m in base.methods.items()}
     for name in names:
         objective, label_cost, penalty, classes = VARIANTS[name]
         w = runs_dir / name
         train_switcher(Path(data), w, SwitcherTrainConfig(objective=objective, label_cost=label_cost,
                                                           crash_penalty_s=penalty, classes=classes),
                        progress=False)
-        ev = eval_switcher(data, w / "switcher.pt")
+        ev = eval_switcher(data, w / "switcher.pt").to_json()
         (out / name).mkdir(parents=True, exist_ok=True)
         (out / name / "eval.json").write_text(json.dumps(ev, indent=2) + "\n")
         race = run_bench_race(flights, list(methods), seed0=seed0, noise=noise, jobs=jobs,
@@ -72,9 +72,9 @@ def run_variants(data: str, out: Path, flights: int, seed0: int, noise: str, job
             "test_crash_rate": ev.get("test_crash_rate", {}).get("uds"),
             "test_arrival_s": ev.get("test_arrival_s", {}).get("uds"),
             "oracle_test_crash_rate": ev.get("test_crash_rate", {}).get("oracle"),
-            "race": _race_row(race["methods"]["uds"]),
-            "dwell_race": _race_row(race["methods"].get("uds-dwell")),
-            "threshold_race": _race_row(race["methods"].get("threshold"))}
+            "race": _race_row(race.methods["uds"]),
+            "dwell_race": _race_row(race.methods.get("uds-dwell")),
+            "threshold_race": _race_row(race.methods.get("threshold"))}
         print(json.dumps({name: summary["variants"][name]}), flush=True)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     (out / "summary.md").write_text(summary_md(summary))

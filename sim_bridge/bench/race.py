@@ -21,8 +21,11 @@ import multiprocessing as mp
 import sys
 import time
 from collections import Counter, defaultdict
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
+
+from app.core.results import Result, plain
 
 _WORKER: dict[str, Any] = {}
 
@@ -125,14 +128,33 @@ def summarize(rs: list[dict[str, Any]]) -> dict[str, Any]:
             "gates_passed_mean": round(sum(r["gates_passed"] for r in rs) / max(1, n), 2)}
 
 
+@dataclass(frozen=True)
+class RaceBench(Result):
+    """The race benchmark: per method its summary (`summarize`), per flight its figures, and for the plots
+    the per-tick traces (left out of the JSON)."""
+
+    flights: int  # per method
+    noise: str
+    seed0: int
+    filter: bool
+    switcher: str | None
+    wall_time_s: float
+    methods: dict[str, dict[str, Any]]
+    runs: list[dict[str, Any]]  # planner, seed, success, lap_time_s, gates_passed, crash, mean_speed_m_s, anatomy
+    traces: list[dict[str, Any]] = field(default_factory=list, repr=False)
+
+    def to_json(self) -> dict[str, Any]:
+        return {f.name: plain(getattr(self, f.name)) for f in fields(self) if f.name != "traces"}
+
+
 VALIDATION_SEED0 = 990_000  # [990,000, 1,000,000): validation races; from 1,000,000: the benchmark
 
 
 def run_bench_race(flights: int, planners: list[str], seed0: int = 1_000_000, noise: str = "paper",
                    jobs: int = 2, use_filter: bool = True, backend: str = "onnx",
-                   progress: bool = True, switcher: str | None = None) -> dict[str, Any]:
+                   progress: bool = True, switcher: str | None = None) -> RaceBench:
     """Fly `flights` seeds × `planners` and summarize. The result's `traces` (per flight: planner, seed,
-    success, crash and the per-tick trace) is for the plots only; `write_outputs` leaves it out of result.json."""
+    success, crash and the per-tick trace) is for the plots only."""
     from tqdm import tqdm
 
     if seed0 < VALIDATION_SEED0 or (seed0 < 1_000_000 and seed0 + flights > 1_000_000):
@@ -155,11 +177,12 @@ def run_bench_race(flights: int, planners: list[str], seed0: int = 1_000_000, no
         by[r["planner"]].append(r)
     agile = agile_share_by_sigma({p: [r["trace"] for r in by[p] if r.get("trace")] for p in planners})
     methods = {p: {**summarize(by[p]), "agile_share_sigma_quartiles": agile[p]} for p in planners}
-    return {"flights": flights, "noise": noise, "seed0": seed0, "filter": use_filter, "switcher": switcher,
-            "wall_time_s": round(time.perf_counter() - t0, 1), "methods": methods,
-            "runs": [{k: r.get(k) for k in ("planner", "seed", "success", "lap_time_s", "gates_passed", "crash",
-                                            "mean_speed_m_s", "anatomy")} for r in runs],
-            "traces": [{k: r.get(k) for k in ("planner", "seed", "success", "crash", "trace")} for r in runs]}
+    return RaceBench(
+        flights=flights, noise=noise, seed0=seed0, filter=use_filter, switcher=switcher,
+        wall_time_s=round(time.perf_counter() - t0, 1), methods=methods,
+        runs=[{k: r.get(k) for k in ("planner", "seed", "success", "lap_time_s", "gates_passed", "crash",
+                                     "mean_speed_m_s", "anatomy")} for r in runs],
+        traces=[{k: r.get(k) for k in ("planner", "seed", "success", "crash", "trace")} for r in runs])
 
 
 def _pct(x: float | None) -> str:
@@ -173,8 +196,8 @@ def _lap(mean: float | None, std: float | None) -> str:
 
 
 def table_md(result: dict[str, Any]) -> str:
-    """The benchmark as Markdown: every method beside the paper's race table, then the switching methods'
-    planner share beside the paper's UDS."""
+    """The benchmark (its JSON, as result.json holds it) as Markdown: every method beside the paper's race
+    table, then the switching methods' planner share beside the paper's UDS."""
     lines = [f"Race benchmark: {result['flights']} paired flights per method, noise `{result['noise']}`, seeds "
              f"{result['seed0']}…, filter {'on' if result['filter'] else 'off'}, wall time "
              f"{result.get('wall_time_s', '—')} s", "",
@@ -211,16 +234,14 @@ def table_md(result: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_outputs(result: dict[str, Any], out: Path) -> None:
-    """OUT/result.json (without the traces), OUT/table.md, OUT/tradeoff.png, OUT/sigma_timeline.png and
-    OUT/trajectories.png."""
+def write_outputs(result: RaceBench, out: Path) -> None:
+    """OUT/result.json, OUT/table.md, OUT/tradeoff.png, OUT/sigma_timeline.png and OUT/trajectories.png."""
     from sim_bridge.bench import plots as bench_plots
 
     out.mkdir(parents=True, exist_ok=True)
-    slim = {k: v for k, v in result.items() if k != "traces"}
+    slim = result.to_json()
     (out / "result.json").write_text(json.dumps(slim, indent=2) + "\n")
-    (out / "table.md").write_text(table_md(result))
+    (out / "table.md").write_text(table_md(slim))
     bench_plots.tradeoff_png([slim], out / "tradeoff.png")
-    traces = result.get("traces") or []
-    bench_plots.sigma_timeline_png(traces, out / "sigma_timeline.png")
-    bench_plots.trajectories_png(traces, out / "trajectories.png")
+    bench_plots.sigma_timeline_png(result.traces, out / "sigma_timeline.png")
+    bench_plots.trajectories_png(result.traces, out / "trajectories.png")

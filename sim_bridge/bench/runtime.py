@@ -22,15 +22,17 @@ import socket
 import subprocess
 import sys
 import time
-from typing import Any
+from dataclasses import dataclass
 
 import numpy as np
 
+from app.core.results import Percentiles, Result
 from app.flight.assemble import load_models
 from app.flight.config import parse_config
 from app.flight.flight_core import FlightCore
 from app.flight.flight_log import FlightLog
 from app.flight.fly import fly_once
+from app.flight.program import FlightResult
 from sim_bridge.world.tracks import load_track
 
 
@@ -57,16 +59,26 @@ def _peak_rss_mb() -> float:
     return float("nan")
 
 
-def _pcts(values_ms: list[float]) -> dict[str, float | None]:
-    if not values_ms:
-        return {"n": 0, "median": None, "p99": None, "max": None}
-    a = np.asarray(values_ms)
-    return {"n": int(a.size), "median": round(float(np.median(a)), 2), "p99": round(float(np.percentile(a, 99)), 2),
-            "max": round(float(a.max()), 2)}
+@dataclass(frozen=True)
+class RuntimeBench(Result):
+    """One MAVLink flight's timings, flown by `uds fly`'s code against `uds sitl` in another process."""
+
+    track: str
+    noise: str
+    planner: str
+    seed: int
+    flight: FlightResult
+    frame_to_setpoint_ms: Percentiles
+    setpoint_period_ms: Percentiles  # while racing
+    perception_ms: Percentiles
+    pipeline_ms: Percentiles
+    cpu_pct: float  # of one core
+    rss_peak_mb: float
+    start_to_ready_s: float | None
 
 
 def run_bench_runtime(track: str = "paper", noise: str = "paper", planner: str = "uds",
-                      seed: int = 1_000_000) -> dict[str, Any]:
+                      seed: int = 1_000_000) -> RuntimeBench:
     process_t0 = time.monotonic() - _process_age_s()
     udp, cam = _free_port(socket.SOCK_DGRAM), _free_port(socket.SOCK_STREAM)
     sitl = subprocess.Popen([sys.executable, "-m", "app", "sitl", "--mavlink", f"udpout://127.0.0.1:{udp}",
@@ -102,26 +114,26 @@ def run_bench_runtime(track: str = "paper", noise: str = "paper", planner: str =
         gaps = list(1e3 * np.diff(s))
     ticks = [r for r in recs if r["kind"] == "tick"]
     f2s = [1e3 * v for v in cores[0].frame_to_setpoint_s] if cores else []
-    return {
-        "track": track, "noise": noise, "planner": planner, "seed": seed,
-        "flight": result.to_json(),
-        "frame_to_setpoint_ms": _pcts(f2s),
-        "setpoint_period_ms": _pcts(gaps),
-        "perception_ms": _pcts([r["latency_ms"]["perception"] for r in ticks
-                                if r["latency_ms"]["perception"] is not None]),
-        "pipeline_ms": _pcts([r["latency_ms"]["pipeline"] for r in ticks]),
-        "cpu_pct": round(100.0 * ((ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)) / (w1 - w0), 1),
-        "rss_peak_mb": round(_peak_rss_mb(), 1),
-        "start_to_ready_s": None if ready is None else round(ready - process_t0, 2),
-    }
+    return RuntimeBench(
+        track=track, noise=noise, planner=planner, seed=seed, flight=result,
+        frame_to_setpoint_ms=Percentiles.of(f2s),
+        setpoint_period_ms=Percentiles.of(gaps),
+        perception_ms=Percentiles.of([r["latency_ms"]["perception"] for r in ticks
+                                      if r["latency_ms"]["perception"] is not None]),
+        pipeline_ms=Percentiles.of([r["latency_ms"]["pipeline"] for r in ticks]),
+        cpu_pct=round(100.0 * ((ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)) / (w1 - w0), 1),
+        rss_peak_mb=round(_peak_rss_mb(), 1),
+        start_to_ready_s=None if ready is None else round(ready - process_t0, 2),
+    )
 
 
-def print_bench(r: dict[str, Any]) -> None:
-    f, p = r["frame_to_setpoint_ms"], r["setpoint_period_ms"]
-    print(f"flight: {r['flight']['phase']}, {r['flight']['reason']} (track {r['track']}, noise {r['noise']}, "
-          f"planner {r['planner']})")
-    print(f"frame -> setpoint: median {f['median']} ms, p99 {f['p99']} ms (n={f['n']})")
-    print(f"setpoint period while racing: median {p['median']} ms, p99 {p['p99']} ms, max {p['max']} ms")
-    print(f"perception per tick: median {r['perception_ms']['median']} ms, p99 {r['perception_ms']['p99']} ms; "
-          f"pipeline per tick: median {r['pipeline_ms']['median']} ms, p99 {r['pipeline_ms']['p99']} ms")
-    print(f"CPU {r['cpu_pct']} % of one core, peak RSS {r['rss_peak_mb']} MB, start -> ready {r['start_to_ready_s']} s")
+def print_bench(r: RuntimeBench) -> None:
+    f, p, pe, pi = r.frame_to_setpoint_ms, r.setpoint_period_ms, r.perception_ms, r.pipeline_ms
+    reason = None if r.flight.reason is None else r.flight.reason.value
+    print(f"flight: {r.flight.phase.value}, {reason} (track {r.track}, noise {r.noise}, "
+          f"planner {r.planner})")
+    print(f"frame -> setpoint: median {f.median} ms, p99 {f.p99} ms (n={f.n})")
+    print(f"setpoint period while racing: median {p.median} ms, p99 {p.p99} ms, max {p.max} ms")
+    print(f"perception per tick: median {pe.median} ms, p99 {pe.p99} ms; "
+          f"pipeline per tick: median {pi.median} ms, p99 {pi.p99} ms")
+    print(f"CPU {r.cpu_pct} % of one core, peak RSS {r.rss_peak_mb} MB, start -> ready {r.start_to_ready_s} s")

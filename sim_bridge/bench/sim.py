@@ -11,18 +11,33 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass
 from typing import Any
 
 import cv2
 import numpy as np
 
 from app.core.frames import FloatArray, euler_to_rot
+from app.core.results import Result
 from sim_bridge.world.disturbances import apply_disturbances, draw_schedule
 from sim_bridge.world.render import CameraConfig, Renderer
 from sim_bridge.world.tracks import Track, paper_track
 
 
-def run_bench_sim(seconds: float = 3.0, verbose: bool = True) -> dict[str, Any]:
+@dataclass(frozen=True)
+class SimBench(Result):
+    """The simulator bridge's speed figures, one section per part (the keys its benchmark function returns)."""
+
+    renderer: dict[str, float | int | str]
+    lockstep: dict[str, float]
+    lockstep_no_camera: dict[str, float]
+    fake_px4: dict[str, Any]
+    camera_stream: dict[str, float]
+    disturbance_presets: dict[str, dict[str, float]]  # by preset
+    wall_time_s: float
+
+
+def run_bench_sim(seconds: float = 3.0, verbose: bool = True) -> SimBench:
     from sim_bridge.px4.camera_stream import bench_stream
     from sim_bridge.px4.sitl import bench_fake_px4
 
@@ -40,15 +55,8 @@ def run_bench_sim(seconds: float = 3.0, verbose: bool = True) -> dict[str, Any]:
     presets = {name: preset_stats(name) for name in PRESETS}
     fake = bench_fake_px4(max(seconds, 3.0))
     stream = bench_stream(seconds)
-    result = {
-        "renderer": renderer,
-        "lockstep": lockstep,
-        "lockstep_no_camera": lockstep_no_camera,
-        "fake_px4": fake,
-        "camera_stream": stream,
-        "disturbance_presets": presets,
-        "wall_time_s": round(time.perf_counter() - t0, 2),
-    }
+    result = SimBench(renderer, lockstep, lockstep_no_camera, fake, stream, presets,
+                      round(time.perf_counter() - t0, 2))
     if verbose:
         print(f"renderer 200x200, one core, paper disturbances: {renderer['fps']:.0f} frames/s "
               f"(goal >= 300)")
