@@ -21,13 +21,10 @@ iteration, no sleeping): only for clients that do not time out on the wall clock
 Faults (mavlink_io.FaultConfig) act on the link and on commands/telemetry; the
 offboard-loss failsafe is the vehicle's own behaviour, not a fault.
 
-Everything that arrives is untrusted. Commands are read as PX4 reads them: NaN in
-a parameter that has a default means "use the default" (NAV_TAKEOFF altitude →
-MIS_TAKEOFF_ALT), a required parameter that is not finite or out of range is
-answered with MAV_RESULT_DENIED, an unknown command with MAV_RESULT_UNSUPPORTED.
-Invalid setpoints (±inf, beyond px4_codec.SETPOINT_LIMITS) are ignored, and
-PARAM_SET with a non-finite or out-of-range value is refused (the old value is
-echoed). Should a message still raise while it is handled, the loop drops that
+Everything that arrives is untrusted. Commands and parameters follow PX4's rules
+(`sim_bridge.px4.commands`): a bad command is denied or unsupported, a refused
+PARAM_SET echoes the old value. Invalid setpoints (±inf, beyond
+codec.SETPOINT_LIMITS) are ignored. Should a message still raise while it is handled, the loop drops that
 message, warns once per message type (STATUSTEXT and one stderr line) and goes on.
 """
 
@@ -48,6 +45,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from app.core.frames import FloatArray
 from app.core.modes import FlightMode, LandedState
 from sim_bridge.px4 import codec as codec
+from sim_bridge.px4.commands import ParamTable, dispatch
 from sim_bridge.px4.mavlink_io import (
     NO_FAULTS,
     Address,
@@ -66,41 +64,9 @@ from sim_bridge.px4.streams import (
 )
 from sim_bridge.world.controller import Setpoint
 from sim_bridge.world.referee import Outcome
-from sim_bridge.world.vehicle import OBL_ACTION_HOLD, SimVehicle, mode_from_px4
+from sim_bridge.world.vehicle import SimVehicle
 
 _JOIN_TIMEOUT_S = 5.0
-
-# PX4 identity/calibration params (INT32) that ground stations read to judge calibration (QGC, MAVSDK ≤ 2);
-# the fake's own, beside the vehicle's.
-_FIXED_INT_PARAMS: dict[str, int] = {
-    "CAL_ACC0_ID": 1310988,
-    "CAL_GYRO0_ID": 1310988,
-    "CAL_MAG0_ID": 197388,
-    "SYS_HITL": 0,
-}
-_VEHICLE_INT_PARAMS: dict[str, int] = {"COM_OBL_RC_ACT": OBL_ACTION_HOLD}
-
-# Accepted ranges of the vehicle's REAL32 params over PARAM_SET (PX4's parameter metadata, rounded; PX4 itself
-# leaves the range check to the ground station, the fake refuses out-of-range values). Others: finite only.
-PARAM_RANGES: dict[str, tuple[float, float]] = {
-    "COM_OF_LOSS_T": (0.0, 60.0),
-    "COM_FAIL_ACT_T": (0.0, 25.0),
-    "MIS_TAKEOFF_ALT": (0.0, 80.0),
-    "MPC_TKO_SPEED": (1.0, 5.0),
-    "MPC_LAND_SPEED": (0.6, 5.0),
-    "RTL_RETURN_ALT": (0.0, 150.0),
-    "MPC_XY_CRUISE": (3.0, 20.0),
-}
-_MAX_MSG_ID = (1 << 24) - 1  # MAVLink 2 message ids are 24 bits
-
-
-def _whole(value: float, lo: int, hi: int) -> int | None:
-    """A command parameter that must be a whole number in [lo, hi]: the int, or None (not finite, fractional,
-    out of range)."""
-    if not math.isfinite(value) or value != math.floor(value) or not lo <= value <= hi:
-        return None
-    return int(value)
-
 
 _EVENT_SEVERITY = {
     "failsafe": mavlink2.MAV_SEVERITY_WARNING,
@@ -195,7 +161,7 @@ class FakePx4:
         self._frozen: codec.StateSample | None = None
         self._pending: list[tuple[SetpointReceipt, float]] = []  # with the vehicle time at receipt
         self._warned: set[str] = set()
-        self._int_params = {**_FIXED_INT_PARAMS, **_VEHICLE_INT_PARAMS}
+        self.params = ParamTable(vehicle)
         self._snapshot = self._take_snapshot()
 
     # ------------------------------------------------------------------ lifecycle
@@ -444,7 +410,7 @@ class FakePx4:
             self._on_command(msg.command, (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x),
                                            float(msg.y), msg.z), msg, addr, now_s)
         elif kind == "PARAM_REQUEST_LIST":
-            for index in range(len(self._param_names())):
+            for index in range(len(self.params.names())):
                 self._send_param(index, now_s, addr)
         elif kind == "PARAM_REQUEST_READ":
             self._on_param_read(msg, addr, now_s)
@@ -511,7 +477,8 @@ class FakePx4:
         if self.faults.rejects(command):
             result, reason = mavlink2.MAV_RESULT_DENIED, "rejected by fault injection"
         else:
-            result, reason, follow_up = self._dispatch(command, p)
+            result, reason, follow_up = dispatch(self.vehicle, command, p, lambda mid: self._build(mid, self._now_s),
+                                                 self._set_interval)
         ack = self._tx.command_ack_encode(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
         if not self.faults.loses_ack(command):
             self._send(ack, now_s, addr)
@@ -519,61 +486,6 @@ class FakePx4:
             self._statustext(mavlink2.MAV_SEVERITY_CRITICAL, f"cmd {command} denied: {reason}", now_s)
         if follow_up is not None:
             self._send(follow_up, now_s, addr)
-
-    def _dispatch(self, command: int, p: tuple[float, ...]) -> tuple[int, str, Any | None]:
-        v = self.vehicle
-        accepted, denied = mavlink2.MAV_RESULT_ACCEPTED, mavlink2.MAV_RESULT_DENIED
-        unsupported = mavlink2.MAV_RESULT_UNSUPPORTED
-        if command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
-            # PX4 rounds param1 and accepts 0 (disarm) or 1 (arm) only; param2 21196 forces (NaN: not forced).
-            action = round(p[0]) if math.isfinite(p[0]) else None
-            if action not in (0, 1):
-                return denied, f"arm/disarm param1 {p[0]:g}: expected 0 or 1", None
-            force = math.isfinite(p[1]) and round(p[1]) == codec.FORCE_ARM_MAGIC
-            res = v.arm() if action == 1 else v.disarm(force=force)
-        elif command == mavlink2.MAV_CMD_DO_SET_MODE:
-            base, main = _whole(p[0], 0, 255), _whole(p[1], 0, 255)
-            sub = 0 if math.isnan(p[2]) else _whole(p[2], 0, 255)  # NaN sub mode: none (main modes without one)
-            if base is None or main is None or sub is None:
-                return denied, f"mode {p[0]:g}/{p[1]:g}/{p[2]:g}: expected whole numbers 0..255", None
-            if not base & mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-                return denied, "only PX4 custom modes are supported", None
-            mode = mode_from_px4(main, sub)
-            if mode is None:
-                return denied, f"mode {main}/{sub} not simulated", None
-            res = v.set_mode(mode)
-        elif command == mavlink2.MAV_CMD_NAV_TAKEOFF:
-            # param7 is the AMSL altitude; NaN (MAVSDK's default) means MIS_TAKEOFF_ALT. At or below home,
-            # PX4 climbs to MIS_TAKEOFF_ALT too; above its range, or ±inf, the command is denied.
-            rel_m = None
-            if not math.isnan(p[6]):
-                top_m = PARAM_RANGES["MIS_TAKEOFF_ALT"][1]
-                if not math.isfinite(p[6]) or p[6] - v.home_alt_m > top_m:
-                    return denied, f"takeoff altitude {p[6]:g} m: expected NaN or ≤ {top_m:g} m above home", None
-                rel_m = p[6] - v.home_alt_m
-            res = v.takeoff(rel_m)
-        elif command == mavlink2.MAV_CMD_NAV_LAND:
-            res = v.land()
-        elif command == mavlink2.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            res = v.rtl()
-        elif command in (mavlink2.MAV_CMD_REQUEST_MESSAGE, mavlink2.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
-            msg_id = _whole(p[0], 0, _MAX_MSG_ID) if command == mavlink2.MAV_CMD_REQUEST_MESSAGE else \
-                mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION
-            if msg_id is None:
-                return denied, f"message id {p[0]:g}: expected a whole number 0..{_MAX_MSG_ID}", None
-            msg = self._build(msg_id, self._now_s)
-            if msg is None:
-                return unsupported, "", None  # e.g. COMPONENT_METADATA: MAVSDK then stops asking
-            return accepted, "", msg
-        elif command == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL:
-            msg_id = _whole(p[0], 0, _MAX_MSG_ID)
-            if msg_id is None or not math.isfinite(p[1]):
-                return denied, f"message interval {p[0]:g}/{p[1]:g} us: expected a message id and a finite " \
-                               "interval", None
-            return self._set_interval(msg_id, p[1]), "", None
-        else:
-            return unsupported, "", None
-        return (accepted, "", None) if res.accepted else (denied, res.reason, None)
 
     def _set_interval(self, msg_id: int, interval_us: float) -> int:
         if msg_id not in self._period_s:
@@ -592,30 +504,17 @@ class FakePx4:
         """Set one of the vehicle's parameters from outside the link (a test or `uds sitl --param`), as if
         it had been set on the ground; ValueError for an unknown name or a refused value."""
         with self.lock:
-            if name in self._int_params:
-                if value != math.floor(value):
-                    raise ValueError(f"{name} is an integer parameter, got {value!r}")
-                self._int_params[name] = int(value)
-            elif name not in self.vehicle.param_names() or not self.vehicle.set_param(name, float(value)):
-                raise ValueError(f"{name}: unknown parameter or refused value {value!r}")
-
-    def _param_names(self) -> list[str]:
-        return sorted(set(self.vehicle.param_names()) | set(self._int_params))
-
-    def _param(self, name: str) -> tuple[float, int]:
-        if name in self._int_params:
-            return float(self._int_params[name]), mavlink2.MAV_PARAM_TYPE_INT32
-        return self.vehicle.get_param(name), mavlink2.MAV_PARAM_TYPE_REAL32
+            self.params.set_local(name, value)
 
     def _send_param(self, index: int, now_s: float, addr: Address) -> None:
-        names = self._param_names()
-        value, ptype = self._param(names[index])
+        names = self.params.names()
+        value, ptype = self.params.get(names[index])
         msg = self._tx.param_value_encode(names[index].encode("ascii"), codec.encode_param(value, ptype),
                                           ptype, len(names), index)
         self._send(msg, now_s, addr)
 
     def _on_param_read(self, msg: Any, addr: Address, now_s: float) -> None:
-        names = self._param_names()
+        names = self.params.names()
         if msg.param_index >= 0:
             if msg.param_index < len(names):
                 self._send_param(msg.param_index, now_s, addr)
@@ -626,18 +525,11 @@ class FakePx4:
 
     def _on_param_set(self, msg: Any, addr: Address, now_s: float) -> None:
         name = codec.param_id_text(msg.param_id)
-        names = self._param_names()
+        names = self.params.names()
         if name not in names:
             return
-        _, ptype = self._param(name)  # the stored type decides the decoding, as PX4
-        value = codec.decode_param(msg.param_value, ptype)
-        if name in self._int_params:
-            self._int_params[name] = int(value)  # INT32 travels bytewise: every bit pattern is an int
-        else:
-            lo, hi = PARAM_RANGES.get(name, (-math.inf, math.inf))
-            if not (math.isfinite(value) and lo <= value <= hi and self.vehicle.set_param(name, value)):
-                self.counters["param_set_refused"] += 1
-                bounds = f" in {lo:g}..{hi:g}" if name in PARAM_RANGES else ""
-                self._statustext(mavlink2.MAV_SEVERITY_WARNING,
-                                 f"{name}: {value:g} refused (finite{bounds})", now_s)
+        refused = self.params.set_from_link(name, msg.param_value)
+        if refused is not None:
+            self.counters["param_set_refused"] += 1
+            self._statustext(mavlink2.MAV_SEVERITY_WARNING, refused, now_s)
         self._send_param(names.index(name), now_s, addr)  # the current value: echo on success, old on refusal
