@@ -17,7 +17,7 @@ mission hold, land and disarm, in every phase: before arming it ends the wait at
 
 Nothing ends the process without a landing. The tasks are supervised: a perception or telemetry task that
 fails tells the mission (hold, then land); a streamer that fails hands the vehicle to
-`_emergency_landing` (HOLD, LAND, disarm once on the ground), which needs nothing but the autopilot.
+`app.flight.emergency` (HOLD, LAND, disarm once on the ground), which needs nothing but the autopilot.
 Before arming, the preflight checks (`app.flight.preflight`) read PX4's offboard-loss failsafe parameters,
 measure the link's latency and check that the vehicle stands inside the geofence.
 All tasks are cancelled and awaited before `run` returns; the autopilot is closed by the caller.
@@ -42,8 +42,9 @@ from typing import Any
 import numpy as np
 
 from app.core.mission import Command, Phase, Reason
-from app.core.modes import PILOT_MODES, FlightMode, LandedState
+from app.core.modes import PILOT_MODES, FlightMode
 from app.core.pipeline import TickOutput
+from app.flight.emergency import emergency_landing
 from app.flight.flight_core import FlightCore
 from app.flight.flight_log import FlightLog
 from app.flight.preflight import PX4_PARAMS, latency_problem, position_problem, px4_param_problems
@@ -285,57 +286,10 @@ class Flight:
             done_wait.cancel()
 
     async def _emergency_landing(self, why: str) -> None:
-        """The streamer is gone, so the core cannot command: HOLD, LAND, disarm once on the ground, all
-        through the autopilot alone. Ends when the vehicle is disarmed, the link is lost or a pilot takes
-        over; never while it is armed and the program still has the link."""
-        r = self.core.mission.rules
-        m = self.core.mission
-        self.watchdog.disarm("streamer")  # HOLD is asked for here; the watchdog must not ask again mid-landing
-        tel = self.ap.telemetry()
-        if tel.flight_mode in PILOT_MODES:  # a pilot already flies it: stay out
-            m.force(self.clock(), Phase.ABORTED, Reason.TAKEOVER, f"flight mode {tel.flight_mode}: {why}")
-            self.core.log_events()
-            self._done.set()
-            return
-        if m.phase in (Phase.CLIMB, Phase.RACE, Phase.FINISH, Phase.HOLD):
-            m.force(self.clock(), Phase.HOLD, Reason.INTERNAL_FAULT, why)
-            self.core.log_events()
-            with contextlib.suppress(Exception):  # what MAVSDK re-sends from here: a hover, not a race setpoint
-                hover = self.core.hover_target(tel)
-                self.ap.set_position_velocity_ned(hover, np.zeros(3), self.core.last_yaw())
-            self.ap.request_hold()  # also stops the re-send: PX4's own failsafe backs a lost HOLD
-            with contextlib.suppress(AutopilotError, asyncio.TimeoutError):
-                await asyncio.wait_for(self.ap.hold(), self.settings.command_timeout_s)
-            await asyncio.sleep(r.hold_before_land_s)
-        m.force(self.clock(), Phase.LANDING, Reason.INTERNAL_FAULT, why)
-        self.core.log_events()
-        last_land = last_disarm = -math.inf
-        ground_since: float | None = None
-        while True:
-            now, tel = self.clock(), self.ap.telemetry()
-            if not tel.armed:
-                m.force(now, Phase.LANDED, Reason.DISARMED_ON_GROUND)
-                break
-            if not tel.connected:
-                m.force(now, Phase.ABORTED, Reason.LINK_LOST, "autopilot reports the link down")
-                break
-            if tel.flight_mode in PILOT_MODES:
-                m.force(now, Phase.ABORTED, Reason.TAKEOVER, f"flight mode {tel.flight_mode} while landing")
-                break
-            ground_since = (ground_since if ground_since is not None else now) \
-                if tel.landed_state is LandedState.ON_GROUND else None
-            try:
-                if ground_since is not None and now - ground_since >= r.disarm_after_s and \
-                        now - last_disarm > r.retry_s:
-                    last_disarm = now
-                    await self.ap.disarm()
-                elif tel.flight_mode is not FlightMode.LAND and ground_since is None and now - last_land > r.retry_s:
-                    last_land = now
-                    await self.ap.land()
-            except AutopilotError as exc:
-                self._command_log("emergency", f"failed: {exc}")
-            await asyncio.sleep(0.1)
-        self.core.log_events()
+        """The streamer is gone: `emergency_landing` lands the vehicle through the autopilot alone."""
+        self.watchdog.disarm("streamer")  # HOLD is asked for there; the watchdog must not ask again mid-landing
+        await emergency_landing(self.ap, self.core, self.clock, self.settings.command_timeout_s,
+                                self._command_log, why)
         self._done.set()
 
     async def _make_safe_after_refused_start(self, offboard: bool = False) -> str:
