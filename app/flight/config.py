@@ -57,7 +57,7 @@ def _choice(*options: str) -> dict[str, Any]:
 @dataclass(frozen=True)
 class LinkConfig:
     url: str = "udpin://0.0.0.0:14540"  # serial:///dev/ttyTHS1:921600 on the drone
-    connect_timeout_s: float = field(default=30.0, metadata=_rng(0.5, 3600.0))
+    connect_timeout_s: float = field(default=30.0, metadata=_rng(0.5, 86400.0))  # the service: a day
     health_timeout_s: float = field(default=30.0, metadata=_rng(0.5, 3600.0))
     command_timeout_s: float = field(default=5.0, metadata=_rng(0.5, 60.0))
 
@@ -70,6 +70,7 @@ class CameraConfig:
     fps: float = field(default=30.0, metadata=_rng(1.0, 240.0))
     tilt_deg: float = field(default=0.0, metadata=_rng(-10.0, 60.0))  # mount pitch-up tilt
     open_timeout_s: float = field(default=5.0, metadata=_rng(0.5, 60.0))
+    wait_s: float = field(default=0.0, metadata=_rng(0.0, 86400.0))  # keep trying to open it this long
 
 
 @dataclass(frozen=True)

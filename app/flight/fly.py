@@ -31,7 +31,8 @@ from app.flight.flight_core import FlightCore
 from app.flight.flight_log import FlightLog
 from app.flight.program import Flight, FlightResult
 from app.flight.signals import IGNORED_SIGNALS, SHUTDOWN_SIGNALS, Signals, unless_stopped
-from firmware_interface.camera import CameraSourceConfig, open_camera
+from firmware_interface.camera import CameraError, CameraSourceConfig, FrameSource, open_camera
+from firmware_interface.sd_notify import ServiceManager, keep_alive, service_manager
 from models.runtime.perception import Perception
 
 
@@ -51,21 +52,29 @@ async def fly_once(cfg: FlyConfig, course: Course, perception: Perception, selec
                    stop: asyncio.Event | None = None,
                    priors: list[tuple[np.ndarray, float]] | None = None,
                    on_setpoint: Callable[[float], None] | None = None,
-                   on_core: Callable[[FlightCore], None] | None = None) -> FlightResult:
+                   on_core: Callable[[FlightCore], None] | None = None,
+                   service: ServiceManager | None = None) -> FlightResult:
     """Open the camera and the autopilot the config names, fly, close both. The process's signals are
-    handled for the whole call (`app.flight.signals.Signals`): SIGINT, SIGTERM, SIGHUP, SIGQUIT set `stop`."""
+    handled for the whole call (`app.flight.signals.Signals`): SIGINT, SIGTERM, SIGHUP, SIGQUIT set `stop`.
+    Under systemd (`Type=notify`) the service manager hears READY, what the program waits for, and watchdog
+    pings while the program is healthy (`firmware_interface.sd_notify`)."""
     from firmware_interface.mavsdk_link import MavsdkAutopilot
 
     stop = stop or asyncio.Event()
     loop = asyncio.get_running_loop()
     signals = Signals(stop, log)
+    service = service or service_manager()
+    flights: list[Flight] = []
+    pinger = asyncio.create_task(keep_alive(service, lambda: all(f.healthy() for f in flights)),
+                                 name="uds-service-watchdog")
     if threading.current_thread() is threading.main_thread():
         signals.install(loop)
     try:
+        service.status("opening the camera")
         c = cfg.camera
         pool = ThreadPoolExecutor(1, thread_name_prefix="uds-camera-open")
-        opening = pool.submit(open_camera, CameraSourceConfig(c.source, c.width_px, c.height_px, c.fps,
-                                                              open_timeout_s=c.open_timeout_s))
+        opening = pool.submit(_open_camera_waiting, CameraSourceConfig(
+            c.source, c.width_px, c.height_px, c.fps, open_timeout_s=c.open_timeout_s), c.wait_s, service, stop)
         pool.shutdown(wait=False)
         opened, camera = await unless_stopped(stop, asyncio.wrap_future(opening))
         if not opened:  # stopped while the camera opens: close it once it has, never fly
@@ -83,12 +92,35 @@ async def fly_once(cfg: FlyConfig, course: Course, perception: Perception, selec
                 core = build_core(cfg, course, perception, selector, log, priors=priors)
                 if on_core is not None:
                     on_core(core)
-                return await Flight(flight_settings(cfg), ap, camera, core, log, on_setpoint=on_setpoint,
-                                    signals=signals).run(stop)
+                flight = Flight(flight_settings(cfg), ap, camera, core, log, on_setpoint=on_setpoint,
+                                signals=signals, service=service)
+                flights.append(flight)
+                return await flight.run(stop)
         finally:  # after the autopilot's link is closed; closing the camera joins its reader thread
             await loop.run_in_executor(None, camera.close)
     finally:
+        service.stopping()
+        pinger.cancel()
+        await asyncio.gather(pinger, return_exceptions=True)
         signals.uninstall(loop)
+
+
+CAMERA_RETRY_S = 2.0  # waiting for the camera (`camera.wait_s`): between attempts to open it
+
+
+def _open_camera_waiting(cfg: CameraSourceConfig, wait_s: float, service: ServiceManager,
+                         stop: asyncio.Event) -> FrameSource:
+    """Open the camera; with `wait_s` > 0 keep trying that long (a service started before the camera's
+    driver), saying so to the service manager. The last failure is raised."""
+    end = time.monotonic() + wait_s
+    while True:
+        try:
+            return open_camera(cfg)
+        except CameraError as exc:
+            if stop.is_set() or time.monotonic() + CAMERA_RETRY_S > end:
+                raise
+            service.status(f"waiting for the camera {cfg.source}: {exc}")
+            time.sleep(CAMERA_RETRY_S)
 
 
 def run_fly(cfg: FlyConfig, log_path: Path | None = None) -> tuple[FlightResult, Path]:

@@ -53,6 +53,7 @@ from app.flight.signals import Signals, StartTrigger, unless_stopped, wait_for_s
 from app.flight.watchdog import Watchdog
 from firmware_interface.camera import Frame, FrameSource
 from firmware_interface.protocol import Autopilot, AutopilotError, NedSetpoint, VehicleTelemetry
+from firmware_interface.sd_notify import NoServiceManager, ServiceManager
 
 STATE_LOG_PERIOD_S = 0.1
 FRESH_FRAME_S = 0.005  # a frame this young is used at once
@@ -118,8 +119,10 @@ class Flight:
                  log: FlightLog, clock: Callable[[], float] = time.monotonic,
                  on_setpoint: Callable[[float], None] | None = None, signals: Signals | None = None,
                  executor: Executor | None = None, watchdog_thread: bool = True,
-                 on_tick: Callable[[float, TickOutput], None] | None = None) -> None:
+                 on_tick: Callable[[float, TickOutput], None] | None = None,
+                 service: ServiceManager | None = None) -> None:
         self.settings = settings
+        self.service: ServiceManager = service or NoServiceManager()
         self.signals = signals
         self._on_setpoint = on_setpoint  # called with the send time of every setpoint (audits, benchmarks)
         self._on_tick = on_tick  # called in the perception worker after each tick that ran the pipeline
@@ -146,16 +149,23 @@ class Flight:
         st = self.settings
         self.log.write("start", self.clock(), config=st.config_record)
         try:
-            for what, step in (("connect", lambda: self.ap.connect(st.link_url, timeout_s=st.connect_timeout_s)),
-                               ("health", lambda: self.ap.wait_healthy(timeout_s=st.health_timeout_s))):
+            for what, step, waiting in (
+                    ("connect", lambda: self.ap.connect(st.link_url, timeout_s=st.connect_timeout_s),
+                     f"waiting for the autopilot on {st.link_url}"),
+                    ("health", lambda: self.ap.wait_healthy(timeout_s=st.health_timeout_s),
+                     "waiting for the autopilot's position, home and arming checks")):
+                self.service.status(waiting)
                 finished, _ = await unless_stopped(stop, step())
                 if not finished:
                     return self._preflight_end(Reason.SHUTDOWN, f"stopped during {what}", exit_code=0)
                 self._command_log(what, "ok")  # after health: connected, healthy, models loaded
         except AutopilotError as exc:
             return self._preflight_end(Reason.LINK_LOST, f"{exc}")
+        self.service.ready()
+        self.service.status(f"ready; waiting for the start trigger ({st.start_trigger.describe()})")
         if not await wait_for_start(st.start_trigger, stop, signals=self.signals):
             return self._preflight_end(Reason.SHUTDOWN, "stopped before the start trigger", exit_code=0)
+        self.service.status("started: preflight checks, then arming")
         refused = await self._preflight_checks(stop)
         if stop.is_set():
             return self._preflight_end(Reason.SHUTDOWN, "stopped during the preflight checks", exit_code=0)
@@ -219,6 +229,7 @@ class Flight:
                 self._recorder.close()
         m = self.core.mission
         self.core.end_record(self.clock())
+        self.service.status(f"flight ended: {m.phase.value}, {m.reason.value if m.reason else ''} {m.detail}")
         return FlightResult(m.exit_code, m.phase, m.reason, m.detail)
 
     async def _preflight_checks(self, stop: asyncio.Event) -> FlightResult | None:
@@ -330,7 +341,13 @@ class Flight:
                 return True
         return settled(self.ap.telemetry())
 
+    def healthy(self) -> bool:
+        """Whether the program still runs as it should: its own watchdog (streamer, perception) has not
+        tripped. The service manager's watchdog pings depend on it."""
+        return not self.watchdog.tripped
+
     def _preflight_end(self, reason: Reason, detail: str, exit_code: int = 3) -> FlightResult:
+        self.service.status(f"not flown: {detail}")
         self.log.write("end", self.clock(), phase=Phase.PREFLIGHT, reason=reason, detail=detail,
                        exit_code=exit_code, ticks=0)
         return FlightResult(exit_code, Phase.PREFLIGHT, reason, detail)
@@ -466,14 +483,27 @@ class Flight:
 
     # ------------------------------------------------------------------ 10 Hz
     async def _telemetry_log(self) -> None:
+        said = ""
         while True:
             await asyncio.sleep(max(0.0, self._next_state_t - self.clock()))
             self._next_state_t = max(self._next_state_t + STATE_LOG_PERIOD_S, self.clock())
+            doing = self._doing()
+            if doing != said:
+                self.service.status(doing)
+                said = doing
             tel = self.ap.telemetry()
             self.log.write("state", self.clock(), pos_ned_m=tel.pos_ned_m, vel_ned_m_s=tel.vel_ned_m_s,
                            quat_wxyz=tel.quat_wxyz, mode=tel.flight_mode, armed=tel.armed,
                            landed=tel.landed_state, battery_pct=tel.battery_pct, connected=tel.connected,
                            phase=self.core.phase)
+
+
+    def _doing(self) -> str:
+        m, pipe = self.core.mission, self.core.pipeline
+        if m.phase is Phase.RACE:
+            return f"racing: gate {min(pipe.target + 1, len(pipe.priors))} of {len(pipe.priors)}"
+        why = f" ({m.reason.value}{': ' + m.detail if m.detail else ''})" if m.reason is not None else ""
+        return f"{m.phase.value}{why}"
 
 
 def _first_line(exc: BaseException | None) -> str:

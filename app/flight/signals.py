@@ -71,6 +71,14 @@ class StartTrigger:
     kind: StartKind
     path: Path | None = None  # FILE: the file whose appearance starts the flight
 
+    def describe(self) -> str:
+        """What a person does to start the flight, in a few words."""
+        if self.kind is StartKind.FILE:
+            return f"touch {self.path}"
+        if self.kind is StartKind.SIGUSR1:
+            return "SIGUSR1"
+        return "immediately"
+
     @classmethod
     def parse(cls, text: str) -> StartTrigger:
         """`immediately`, `sigusr1` or `file:PATH`; ValueError otherwise."""
