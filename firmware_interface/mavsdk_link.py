@@ -41,6 +41,8 @@ from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, MavsdkConnectio
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.plugins.action import Action
 from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkMessage
+from mavsdk.plugins.mavlink_direct_server import MavlinkDirectServer
+from mavsdk.plugins.mavlink_direct_server import MavlinkMessage as ServerMessage
 from mavsdk.plugins.offboard import (
     AccelerationNed,
     Offboard,
@@ -100,6 +102,15 @@ class _Cache:
         self.autopilot_t_s = math.nan
         self.clock_offset_s = math.nan
         self.link_rtt_s = math.nan
+        self.rc_us: tuple[int, ...] = ()
+        self.rc_t_s = math.nan
+        self.user_commands = 0
+
+
+MAV_CMD_USER_1 = 31010  # the ground station's start command (a QGroundControl custom action sends it)
+MAV_RESULT_ACCEPTED = 0
+OWN_COMPONENT_ID = 195  # MAVSDK's id as a companion computer (MAV_COMP_ID_PATHPLANNER); system id 1
+_RC_UNUSED = 65535  # RC_CHANNELS: channel not present
 
 
 class MavsdkAutopilot:
@@ -124,6 +135,8 @@ class MavsdkAutopilot:
         self._direct: MavlinkDirect | None = None
         self._param: Param | None = None
         self._direct_subs: list[Any] = []
+        self._server: MavlinkDirectServer | None = None
+        self._server_subs: list[Any] = []
         self._timesync_sent: dict[int, float] = {}  # ts1 (local ns) of the requests still unanswered
         self._timesync_lock = threading.Lock()  # the answers arrive on MAVSDK's thread
         self._timesync: collections.deque[tuple[float, float]] = collections.deque(maxlen=TIMESYNC_KEEP)
@@ -159,6 +172,7 @@ class MavsdkAutopilot:
         self._telemetry = TelemetryAsync(system)
         self._param = Param(system._system)
         self._start_freshness(system._system)
+        self._start_ground_link(await self._mavsdk.server_component())
         self._cache.connected = True
         tel = self._telemetry
         self._spawn(tel.subscribe_position_velocity_ned(), self._on_position_velocity)
@@ -179,6 +193,12 @@ class MavsdkAutopilot:
             with contextlib.suppress(Exception):
                 assert direct is not None
                 direct.unsubscribe_message(sub)
+        server, self._server = self._server, None
+        server_subs, self._server_subs = self._server_subs, []
+        for sub in server_subs:
+            with contextlib.suppress(Exception):
+                assert server is not None
+                server.unsubscribe_message(sub)
         tasks, self._tasks = self._tasks, []
         for task in tasks:
             task.cancel()
@@ -254,6 +274,7 @@ class MavsdkAutopilot:
             self._direct_subs = [
                 self._direct.subscribe_message("LOCAL_POSITION_NED", self._on_raw_position),
                 self._direct.subscribe_message("TIMESYNC", self._on_timesync),
+                self._direct.subscribe_message("RC_CHANNELS", self._on_rc_channels),
             ]
         except (RuntimeError, ValueError) as exc:  # a MAVSDK without the plugin: the preflight check refuses
             log.warning("MAVSDK mavlink_direct unavailable (%s): link latency and telemetry age cannot be "
@@ -267,6 +288,63 @@ class MavsdkAutopilot:
             self._cache.autopilot_t_s = float(json.loads(msg.fields_json)["time_boot_ms"]) / 1000.0
         except (ValueError, KeyError, TypeError):
             pass
+
+    def _start_ground_link(self, component: Any) -> None:
+        """Commands from the ground station come from its own system (QGroundControl: 255), which the
+        autopilot's plugins do not see: a server component hears every system."""
+        try:
+            self._server = MavlinkDirectServer(component)
+            self._server_subs = [self._server.subscribe_message("COMMAND_LONG", self._on_command_long)]
+        except (RuntimeError, ValueError) as exc:
+            log.warning("MAVSDK mavlink_direct_server unavailable (%s): ground station commands are not heard",
+                        exc)
+            self._server = None
+
+    def _on_rc_channels(self, msg: Any, _user_data: Any) -> None:
+        try:
+            f = json.loads(msg.fields_json)
+            n = min(int(f["chancount"]), 18)
+            us = tuple(int(f[f"chan{k}_raw"]) for k in range(1, 19))
+        except (ValueError, KeyError, TypeError):
+            return
+        c = self._cache
+        c.rc_us = tuple(0 if v == _RC_UNUSED or k >= n else v for k, v in enumerate(us))
+        c.rc_t_s = time.monotonic()
+
+    def _on_command_long(self, msg: Any, _user_data: Any) -> None:
+        """MAV_CMD_USER_1 for this program (its component, or all components): counted and acknowledged."""
+        try:
+            f = json.loads(msg.fields_json)
+            command, comp = int(f["command"]), int(f["target_component"])
+        except (ValueError, KeyError, TypeError):
+            return
+        if command != MAV_CMD_USER_1 or comp not in (0, OWN_COMPONENT_ID):
+            return
+        self._cache.user_commands += 1
+        ack = {"command": command, "result": MAV_RESULT_ACCEPTED, "progress": 0, "result_param2": 0,
+               "target_system": int(msg.system_id), "target_component": int(msg.component_id)}
+        server = self._server
+        if server is not None:
+            with contextlib.suppress(Exception):  # a lost ACK: the ground station says "no response"
+                server.send_message(ServerMessage("COMMAND_ACK", 0, 0, int(msg.system_id),
+                                                  int(msg.component_id), json.dumps(ack)))
+
+    def _send_direct(self, msg: Any) -> None:
+        direct = self._direct
+        if direct is None:
+            return
+        try:
+            direct.send_message(msg)
+        except Exception as exc:  # noqa: BLE001 - a lost message is what a lossy link does anyway
+            log.debug("%s send failed: %s", msg.message_name, exc)
+
+    # ------------------------------------------------------------------ the ground station (GroundLink)
+    def user_commands(self) -> int:
+        return self._cache.user_commands
+
+    def send_statustext(self, severity: int, text: str, chunk_id: int = 0, chunk_seq: int = 0) -> None:
+        fields = {"severity": int(severity), "text": text[:50], "id": int(chunk_id), "chunk_seq": int(chunk_seq)}
+        self._send_direct(MavlinkMessage("STATUSTEXT", 0, 0, 0, 0, json.dumps(fields)))
 
     def _on_timesync(self, msg: Any, _user_data: Any) -> None:
         now_ns = time.monotonic_ns()
@@ -309,7 +387,7 @@ class MavsdkAutopilot:
                                                                c.omega_body_rad_s))
         return VehicleTelemetry(c.t_s, pos, vel, quat, omega, c.armed,
                                 c.flight_mode, c.landed_state, c.in_air, c.connected, c.battery_pct,
-                                c.autopilot_t_s, c.clock_offset_s, c.link_rtt_s)
+                                c.autopilot_t_s, c.clock_offset_s, c.link_rtt_s, c.rc_us, c.rc_t_s)
 
     async def get_param(self, name: str) -> float | None:
         param = self._require(self._param, "get_param")

@@ -90,6 +90,8 @@ class VehicleTelemetry:
     autopilot_t_s: float = float("nan")
     clock_offset_s: float = float("nan")
     link_rtt_s: float = float("nan")
+    rc_us: tuple[int, ...] = ()  # the RC receiver's channels in µs (RC_CHANNELS; 0: no value), channel 1 first
+    rc_t_s: float = float("nan")  # local monotonic time the newest RC_CHANNELS arrived
 
     def sample_age_s(self, now_s: float) -> float:
         """How old the newest position sample is on the local clock (NaN when the link cannot tell)."""
@@ -108,6 +110,18 @@ class Health:
     global_position_ok: bool
     home_position_ok: bool
     armable: bool
+
+
+@runtime_checkable
+class GroundLink(Protocol):
+    """The ground station's side of the link (QGroundControl, through the autopilot or mavlink-router)."""
+
+    def user_commands(self) -> int:
+        """How many MAV_CMD_USER_1 commands for this program have arrived (each is acknowledged)."""
+
+    def send_statustext(self, severity: int, text: str, chunk_id: int = 0, chunk_seq: int = 0) -> None:
+        """One STATUSTEXT (MAV_SEVERITY, at most 50 characters; `chunk_id` non-zero for a message in chunks);
+        non-blocking, never raises."""
 
 
 @runtime_checkable

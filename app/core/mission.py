@@ -93,13 +93,14 @@ class Reason(NamedEnum):
     INTERNAL_FAULT = "internal_fault"
     LOG_FAILED = "log_failed"
     PREFLIGHT_REFUSED = "preflight_refused"
+    PILOT_ABORT = "pilot_abort"
 
 
 STREAMING = (Phase.CLIMB, Phase.RACE, Phase.FINISH)
 FLYING = STREAMING + (Phase.HOLD, Phase.LANDING)
 TERMINAL = (Phase.LANDED, Phase.ABORTED)
 # Modes only a pilot (RC or ground station) or the autopilot's own failsafe selects.
-CLEAN_ENDINGS = (Reason.COURSE_DONE, Reason.SHUTDOWN)
+CLEAN_ENDINGS = (Reason.COURSE_DONE, Reason.SHUTDOWN, Reason.PILOT_ABORT)
 
 
 @dataclass(frozen=True)
@@ -141,6 +142,7 @@ class MissionInputs:
     telemetry_stale: str = ""  # why telemetry is stale ("" when fresh)
     internal_fault: str = ""  # a task or thread that failed ("" when none)
     log_failed: bool = False
+    pilot_abort: str = ""  # the pilot's start switch went off, or its RC signal was lost ("" when neither)
 
 
 @dataclass(frozen=True)
@@ -243,9 +245,11 @@ class Mission:
             return self._fault(t, Reason.INTERNAL_FAULT, x.internal_fault)
         if x.log_failed and self.phase in STREAMING:
             return self._fault(t, Reason.LOG_FAILED, "the flight log cannot be written")
-        # 5. shutdown
+        # 5. shutdown, or the pilot's abort switch
         if x.shutdown and self.phase in STREAMING:
             return self._fault(t, Reason.SHUTDOWN, "stop requested")
+        if x.pilot_abort and self.phase in STREAMING:
+            return self._fault(t, Reason.PILOT_ABORT, x.pilot_abort)
         # 6. telemetry values
         if not x.telemetry_finite:
             if self._bad_telemetry_since is None:

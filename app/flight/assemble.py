@@ -127,4 +127,5 @@ def build_core(cfg: FlyConfig, course: Course, perception: Perception, selector:
     perception.reset()
     pipe = Pipeline(perception, selector, gates, PipelineConfig(use_filter=cfg.planner.use_filter))
     return FlightCore(pipe, mission_rules(cfg), limits_for(cfg.safety, course), log,
-                      camera_loss_s=cfg.safety.camera_loss_s, freshness=freshness_rules(cfg.safety))
+                      camera_loss_s=cfg.safety.camera_loss_s, freshness=freshness_rules(cfg.safety),
+                      abort_switch=StartTrigger.parse(cfg.mission.start))

@@ -97,7 +97,9 @@ class PlannerConfig:
 
 @dataclass(frozen=True)
 class MissionConfig:
-    start: str = "immediately"  # immediately | file:PATH (starts when PATH exists) | sigusr1
+    # immediately | file:PATH (starts when PATH exists) | sigusr1 | rc:CHANNEL>PWM (an RC switch; switched
+    # back off during the flight: hold, then land) | gcs (MAV_CMD_USER_1 from the ground station)
+    start: str = "immediately"
     climb_timeout_s: float = field(default=8.0, metadata=_rng(1.0, 120.0))
     time_limit_s: float = field(default=120.0, metadata=_rng(1.0, 3600.0))  # racing longer than this: land
     finish_hover_s: float = field(default=1.0, metadata=_rng(0.0, 60.0))  # hover after the last gate

@@ -36,6 +36,7 @@ from app.core.modes import LandedState
 from app.core.pipeline import Pipeline, TickOutput, VehicleState
 from app.core.safety import LimitedSetpoint, Limits, limit_setpoint
 from app.flight.flight_log import FlightLog
+from app.flight.signals import RC_LOSS_S, StartKind, StartTrigger
 from firmware_interface.protocol import VehicleTelemetry
 
 CLIMB_TOL_M = 0.15
@@ -87,7 +88,7 @@ def vehicle_state(tel: VehicleTelemetry) -> VehicleState:
 
 class FlightCore:
     def __init__(self, pipeline: Pipeline, rules: MissionRules, limits: Limits, log: FlightLog,
-                 camera_loss_s: float, freshness: FreshnessRules) -> None:
+                 camera_loss_s: float, freshness: FreshnessRules, abort_switch: StartTrigger | None = None) -> None:
         self.pipeline = pipeline
         self._perception = _TimedPerception(pipeline.perception)
         pipeline.perception = self._perception  # type: ignore[assignment]
@@ -115,6 +116,8 @@ class FlightCore:
         self._stale: str = ""
         self._fault_detail = ""
         self._overdue_logged = False
+        # The RC start switch is also the abort switch: off, or its signal lost, in the air: hold, then land.
+        self.abort_switch = abort_switch if abort_switch is not None and abort_switch.kind is StartKind.RC else None
 
     @property
     def phase(self) -> Phase:
@@ -214,7 +217,16 @@ class FlightCore:
             course_done=self.pipeline.done, frame_age_s=t_s - max(self._last_frame_t, race_t0),
             perception_age_s=t_s - max(self._last_perception_t, race_t0),
             watchdog_tripped=watchdog_tripped, shutdown=shutdown, on_ground=on_ground, telemetry_stale=stale,
-            internal_fault=self._fault_detail, log_failed=self.log.failed)
+            internal_fault=self._fault_detail, log_failed=self.log.failed, pilot_abort=self._pilot_abort(t_s, tel))
+
+    def _pilot_abort(self, t_s: float, tel: VehicleTelemetry) -> str:
+        sw = self.abort_switch
+        if sw is None:
+            return ""
+        on = sw.rc_on(tel, t_s)
+        if on is None:
+            return f"RC channel {sw.rc_channel} not received for {RC_LOSS_S:.0f} s"
+        return "" if on else f"RC channel {sw.rc_channel} switched off"
 
     def control(self, t_s: float, tel: VehicleTelemetry, watchdog_tripped: bool = False,
                 shutdown: bool = False) -> Control:

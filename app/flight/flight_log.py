@@ -5,6 +5,7 @@ simulator seconds in the lock-step race):
 
 - `start`:   the configuration the flight runs with, the software and model versions;
 - `mission`: a phase change: `from`, `to`, `reason`, `detail`;
+- `status`:  what the program is doing or waiting for, in words (`text`), before the flight;
 - `command`: a command sent to the autopilot (`hold`, `land`, `stop`, `arm`, `offboard`) and its result;
 - `tick`:    one perception + planning tick: `phase`, `frame_seq`, `frame_age_s`, `pose` [r m, θ, ψ, φ rad],
              `gate_prob`, `var` [σ²_r m², σ²_θ, σ²_ψ, σ²_φ rad²] (null while warming up), `features` (17),
@@ -31,6 +32,7 @@ import math
 import sys
 import threading
 from collections import Counter
+from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any
 
@@ -71,6 +73,8 @@ class FlightLog:
         self.failure: str | None = None  # why the log stopped being written, None while it is
         self.dropped = 0
         self._stderr: IO[str] = sys.stderr
+        self._listeners: list[Callable[[dict[str, Any]], None]] = []
+        self.listener_errors = 0
         if self.path is not None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._file = open(self.path, "a", buffering=1, encoding="utf-8")  # noqa: SIM115 - closed in close()
@@ -79,11 +83,26 @@ class FlightLog:
     def failed(self) -> bool:
         return self.failure is not None
 
+    def listen(self, listener: Callable[[dict[str, Any]], None]) -> None:
+        """Call `listener(record)` after each record is written (from the writer's thread; it must be quick
+        and thread-safe). A listener that raises is counted in `listener_errors`, never felt by the writer."""
+        self._listeners.append(listener)
+
     def write(self, kind: str, t_s: float, **fields: Any) -> None:
         """Append one record; never raises for a write that fails (see the module's docstring)."""
         if self._discard:
             return
         rec = {"kind": kind, "t_s": _clean(float(t_s)), **{k: _clean(v) for k, v in fields.items()}}
+        try:
+            self._write(kind, rec)
+        finally:
+            for listener in self._listeners:
+                try:
+                    listener(rec)
+                except Exception:  # noqa: BLE001 - telling the pilot must never stop the flight's own record
+                    self.listener_errors += 1
+
+    def _write(self, kind: str, rec: dict[str, Any]) -> None:
         with self._lock:
             if self._keep:
                 self.records.append(rec)

@@ -24,6 +24,7 @@ import numpy as np
 
 from app.core.mission import Phase, Reason
 from app.core.pipeline import Selector
+from app.flight.announcer import Announcer
 from app.flight.assemble import build_core, check_fence, flight_settings, load_models
 from app.flight.config import FlyConfig
 from app.flight.course import Course, load_course
@@ -90,6 +91,7 @@ async def fly_once(cfg: FlyConfig, course: Course, perception: Perception, selec
         try:
             async with MavsdkAutopilot(command_timeout_s=cfg.link.command_timeout_s) as ap:
                 core = build_core(cfg, course, perception, selector, log, priors=priors)
+                log.listen(Announcer(ap, len(core.pipeline.priors)))
                 if on_core is not None:
                     on_core(core)
                 flight = Flight(flight_settings(cfg), ap, camera, core, log, on_setpoint=on_setpoint,

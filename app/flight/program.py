@@ -154,7 +154,7 @@ class Flight:
                      f"waiting for the autopilot on {st.link_url}"),
                     ("health", lambda: self.ap.wait_healthy(timeout_s=st.health_timeout_s),
                      "waiting for the autopilot's position, home and arming checks")):
-                self.service.status(waiting)
+                self._tell(waiting)
                 finished, _ = await unless_stopped(stop, step())
                 if not finished:
                     return self._preflight_end(Reason.SHUTDOWN, f"stopped during {what}", exit_code=0)
@@ -162,10 +162,11 @@ class Flight:
         except AutopilotError as exc:
             return self._preflight_end(Reason.LINK_LOST, f"{exc}")
         self.service.ready()
-        self.service.status(f"ready; waiting for the start trigger ({st.start_trigger.describe()})")
-        if not await wait_for_start(st.start_trigger, stop, signals=self.signals):
+        self._tell(f"ready, waiting for the start: {st.start_trigger.describe()}")
+        if not await wait_for_start(st.start_trigger, stop, signals=self.signals, autopilot=self.ap,
+                                    clock=self.clock):
             return self._preflight_end(Reason.SHUTDOWN, "stopped before the start trigger", exit_code=0)
-        self.service.status("started: preflight checks, then arming")
+        self._tell("start: preflight checks, then arming")
         refused = await self._preflight_checks(stop)
         if stop.is_set():
             return self._preflight_end(Reason.SHUTDOWN, "stopped during the preflight checks", exit_code=0)
@@ -340,6 +341,12 @@ class Flight:
             if settled(self.ap.telemetry()):
                 return True
         return settled(self.ap.telemetry())
+
+    def _tell(self, text: str) -> None:
+        """What the program is doing or waiting for: to the service manager, and as a `status` record
+        (which the pilot's announcer, listening to the log, sends to the ground station)."""
+        self.service.status(text)
+        self.log.write("status", self.clock(), text=text)
 
     def healthy(self) -> bool:
         """Whether the program still runs as it should: its own watchdog (streamer, perception) has not

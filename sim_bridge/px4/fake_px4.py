@@ -108,6 +108,23 @@ class SetpointReceipt:
     consumed_s: float | None = None
 
 
+@dataclass(frozen=True)
+class HeardText:
+    """A STATUSTEXT a client sent (the companion computer's messages to the pilot), as the fake received it."""
+
+    t_s: float
+    severity: int
+    text: str
+    chunk_id: int
+    chunk_seq: int
+    src_component: int
+
+
+GCS_SYSTEM_ID, GCS_COMPONENT_ID = 255, 190  # QGroundControl's ids, for the commands the fake relays from it
+RC_CHANNELS_USED = 8
+RC_UNUSED = 65535
+
+
 @dataclass
 class _TickHook:
     callback: Callable[[float, SimVehicle], None]
@@ -148,6 +165,11 @@ class FakePx4:
         self._stop = threading.Event()
         self._hooks: list[_TickHook] = []
         self._tx = mavlink2.MAVLink(None, srcSystem=codec.SYSTEM_ID, srcComponent=codec.COMPONENT_ID)
+        self._gcs_tx = mavlink2.MAVLink(None, srcSystem=GCS_SYSTEM_ID, srcComponent=GCS_COMPONENT_ID)
+        # The RC receiver: sticks centred, switches (channels 5-8) low; set_rc moves them.
+        self.rc_us = [1500, 1500, 1000, 1500] + [1000] * (RC_CHANNELS_USED - 4)
+        self.heard_texts: list[HeardText] = []
+        self.gcs_acks: list[tuple[float, int, int]] = []  # (t, command, result) the companion acknowledged
         self._rx = mavlink2.MAVLink(None)
         self._rx.robust_parsing = True
         self._period_s = {mid: (1.0 / getattr(rates, name) if getattr(rates, name) > 0 else math.inf)
@@ -372,6 +394,9 @@ class FakePx4:
         return live_sample(self.vehicle)
 
     def _build(self, msg_id: int, now_s: float) -> Any | None:
+        if msg_id == mavlink2.MAVLINK_MSG_ID_RC_CHANNELS:
+            ch = self.rc_us + [RC_UNUSED] * (18 - len(self.rc_us))
+            return self._tx.rc_channels_encode(int(now_s * 1e3) & 0xFFFFFFFF, len(self.rc_us), *ch, 255)
         sample = self._sample(now_s) if msg_id in STATE_IDS else None
         if msg_id in STATE_IDS and sample is None:
             return None
@@ -396,6 +421,14 @@ class FakePx4:
         kind = msg.get_type()
         self.counters[kind] += 1
         if kind == "BAD_DATA":
+            return
+        if kind == "STATUSTEXT":
+            text = msg.text.decode("utf-8", "replace") if isinstance(msg.text, bytes) else str(msg.text)
+            self.heard_texts.append(HeardText(now_s, int(msg.severity), text.rstrip("\0"), int(msg.id),
+                                              int(msg.chunk_seq), msg.get_srcComponent()))
+            return
+        if kind == "COMMAND_ACK" and msg.target_system == GCS_SYSTEM_ID:
+            self.gcs_acks.append((now_s, int(msg.command), int(msg.result)))
             return
         target = getattr(msg, "target_system", None)
         if target not in (None, 0, codec.SYSTEM_ID):
@@ -498,6 +531,38 @@ class FakePx4:
             self._period_s[msg_id] = max(interval_us * 1e-6, self.loop_period_s)
         self._next_s[msg_id] = self._now_s if math.isfinite(self._period_s[msg_id]) else math.inf
         return mavlink2.MAV_RESULT_ACCEPTED
+
+    # ------------------------------------------------------------------ the pilot's side
+    def set_rc(self, channel: int, value_us: int) -> None:
+        """Move an RC channel (1-based) to `value_us`, as a switch on the transmitter would."""
+        with self.lock:
+            if not 1 <= channel <= len(self.rc_us):
+                raise ValueError(f"RC channel {channel}: the receiver has channels 1..{len(self.rc_us)}")
+            self.rc_us[channel - 1] = int(value_us)
+
+    def send_gcs_command(self, command: int, target_component: int = 0, *params: float) -> None:
+        """A COMMAND_LONG from the ground station to the companion computer, as mavlink-router relays it."""
+        p = (list(params) + [0.0] * 7)[:7]
+        with self.lock:
+            if self._link is None:
+                raise RuntimeError("the fake PX4 is not open")
+            msg = self._gcs_tx.command_long_encode(codec.SYSTEM_ID, target_component, command, 0, *p)
+            buf = msg.pack(self._gcs_tx)
+            self._gcs_tx.seq = (self._gcs_tx.seq + 1) % 256
+            self._link.send(buf, self.now_s(), None)
+
+    def texts(self) -> list[str]:
+        """The companion's STATUSTEXT messages, chunks joined (by id; a single-chunk message has id 0)."""
+        out: list[str] = []
+        parts: dict[int, list[HeardText]] = {}
+        for h in self.heard_texts:
+            if h.chunk_id == 0:
+                out.append(h.text)
+                continue
+            parts.setdefault(h.chunk_id, []).append(h)
+            if len(h.text) < 50:  # the last chunk
+                out.append("".join(p.text for p in sorted(parts.pop(h.chunk_id), key=lambda p: p.chunk_seq)))
+        return out
 
     # ------------------------------------------------------------------ params
     def set_param(self, name: str, value: float) -> None:

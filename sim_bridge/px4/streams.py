@@ -37,6 +37,7 @@ class TelemetryRates:
     sys_status_hz: float = 2.0
     battery_status_hz: float = 2.0
     home_position_hz: float = 1.0
+    rc_channels_hz: float = 10.0  # the RC receiver (the fake's `rc_us`)
 
 
 DEFAULT_RATES = TelemetryRates()
@@ -54,6 +55,7 @@ STREAM_IDS: dict[str, int] = {
     "sys_status_hz": mavlink2.MAVLINK_MSG_ID_SYS_STATUS,
     "battery_status_hz": mavlink2.MAVLINK_MSG_ID_BATTERY_STATUS,
     "home_position_hz": mavlink2.MAVLINK_MSG_ID_HOME_POSITION,
+    "rc_channels_hz": mavlink2.MAVLINK_MSG_ID_RC_CHANNELS,
 }
 # State messages: what a telemetry-freeze fault freezes or silences.
 STATE_IDS = frozenset({
