@@ -65,12 +65,6 @@ def test_camera_port_in_use_is_one_line() -> None:
     assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
 
 
-def test_dry_run_is_an_honest_stub(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["dry-run", "x.mp4"]) != 0
-    err = capsys.readouterr().err
-    assert "not yet implemented" in err and len(err.strip().splitlines()) == 1
-
-
 def test_fly_with_a_missing_config_is_one_line_and_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["fly", "--config", "no-such-dir/x.toml"]) == 2
     err = capsys.readouterr().err

@@ -38,7 +38,7 @@ def _under(name: str, *packages: str) -> bool:
     return any(name == p or name.startswith(p + ".") for p in packages)
 
 
-FLIGHT_PATH = ("app.core", "app.flight", "firmware_interface", "models.runtime")
+FLIGHT_PATH = ("app.core", "app.flight", "app.field", "firmware_interface", "models.runtime")
 OFFLINE = ("torch", "sim_bridge", "models.training", "models.nets", "app.cli")
 
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NoReturn, Protocol
@@ -52,14 +51,6 @@ def outputs(sp: argparse.ArgumentParser) -> None:
     sp.add_argument("--out", metavar="DIR", help="write DIR/result.json")
     sp.add_argument("--json", action="store_true", help="print the result JSON as the last line")
     sp.set_defaults(out_is_result=True)
-
-
-def not_yet(what: str, why: str) -> Callable[[argparse.Namespace], int]:
-    def run(_args: argparse.Namespace) -> int:
-        print(f"uds {what}: not yet implemented ({why})", file=sys.stderr)
-        return 2
-
-    return run
 
 
 def weights_switcher(args: argparse.Namespace) -> str | None:

@@ -6,7 +6,7 @@ import argparse
 import sys
 from typing import Any
 
-from app.cli.common import not_yet, outputs
+from app.cli.common import SELECTORS, UserError, emit, weights_switcher
 
 
 def _cmd_fly(args: argparse.Namespace) -> int:
@@ -21,12 +21,60 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     return result.exit_code
 
 
+def _cmd_dry_run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from app.field.dry_run import DryRunError, dry_run
+    from app.field.plots import PlotsMissing, pyplot
+    from app.flight.assemble import make_selector
+    from app.flight.course import load_course
+    from models.runtime.perception import load_perception
+
+    if args.out is None:
+        raise UserError("dry-run needs --out DIR (the CSV, the annotated video, the timeline and summary.json)")
+    if not args.no_plot:
+        try:
+            pyplot()
+        except PlotsMissing as exc:
+            raise UserError(f"{exc} (or --no-plot)") from None
+    priors = None
+    if args.course is not None:
+        course = load_course(args.course)
+        priors = [(g.pos, float(g.yaw_rad)) for g in course.gates]
+    perception = load_perception(args.perception_backend, weights_dir=args.weights)
+    selector = make_selector(args.planner, args.switcher or weights_switcher(args))
+    try:
+        result = dry_run(Path(args.video), Path(args.out), perception, selector,
+                         telemetry=Path(args.telemetry) if args.telemetry else None, course_priors=priors,
+                         progress=not args.quiet, plot=not args.no_plot)
+    except DryRunError as exc:
+        raise UserError(str(exc)) from None
+    print(f"uds dry-run: {result.frames} frames ({result.video_s} s of video) in {result.wall_s} s, "
+          f"{result.realtime_factor}x real time; mean var_sum {result.var_sum_mean}; flies {result.strategy_share}"
+          f" -> {args.out}", file=sys.stderr)
+    emit(result, args)
+    return 0
+
+
 def add_commands(sub: Any) -> None:
-    d = sub.add_parser("dry-run", help="perception + switcher on a recorded video, no vehicle")
-    d.add_argument("video")
-    d.add_argument("--telemetry", metavar="CSV")
-    outputs(d)
-    d.set_defaults(func=not_yet("dry-run", "nothing is read or written"))
+    d = sub.add_parser("dry-run", help="perception + switcher on a recorded video, no vehicle",
+                       description="The flight's per-tick pipeline (DroNet, CovNet, the gate filter, the switcher) "
+                                   "on a video, at 15 Hz on the video's clock. Writes DIR/frames.csv, "
+                                   "DIR/annotated.mp4, DIR/timeline.png and DIR/summary.json. Without --telemetry "
+                                   "the vehicle is at rest: its velocity and body-rate features are zero.")
+    d.add_argument("video", help="any video OpenCV reads (any size, grey or colour)")
+    d.add_argument("--telemetry", metavar="CSV", help="t_s, north_m, east_m, down_m, vn_m_s, ve_m_s, vd_m_s, "
+                   "qw, qx, qy, qz, p_rad_s, q_rad_s, r_rad_s on the video's clock")
+    d.add_argument("--course", metavar="FILE", help="the gates' positions (with --telemetry)")
+    d.add_argument("--planner", choices=SELECTORS, default="uds")
+    d.add_argument("--perception-backend", choices=("onnx", "torch"), default="onnx")
+    d.add_argument("--weights", metavar="DIR", default=None, help="a model folder (default: the shipped models)")
+    d.add_argument("--switcher", default=None, help="a switcher file (default: the one in --weights)")
+    d.add_argument("--no-plot", action="store_true", help="skip timeline.png (no matplotlib needed)")
+    d.add_argument("--quiet", action="store_true")
+    d.add_argument("--out", metavar="DIR", help="the output folder")
+    d.add_argument("--json", action="store_true", help="print the summary JSON as the last line")
+    d.set_defaults(func=_cmd_dry_run)
 
     f = sub.add_parser("fly", help="the real flight (what systemd runs)",
                        description="Fly the configured course. Exit 0: landed and disarmed under its own control "

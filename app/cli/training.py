@@ -11,7 +11,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from app.cli.common import emit, outputs
+from app.cli.common import emit, float_in, outputs
 
 # ------------------------------------------------------------------------ handlers
 
@@ -21,6 +21,15 @@ def _classes(text: str | None) -> tuple[str, ...] | None:
 
 
 def _cmd_data(args: argparse.Namespace) -> int:
+    if args.what == "clip":
+        from sim_bridge.flights.clip import render_clip
+
+        clip = render_clip(Path(args.out or "clip.avi"), seconds=args.seconds,
+                           episode_onset_s=args.episode_onset, episode_s=args.episode_s, hover_m=args.hover)
+        print(f"uds data clip: {clip.frames} frames, disturbance episode {clip.episode_onset_s:g}-"
+              f"{clip.episode_end_s:g} s -> {clip.path}", flush=True)
+        emit(clip, args)
+        return 0
     if args.what == "planner":
         from models.training.planner_data import PlannerDataConfig, generate_planner_data
 
@@ -160,10 +169,15 @@ def _cmd_export(args: argparse.Namespace) -> int:
 
 
 def add_commands(sub: Any) -> None:
-    d = sub.add_parser("data", help="generate training data (perception, planner labels)")
-    d.add_argument("what", choices=("perception", "planner"))
+    d = sub.add_parser("data", help="generate training data (perception, planner labels) or a test clip")
+    d.add_argument("what", choices=("perception", "planner", "clip"))
     d.add_argument("--out", default=None, help="output folder (default data/perception, one subfolder per "
-                   "product/split; planner: data/planner)")
+                   "product/split; planner: data/planner); clip: the video file (default clip.avi)")
+    d.add_argument("--seconds", type=float_in(0.5, 600.0), default=10.0, help="clip: length")
+    d.add_argument("--episode-onset", type=float_in(0.0, 600.0), default=4.0, help="clip: disturbance onset (s)")
+    d.add_argument("--episode-s", type=float_in(0.1, 600.0), default=2.5, help="clip: disturbance length (s)")
+    d.add_argument("--hover", type=float_in(1.0, 30.0), default=None, metavar="M",
+                   help="clip: hover this far before the first gate instead of flying the course")
     d.add_argument("--split", choices=("train", "val", "test", "all"), default="all")
     d.add_argument("--product", choices=("dronet", "covnet", "all"), default="dronet",
                    help="dronet: single frames with images; covnet: 12-frame sequences (ground truth only)")
