@@ -6,7 +6,7 @@ import argparse
 import sys
 from typing import Any
 
-from app.cli.common import SELECTORS, UserError, emit, weights_switcher
+from app.cli.common import SELECTORS, UserError, emit, outputs, weights_switcher
 
 
 def _cmd_fly(args: argparse.Namespace) -> int:
@@ -56,7 +56,35 @@ def _cmd_dry_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from app.field.replay import ReplayError, replay
+
+    try:
+        result = replay(Path(args.recording), Path(args.log) if args.log else None, args.weights)
+    except ReplayError as exc:
+        raise UserError(str(exc)) from None
+    same = "none" if result.differing == 0 else f"{result.differing}"
+    print(f"uds replay: {result.ticks} ticks, {result.decisions} decisions; differing from the log: {same}"
+          + (f"; {result.frames_missing} frames missing from the recording" if result.frames_missing else ""),
+          file=sys.stderr)
+    emit(result, args)
+    return 0 if result.differing == 0 else 1
+
+
 def add_commands(sub: Any) -> None:
+    r = sub.add_parser("replay", help="re-run a recorded flight's perception ticks and compare with its log",
+                       description="Re-runs every perception tick of a recording (uds fly --record, uds sim "
+                                   "--record) through the flight's per-tick core on the recorded clock, and reports "
+                                   "where its decisions differ from the flight log. Exit 0: none differ; 1: some "
+                                   "do (e.g. with --weights); 2: the recording cannot be read.")
+    r.add_argument("recording", help="the recording folder (flight-....rec)")
+    r.add_argument("--log", default=None, help="the flight log (default: the one the recording names)")
+    r.add_argument("--weights", metavar="DIR", default=None, help="replay with these models instead")
+    outputs(r)
+    r.set_defaults(func=_cmd_replay)
+
     d = sub.add_parser("dry-run", help="perception + switcher on a recorded video, no vehicle",
                        description="The flight's per-tick pipeline (DroNet, CovNet, the gate filter, the switcher) "
                                    "on a video, at 15 Hz on the video's clock. Writes DIR/frames.csv, "
@@ -86,5 +114,6 @@ def add_commands(sub: Any) -> None:
     f.add_argument("--camera", default=None, help="camera source, overrides [camera] source")
     f.add_argument("--weights", default=None, metavar="DIR", help="model folder, overrides [models] weights")
     f.add_argument("--log-dir", default=None, metavar="DIR", help="flight-log folder, overrides [log] dir")
-    f.add_argument("--record", action="store_true", default=None, help="also record the camera frames (MP4)")
+    f.add_argument("--record", action="store_true", default=None,
+                   help="also write a recording folder beside the log (uds replay re-runs it)")
     f.set_defaults(func=_cmd_fly)

@@ -12,6 +12,8 @@ from app.cli.common import MAX_SEED, NOISE, PILOTS, UserError, emit, float_in, i
 
 
 def _cmd_sim(args: argparse.Namespace) -> int:
+    if args.record and args.planner == "scripted":
+        raise UserError("--record records UDS's flight program; the scripted pilot is not it: choose --planner")
     if args.planner != "scripted" and args.transport == "mavlink":
         return _sim_mavlink(args)
     if args.planner != "scripted":
@@ -19,11 +21,16 @@ def _cmd_sim(args: argparse.Namespace) -> int:
         from sim_bridge.flights.lockstep_runner import RunConfig, run_lockstep
         from sim_bridge.world.tracks import load_track
 
+        if args.record and args.planner == "oracle":
+            raise UserError("--record: the oracle's branches are not one flight to replay; record another planner")
         course = load_track(args.track)
         perception = load_perception(args.perception_backend, weights_dir=args.weights)
+        rec = Path(args.record) if args.record else None
         result = run_lockstep(course, args.planner, perception,
                               RunConfig(seed=args.seed, noise=args.noise, use_filter=not args.no_filter),
-                              verbose=not args.quiet, switcher_path=args.switcher or weights_switcher(args))
+                              verbose=not args.quiet, switcher_path=args.switcher or weights_switcher(args),
+                              log_path=None if rec is None else str(rec / "flight.jsonl"),
+                              record_dir=None if rec is None else rec / "flight.rec")
         emit(result, args)
         return 0 if result.success else 1
     from sim_bridge.flights.demo import run_demo
@@ -48,6 +55,9 @@ def _sim_mavlink(args: argparse.Namespace) -> int:
     selector = make_selector(args.planner, args.switcher or weights_switcher(args))
     cfg = flight_config(args.planner, RunConfig(seed=args.seed, noise=args.noise, use_filter=not args.no_filter))
     log_path = Path(args.out) / "flight.jsonl" if args.out else None
+    if args.record:  # the log and its recording folder beside it: DIR/flight.jsonl, DIR/flight.rec
+        log_path = Path(args.record) / "flight.jsonl"
+        cfg = replace(cfg, log=replace(cfg.log, record=True))
     result = fly_mavlink(course, cfg, perception, selector, args.seed, args.noise, log_path=log_path,
                          verbose=not args.quiet)
     result = replace(result, planner=args.planner, seed=args.seed, noise=args.noise, track=course.name,
@@ -103,6 +113,8 @@ def add_commands(sub: Any) -> None:
     s.add_argument("--no-filter", action="store_true", help="plan on DroNet's raw gate estimate (no Kalman filter)")
     s.add_argument("--switcher", default=None, help="uds/threshold: switcher checkpoint (default: the shipped one)")
     s.add_argument("--quiet", action="store_true")
+    s.add_argument("--record", metavar="DIR", default=None,
+                   help="write the flight log (DIR/flight.jsonl) and a recording (DIR/flight.rec) for uds replay")
     outputs(s)
     s.set_defaults(func=_cmd_sim)
 

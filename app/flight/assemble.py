@@ -114,7 +114,7 @@ def flight_settings(cfg: FlyConfig) -> FlightSettings:
                           setpoint_hz=cfg.planner.setpoint_hz,
                           tick_hz=cfg.planner.tick_hz, camera_fps=cfg.camera.fps, watchdog_s=s.watchdog_s,
                           px4_offboard_loss_max_s=s.px4_offboard_loss_max_s,
-                          link_latency_max_s=s.link_latency_max_s, record_video=cfg.log.record,
+                          link_latency_max_s=s.link_latency_max_s,
                           config_record=asdict(cfg))
 
 

@@ -7,7 +7,7 @@
     [planner]  which strategy or selector flies, rates
     [mission]  start trigger, climb, time limit, landing
     [safety]   geofence, speed and tilt limits, timeouts, battery
-    [log]      flight-log folder, video recording
+    [log]      flight-log folder, recording
 
 Every key has a default (so a file only names what differs); an unknown key, a value of the wrong
 type, or a value out of range is refused with one line naming the key (`ConfigError`), quoting at most a
@@ -140,7 +140,7 @@ class SafetyConfig:
 @dataclass(frozen=True)
 class LogConfig:
     dir: str = "uds-logs"  # relative paths are relative to the config file
-    record: bool = False  # also write the camera frames to an MP4 beside the log
+    record: bool = False  # also write a recording folder beside the log (`uds replay` re-runs it)
 
 
 @dataclass(frozen=True)

@@ -56,6 +56,11 @@ def _clean(value: Any) -> Any:
     return value
 
 
+def json_ready(value: Any) -> Any:
+    """`value` as the log writes it: NaN as null, arrays as lists, enums by value."""
+    return _clean(value)
+
+
 def _line(rec: dict[str, Any]) -> str:
     return json.dumps(rec, separators=(",", ":")) + "\n"
 

@@ -31,6 +31,7 @@ from app.flight.course import Course, load_course
 from app.flight.flight_core import FlightCore
 from app.flight.flight_log import FlightLog
 from app.flight.program import Flight, FlightResult
+from app.flight.recorder import FlightRecorder, recording_meta
 from app.flight.signals import IGNORED_SIGNALS, SHUTDOWN_SIGNALS, Signals, unless_stopped
 from firmware_interface.camera import CameraError, CameraSourceConfig, FrameSource, open_camera
 from firmware_interface.sd_notify import ServiceManager, keep_alive, service_manager
@@ -94,8 +95,11 @@ async def fly_once(cfg: FlyConfig, course: Course, perception: Perception, selec
                 log.listen(Announcer(ap, len(core.pipeline.priors)))
                 if on_core is not None:
                     on_core(core)
+                recorder = FlightRecorder(log.path.with_suffix(".rec"), recording_meta(
+                    cfg, core.pipeline.priors, getattr(perception, "meta", None), cfg.planner.name)) \
+                    if cfg.log.record and log.path is not None else None
                 flight = Flight(flight_settings(cfg), ap, camera, core, log, on_setpoint=on_setpoint,
-                                signals=signals, service=service)
+                                signals=signals, service=service, recorder=recorder)
                 flights.append(flight)
                 return await flight.run(stop)
         finally:  # after the autopilot's link is closed; closing the camera joins its reader thread

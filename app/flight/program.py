@@ -36,7 +36,6 @@ import time
 from collections.abc import Awaitable, Callable
 from concurrent.futures import Executor, ThreadPoolExecutor
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -48,7 +47,7 @@ from app.flight.emergency import emergency_landing
 from app.flight.flight_core import FlightCore
 from app.flight.flight_log import FlightLog
 from app.flight.preflight import PX4_PARAMS, latency_problem, position_problem, px4_param_problems
-from app.flight.recorder import FrameRecorder
+from app.flight.recorder import FlightRecorder
 from app.flight.signals import Signals, StartTrigger, unless_stopped, wait_for_start
 from app.flight.watchdog import Watchdog
 from firmware_interface.camera import Frame, FrameSource
@@ -92,7 +91,6 @@ class FlightSettings:
     watchdog_s: float
     px4_offboard_loss_max_s: float
     link_latency_max_s: float
-    record_video: bool
     config_record: dict[str, Any] = field(default_factory=dict)  # the whole config, for the log's start record
 
 
@@ -120,7 +118,7 @@ class Flight:
                  on_setpoint: Callable[[float], None] | None = None, signals: Signals | None = None,
                  executor: Executor | None = None, watchdog_thread: bool = True,
                  on_tick: Callable[[float, TickOutput], None] | None = None,
-                 service: ServiceManager | None = None) -> None:
+                 service: ServiceManager | None = None, recorder: FlightRecorder | None = None) -> None:
         self.settings = settings
         self.service: ServiceManager = service or NoServiceManager()
         self.signals = signals
@@ -137,8 +135,7 @@ class Flight:
         self._frame: Frame | None = None
         self._next_stream_t = self._next_tick_t = self._next_state_t = math.nan
         self._watching = False
-        self._recorder = FrameRecorder(Path(log.path).with_suffix(".mp4"), settings.camera_fps) \
-            if settings.record_video and log.path is not None else None
+        self._recorder = recorder  # `--record`: what `uds replay` needs to re-run every tick
         self._commands: set[asyncio.Task[None]] = set()
         self._done = asyncio.Event()
         self._new_plan = False  # a tick has made a new plan: the streamer sends it at once
@@ -227,7 +224,7 @@ class Flight:
             else:
                 self._executor.shutdown()
             if self._recorder is not None:
-                self._recorder.close()
+                self._recorder.close(self.log.path)
         m = self.core.mission
         self.core.end_record(self.clock())
         self.service.status(f"flight ended: {m.phase.value}, {m.reason.value if m.reason else ''} {m.detail}")
@@ -415,7 +412,10 @@ class Flight:
 
     def _stream_step(self, stop: asyncio.Event) -> None:
         now = self.clock()
-        ctl = self.core.control(now, self.ap.telemetry(), self.watchdog.tripped, stop.is_set())
+        tel = self.ap.telemetry()
+        if self._recorder is not None:
+            self._recorder.step(now, tel)
+        ctl = self.core.control(now, tel, self.watchdog.tripped, stop.is_set())
         if ctl.command is Command.STREAM and ctl.setpoint is not None:
             sp = ctl.setpoint
             try:
@@ -458,12 +458,11 @@ class Flight:
         now = self.clock()
         if frame is not None:
             self._frame = frame
-            if self._recorder is not None:
-                self._recorder.write(frame)
-        f = self._frame
+        f, tel = self._frame, self.ap.telemetry()
+        if self._recorder is not None:
+            self._recorder.tick(now, self.core.phase.value, f, tel)
         out = self.core.perception_tick(now, None if f is None else f.image_rgb, math.nan if f is None else f.t_s,
-                                        -1 if f is None else f.seq, self.ap.telemetry(),
-                                        None if f is None else f.native_hw)
+                                        -1 if f is None else f.seq, tel, None if f is None else f.native_hw)
         if out is not None and self._on_tick is not None:
             self._on_tick(now, out)
 

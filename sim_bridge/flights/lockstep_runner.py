@@ -13,6 +13,7 @@ so the in-between renders would cost half the wall time and change nothing but t
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 from app.core.pipeline import FixedSelector, Selector
 from app.core.planners import SELECTORS, Strategy
@@ -65,7 +66,7 @@ class _Printer:
 def run_lockstep(track: Track, planner: str, perception: Perception, cfg: RunConfig = RunConfig(),
                  selector: Selector | None = None, verbose: bool = False,
                  switcher_path: str | None = None, log_path: str | None = None,
-                 stop_at_landing: bool = False) -> SimResult:
+                 stop_at_landing: bool = False, record_dir: Path | None = None) -> SimResult:
     sel = selector or make_selector(planner, switcher_path)
     on_window = None
     if planner == "oracle":
@@ -77,7 +78,7 @@ def run_lockstep(track: Track, planner: str, perception: Perception, cfg: RunCon
         result = fly_lockstep(track, flight_config(planner, cfg), perception, sel, cfg.seed, cfg.noise,
                               log=log, stop_at_landing=stop_at_landing, on_step=_Printer() if verbose else None,
                               window_ticks=DECISION_TICKS if on_window is not None else 0,
-                              on_window=on_window)
+                              on_window=on_window, record_dir=record_dir, switcher_path=switcher_path)
     finally:
         if log is not None:
             log.close()

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -22,6 +23,7 @@ from app.core.pipeline import Selector, TickOutput
 from app.flight.assemble import build_core
 from app.flight.config import FlyConfig
 from app.flight.flight_log import FlightLog, planner_share
+from app.flight.recorder import FlightRecorder, recording_meta
 from models.runtime.perception import Perception
 from sim_bridge.flights.crash_anatomy import crash_anatomy
 from sim_bridge.world.lockstep import LockstepConfig, LockstepSim
@@ -90,10 +92,11 @@ def fly_lockstep(track: Track, cfg: FlyConfig, perception: Perception, selector:
                  noise: str, log: FlightLog | None = None, stop_at_landing: bool = False,
                  on_step: Callable[[LockstepSim], None] | None = None, window_ticks: int = 0,
                  on_window: Callable[[LockstepFlight], None] | None = None,
-                 on_tick: Callable[[float, TickOutput], None] | None = None) -> SimResult:
+                 on_tick: Callable[[float, TickOutput], None] | None = None,
+                 record_dir: Path | None = None, switcher_path: str | None = None) -> SimResult:
     """One race: `Flight` on the simulator's clock (`sim_bridge.world.lockstep_loop`). `log` receives the flight
     log (kept in memory when None); `on_step(sim)` whenever the loop is idle; `on_tick(t, out)` after each
-    perception tick. With `on_window`, the flight
+    perception tick; `record_dir`: write a recording there (`uds replay`). With `on_window`, the flight
     pauses every `window_ticks` perception ticks (and once before the first) and `on_window(flight)` may
     branch it or change its selector: the oracle and the label generation fly this way."""
     t_wall = time.perf_counter()
@@ -111,7 +114,12 @@ def fly_lockstep(track: Track, cfg: FlyConfig, perception: Perception, selector:
         if on_tick is not None:
             on_tick(t_s, out)
 
-    flight = LockstepFlight(sim, cfg, core, on_tick=tick)
+    recorder = None
+    if record_dir is not None:
+        recorder = FlightRecorder(record_dir, recording_meta(cfg, core.pipeline.priors,
+                                                             getattr(perception, "meta", None),
+                                                             cfg.planner.name, switcher_path))
+    flight = LockstepFlight(sim, cfg, core, on_tick=tick, recorder=recorder)
     hard_end = sim.t_s + cfg.mission.time_limit_s + cfg.mission.land_timeout_s + 30.0
     verdict_t: float | None = None  # when the referee called the course a success
     over = False
@@ -144,6 +152,8 @@ def fly_lockstep(track: Track, cfg: FlyConfig, perception: Perception, selector:
         ended_itself = flight.result() is not None
     finally:
         flight.close()
+        if recorder is not None:
+            recorder.close(log.path)
     if not ended_itself:  # the simulation stopped it: record where it was
         core.end_record(sim.t_s)
     v = sim.vehicle

@@ -32,6 +32,7 @@ from app.flight.config import FlyConfig
 from app.flight.flight_core import FlightCore
 from app.flight.flight_log import FlightLog
 from app.flight.program import Flight, FlightResult, FlightSettings, Schedule
+from app.flight.recorder import FlightRecorder
 from firmware_interface.camera import Frame
 from sim_bridge.world.lockstep import LockstepAutopilot, LockstepSim
 
@@ -153,7 +154,7 @@ class LockstepFlight:
 
     def __init__(self, sim: LockstepSim, cfg: FlyConfig, core: FlightCore,
                  on_tick: Callable[[float, TickOutput], None] | None = None, camera_seq: int = -1,
-                 settings: FlightSettings | None = None) -> None:
+                 settings: FlightSettings | None = None, recorder: FlightRecorder | None = None) -> None:
         self.sim = sim
         self.cfg = cfg
         self.core = core
@@ -161,7 +162,7 @@ class LockstepFlight:
         self.camera = LockstepCamera(sim, camera_seq)
         self.flight = Flight(settings or flight_settings(cfg), LockstepAutopilot(sim), self.camera, core, core.log,
                              clock=self.loop.time,
-                             executor=InlineExecutor(), watchdog_thread=False, on_tick=on_tick)
+                             executor=InlineExecutor(), watchdog_thread=False, on_tick=on_tick, recorder=recorder)
         self.stop = asyncio.Event()
         self.task: asyncio.Task[FlightResult] | None = None
 

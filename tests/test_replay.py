@@ -1,0 +1,77 @@
+"""Record and replay: a simulated flight recorded with --record, re-run tick by tick by `uds replay`."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from app.cli import main
+
+
+def _record(tmp: Path, transport: str) -> Path:
+    out = tmp / transport
+    assert main(["sim", "--planner", "uds", "--transport", transport, "--track", "paper", "--seed", "1000000",
+                 "--noise", "paper", "--record", str(out), "--quiet"]) == 0
+    return out / "flight.rec"
+
+
+@pytest.fixture(scope="module")
+def lockstep_recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return _record(tmp_path_factory.mktemp("rec"), "lockstep")
+
+
+def _replay(rec: Path, capsys: pytest.CaptureFixture[str], *extra: str) -> tuple[int, dict[str, object]]:
+    capsys.readouterr()
+    code = main(["replay", str(rec), "--json", *extra])
+    return code, json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+
+
+@pytest.mark.slow
+def test_a_recorded_flight_replays_with_the_same_decision_on_every_tick(
+        lockstep_recording: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    meta = json.loads((lockstep_recording / "meta.json").read_text())
+    assert meta["frames_dropped"] == 0 and meta["failure"] is None
+    assert meta["frames_written"] == len(list((lockstep_recording / "frames").glob("*.png"))) > 100
+    code, r = _replay(lockstep_recording, capsys)
+    ticks = sum(1 for _ in (lockstep_recording / "ticks.jsonl").open())
+    assert code == 0 and r["differing"] == 0 and r["frames_missing"] == 0
+    assert r["ticks"] == ticks and r["decisions"] > 100 and r["max_pose_diff"] == 0.0
+
+
+@pytest.mark.slow
+def test_another_planner_on_the_same_recording_shows_where_it_differs(
+        lockstep_recording: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    rec = tmp_path / "flight.rec"
+    shutil.copytree(lockstep_recording, rec)
+    meta = json.loads((rec / "meta.json").read_text())
+    meta["config"]["planner"]["name"] = "min-vel"
+    meta["planner"] = "min-vel"
+    (rec / "meta.json").write_text(json.dumps(meta))
+    code, r = _replay(rec, capsys)
+    assert code == 1 and r["differing"] > 0
+    first = r["differences"][0]  # type: ignore[index]
+    assert first["strategy"]["replayed"] in ("min-vel", "safe") and "t_s" in first
+
+
+@pytest.mark.e2e
+def test_a_real_time_mavlink_flight_replays_the_same(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    rec = _record(tmp_path, "mavlink")
+    code, r = _replay(rec, capsys)
+    assert code == 0 and r["differing"] == 0 and r["decisions"] > 50, r
+
+
+@pytest.mark.parametrize("case", ["missing", "not-a-recording", "no-log"])
+def test_an_unreadable_recording_is_one_line_and_exit_2(case: str, tmp_path: Path,
+                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    rec = tmp_path / "x.rec"
+    if case != "missing":
+        rec.mkdir()
+        (rec / "meta.json").write_text("{\"format\": \"something-else\"}" if case == "not-a-recording" else
+                                       json.dumps({"format": "uds-recording", "version": 1, "log": "/nope.jsonl"}))
+        (rec / "ticks.jsonl").write_text("")
+    assert main(["replay", str(rec)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("uds replay: error:"), err
