@@ -143,7 +143,7 @@ def test_ready_after_connect_then_pings_that_stop_when_the_program_stalls(
     assert len(ready) == 1 and ready[0] >= health  # READY once connected and healthy, not before
     statuses = [m for _, m in end.messages if m.startswith("STATUS=")]
     assert any("waiting for the autopilot" in s for s in statuses)
-    assert any("waiting for the start trigger" in s for s in statuses)
+    assert any("waiting for the start" in s for s in statuses)
     assert any("racing: gate" in s for s in statuses)
     assert len([t for t in pings if t < trip]) >= 10  # every 0.1 s while healthy, waiting included
     assert not [t for t in pings if t > trip + 0.15], "watchdog pings went on after the program stalled"

@@ -73,7 +73,32 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     return 0 if result.differing == 0 else 1
 
 
+def _cmd_log(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from app.field.log_tools import LogError, plot, write_csv
+    from app.field.plots import PlotsMissing
+
+    log = Path(args.log)
+    out = Path(args.to) if args.to else log.with_suffix(".png" if args.what == "plot" else ".csv")
+    try:
+        result = plot(log, out) if args.what == "plot" else write_csv(log, out)
+    except (LogError, PlotsMissing) as exc:
+        raise UserError(str(exc)) from None
+    print(f"uds log {args.what}: {result.states} telemetry and {result.ticks} tick records -> {result.out}",
+          file=sys.stderr)
+    emit(result, args)
+    return 0
+
+
 def add_commands(sub: Any) -> None:
+    lg = sub.add_parser("log", help="a flight log as a figure (plot) or one CSV table (csv)")
+    lg.add_argument("what", choices=("plot", "csv"))
+    lg.add_argument("log", help="a flight log (flight-....jsonl)")
+    lg.add_argument("--to", metavar="FILE", default=None, help="the PNG or CSV (default: beside the log)")
+    lg.add_argument("--json", action="store_true", help="print the result JSON as the last line")
+    lg.set_defaults(func=_cmd_log)
+
     r = sub.add_parser("replay", help="re-run a recorded flight's perception ticks and compare with its log",
                        description="Re-runs every perception tick of a recording (uds fly --record, uds sim "
                                    "--record) through the flight's per-tick core on the recorded clock, and reports "

@@ -3,7 +3,8 @@
 Record kinds (`"kind"`), every record with `t_s` (the flight's clock: monotonic seconds in flight,
 simulator seconds in the lock-step race):
 
-- `start`:   the configuration the flight runs with, the software and model versions;
+- `start`:   the configuration the flight runs with, and the gates it flies to (`gates`: the course's
+             positions, NED m, and yaws);
 - `mission`: a phase change: `from`, `to`, `reason`, `detail`;
 - `status`:  what the program is doing or waiting for, in words (`text`), before the flight;
 - `command`: a command sent to the autopilot (`hold`, `land`, `stop`, `arm`, `offboard`) and its result;

@@ -144,7 +144,8 @@ class Flight:
     # ------------------------------------------------------------------ the flight, top to bottom
     async def run(self, stop: asyncio.Event) -> FlightResult:
         st = self.settings
-        self.log.write("start", self.clock(), config=st.config_record)
+        self.log.write("start", self.clock(), config=st.config_record,
+                       gates=[{"pos_ned_m": p, "yaw_rad": y} for p, y in self.core.pipeline.priors])
         try:
             for what, step, waiting in (
                     ("connect", lambda: self.ap.connect(st.link_url, timeout_s=st.connect_timeout_s),
