@@ -21,7 +21,6 @@ UDS = [sys.executable, "-m", "app"]
 # Needs the drone, hours of CPU, or runs the suite itself: parsed, not run.
 PARSED_ONLY = {
     "make test",
-    "uds fly --config /etc/uds/uds.toml",
     "uds bench race --noise paper --jobs 2 --out models/cards/race/paper",
     "uds data perception --product dronet --split all --out data/perception",
     "uds train dronet --data data/perception --out models/weights --epochs 15 --seed 0",
@@ -32,6 +31,14 @@ RUN_LOCKSTEP = {
     "make sim",
     ".venv/bin/uds sim --planner uds --transport lockstep --track random:1000001 --noise paper --json",
 }
+# The field tools, run in order in one folder as a user would.
+FIELD_SEQUENCE = (
+    "uds data clip --out clip.avi",
+    "uds dry-run clip.avi --out dry-run",
+    "uds sim --planner uds --record rec --quiet",
+    "uds replay rec/flight.rec",
+    "uds log plot rec/flight.jsonl",
+)
 TWO_TERMINALS = (
     ".venv/bin/uds sitl --mavlink udpout://127.0.0.1:14540 --track paper --noise paper",
     ".venv/bin/uds fly --config systemd/uds-sitl.toml",
@@ -56,7 +63,7 @@ def _uds_argv(command: str) -> list[str]:
 
 
 def test_every_readme_command_is_checked_here() -> None:
-    known = PARSED_ONLY | RUN_LOCKSTEP | set(TWO_TERMINALS)
+    known = PARSED_ONLY | RUN_LOCKSTEP | set(TWO_TERMINALS) | set(FIELD_SEQUENCE)
     commands = readme_commands()
     assert set(commands) == known, f"unchecked: {set(commands) - known}; gone: {known - set(commands)}"
 
@@ -104,6 +111,16 @@ def test_a_lockstep_race_command_flies(command: str) -> None:
     assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
     result = json.loads(out.stdout.strip().splitlines()[-1])
     assert result["success"] and result["gates_passed"] == result["gates_total"], result
+
+
+@pytest.mark.slow
+def test_the_field_tools_run_in_order_as_written(tmp_path: Path) -> None:
+    for command in FIELD_SEQUENCE:
+        out = subprocess.run(UDS + _uds_argv(command), cwd=tmp_path, capture_output=True, text=True, timeout=300)
+        assert out.returncode == 0, (command, out.stderr[-2000:])
+    for made in ("clip.avi", "dry-run/frames.csv", "dry-run/annotated.mp4", "dry-run/timeline.png",
+                 "dry-run/summary.json", "rec/flight.rec/meta.json", "rec/flight.png"):
+        assert (tmp_path / made).is_file(), made
 
 
 @pytest.mark.e2e

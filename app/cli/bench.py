@@ -11,6 +11,20 @@ from typing import Any
 from app.cli.common import MAX_SEED, NOISE, PLANNERS, UserError, emit, float_in, int_in, outputs
 
 
+def _thread_counts(text: str) -> tuple[int, ...]:
+    try:
+        if ".." in text:
+            lo, hi = (int(x) for x in text.split("..", 1))
+            counts = tuple(range(lo, hi + 1))
+        else:
+            counts = tuple(int(x) for x in text.split(",") if x)
+    except ValueError:
+        counts = ()
+    if not counts or not all(1 <= n <= 64 for n in counts):
+        raise argparse.ArgumentTypeError(f"expected thread counts 1..64 such as 2, 1,2 or 1..4, got {text[:40]!r}")
+    return counts
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     if args.what == "race":
         from sim_bridge.bench.race import run_bench_race, table_md, write_outputs
@@ -49,7 +63,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     if args.what == "perception":
         from models.training.bench_perception import print_bench, run_bench_perception
 
-        result = run_bench_perception(seconds=args.seconds)
+        result = run_bench_perception(seconds=args.seconds, threads=args.threads)
         print_bench(result)
         emit(result, args)
         return 0
@@ -72,6 +86,8 @@ def add_commands(sub: Any) -> None:
     b.add_argument("--track", default="paper", help="runtime: the course of the timed flight")
     b.add_argument("--seed0", type=int_in(0, MAX_SEED - 100_000), default=1_000_000)
     b.add_argument("--jobs", type=int_in(1, 256), default=2)
+    b.add_argument("--threads", type=_thread_counts, default=(1, 2), metavar="N|A..B|A,B",
+                   help="perception: inference threads to compare, e.g. 1..4 (default 1,2)")
     b.add_argument("--noise", choices=NOISE, default="paper", help="race: disturbance preset")
     b.add_argument("--no-filter", action="store_true", help="race: plan on raw DroNet measurements")
     b.add_argument("--switcher", default=None, help="race: switcher checkpoint for uds/threshold (default: shipped)")

@@ -53,6 +53,18 @@ def outputs(sp: argparse.ArgumentParser) -> None:
     sp.set_defaults(out_is_result=True)
 
 
+EXTRA_HINTS = {"train": "pip install torch==2.13.0 && pip install 'uds[train]' (torch first: the CPU wheel)",
+               "plots": "pip install 'uds[plots]'"}
+
+
+def need_extra(module: str, extra: str, what: str) -> None:
+    """UserError (one line) when `module`, from the optional extra `extra`, is not installed."""
+    import importlib.util
+
+    if importlib.util.find_spec(module) is None:
+        raise UserError(f"{what} needs {module}, which the base install leaves out: {EXTRA_HINTS[extra]}")
+
+
 def weights_switcher(args: argparse.Namespace) -> str | None:
     """`--weights DIR`: the switcher in DIR (uds/threshold only); None: the shipped one."""
     if args.weights is None or args.planner not in ("uds", "uds-dwell", "uds-hyst", "threshold"):

@@ -11,7 +11,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from app.cli.common import emit, float_in, outputs
+from app.cli.common import emit, float_in, need_extra, outputs
 
 # ------------------------------------------------------------------------ handlers
 
@@ -63,6 +63,7 @@ def _cmd_data(args: argparse.Namespace) -> int:
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
+    need_extra("torch", "train", f"uds train {args.what}")
     if args.what != "switcher" and args.data is None:
         args.data = "data/perception"
     if args.what == "switcher":
@@ -124,6 +125,7 @@ def _train_perception(args: argparse.Namespace) -> int:
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
+    need_extra("torch", "train", f"uds eval {args.what}")
     if args.what == "switcher":
         from models.training.train_switcher import eval_switcher
 
@@ -156,6 +158,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
+    need_extra("torch", "train", "uds export onnx")
+    need_extra("onnx", "train", "uds export onnx")
     from models.training.export_onnx import export_onnx
 
     result = export_onnx(args.dronet, args.covnet, args.out_dir)

@@ -63,7 +63,8 @@ def load_models(cfg: FlyConfig) -> tuple[Perception, Selector]:
     from models.runtime.perception import load_perception
 
     weights = cfg.models.weights or None
-    perception = load_perception(cfg.models.backend, threads=cfg.models.threads, weights_dir=weights)
+    perception = load_perception(cfg.models.backend, threads=cfg.models.threads, weights_dir=weights,
+                                 provider=cfg.models.provider, provider_fallback=cfg.models.provider_fallback)
     switcher: str | Path | None = cfg.models.switcher or None
     if switcher is None and weights is not None:
         switcher = Path(weights) / "switcher.npz"

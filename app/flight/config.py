@@ -79,6 +79,8 @@ class ModelsConfig:
     backend: str = field(default="onnx", metadata=_choice(*BACKENDS))
     threads: int = field(default=1, metadata=_rng(1, 16))
     switcher: str = ""  # a switcher file; empty: the one in `weights`
+    provider: str = field(default="cpu", metadata=_choice("cpu", "cuda", "tensorrt"))  # onnxruntime's
+    provider_fallback: bool = False  # a provider this onnxruntime lacks: run on the CPU instead of refusing
 
 
 @dataclass(frozen=True)

@@ -158,10 +158,32 @@ def _onnx_meta(session: Any, path: Path, arch: str) -> dict[str, str]:
     return props
 
 
+PROVIDERS = {"cpu": "CPUExecutionProvider", "cuda": "CUDAExecutionProvider",
+             "tensorrt": "TensorrtExecutionProvider"}
+
+
+def choose_providers(wanted: str, available: list[str], fallback: bool) -> list[str]:
+    """onnxruntime's provider list for `wanted` (cpu, cuda, tensorrt): the accelerator first, the CPU behind
+    it for what it cannot run. A provider this onnxruntime lacks is PerceptionLoadError, or, with `fallback`,
+    the CPU alone."""
+    if wanted not in PROVIDERS:
+        raise PerceptionLoadError(f"perception provider must be one of {', '.join(PROVIDERS)}, got {wanted!r}")
+    name = PROVIDERS[wanted]
+    if name in available:
+        return [name] if name == PROVIDERS["cpu"] else [name, PROVIDERS["cpu"]]
+    if fallback:
+        return [PROVIDERS["cpu"]]
+    raise PerceptionLoadError(f"perception provider {wanted}: this onnxruntime offers {', '.join(available)} only "
+                              "(on a Jetson install NVIDIA's onnxruntime-gpu wheel; or set [models] "
+                              "provider_fallback = true to run on the CPU)")
+
+
 class OnnxBackend:
-    def __init__(self, dronet_path: str | Path, covnet_path: str | Path, threads: int = 1) -> None:
+    def __init__(self, dronet_path: str | Path, covnet_path: str | Path, threads: int = 1, provider: str = "cpu",
+                 provider_fallback: bool = False) -> None:
         import onnxruntime as ort
 
+        self.providers = choose_providers(provider, list(ort.get_available_providers()), provider_fallback)
         so = ort.SessionOptions()
         so.intra_op_num_threads = threads
         so.inter_op_num_threads = 1
@@ -170,7 +192,7 @@ class OnnxBackend:
         for p in (Path(dronet_path), Path(covnet_path)):
             _check_file(p, ONNX_WHAT)
             try:
-                sessions.append(ort.InferenceSession(str(p), so, providers=["CPUExecutionProvider"]))
+                sessions.append(ort.InferenceSession(str(p), so, providers=self.providers))
             except Exception as exc:  # noqa: BLE001 - onnxruntime raises its own types for a damaged file
                 raise PerceptionLoadError(f"{p}: corrupt or not an ONNX model ({type(exc).__name__})") from None
         self._d, self._c = sessions
@@ -293,7 +315,8 @@ def self_test(backend: PerceptionBackend, dronet_path: str | Path, covnet_path: 
 
 
 def load_perception(backend: str = "onnx", dronet: str | Path | None = None, covnet: str | Path | None = None,
-                    threads: int | None = None, weights_dir: str | Path | None = None) -> Perception:
+                    threads: int | None = None, weights_dir: str | Path | None = None, provider: str = "cpu",
+                    provider_fallback: bool = False) -> Perception:
     """DroNet + CovNet from weights_dir (default: the shipped weights) unless paths are given.
 
     The files are checked (format, architecture, version, DroNet/CovNet pairing, pose normalisation)
@@ -307,7 +330,8 @@ def load_perception(backend: str = "onnx", dronet: str | Path | None = None, cov
     d, c = Path(dronet or d_def), Path(covnet or c_def)
     for p in (d, c):
         _check_file(p, ONNX_WHAT if backend == "onnx" else "weights file")
-    impl: PerceptionBackend = OnnxBackend(d, c, threads or 1) if backend == "onnx" else TorchBackend(d, c, threads)
+    impl: PerceptionBackend = OnnxBackend(d, c, threads or 1, provider, provider_fallback) if backend == "onnx" \
+        else TorchBackend(d, c, threads)
     check_meta(impl.meta, d)
     self_test(impl, d, c)
     return Perception(impl)

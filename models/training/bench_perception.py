@@ -44,6 +44,7 @@ class Fastest(Result):
 @dataclass(frozen=True)
 class PerceptionBench(Result):
     seconds_per_section: float
+    providers_available: tuple[str, ...]  # what this onnxruntime offers (the CPU figures are measured)
     # by backend: "files", one {"tick", "naive_12_frames"} entry per "threads_N", and "memory"
     backends: dict[str, dict[str, Any]]
     fastest: Fastest
@@ -112,9 +113,14 @@ def _rss(backend: str, dronet: Path, covnet: Path) -> dict[str, Any]:
 
 def run_bench_perception(seconds: float = 3.0, threads: tuple[int, ...] = (1, 2),
                          weights_dir: str | Path | None = None) -> PerceptionBench:
+    import importlib.util
+
+    import onnxruntime as ort
+
     images = np.random.default_rng(0).integers(0, 256, (32, 200, 200, 3), dtype=np.uint8)
     backends: dict[str, dict[str, Any]] = {}
-    for backend in ("onnx", "torch"):
+    # torch is the `train` extra: on a lean install only the ONNX backend is measured
+    for backend in ("onnx", "torch") if importlib.util.find_spec("torch") is not None else ("onnx",):
         d, c = default_paths(backend) if weights_dir is None else default_paths(backend, weights_dir)
         entry: dict[str, Any] = {"files": [str(d), str(c)]}
         for n in threads:
@@ -127,10 +133,12 @@ def run_bench_perception(seconds: float = 3.0, threads: tuple[int, ...] = (1, 2)
     best = min(((b, k, v["tick"]) for b, e in backends.items() for k, v in e.items() if k.startswith("threads_")),
                key=lambda t: (t[2].p99_ms, t[2].median_ms))
     b, k, t = best
-    return PerceptionBench(seconds, backends, Fastest(b, k, t.median_ms, t.p99_ms, t.mean_ms, t.n))
+    return PerceptionBench(seconds, tuple(ort.get_available_providers()), backends,
+                           Fastest(b, k, t.median_ms, t.p99_ms, t.mean_ms, t.n))
 
 
 def print_bench(result: PerceptionBench) -> None:
+    print(f"onnxruntime providers here: {', '.join(result.providers_available)}")
     print("perception per tick (DroNet + CovNet), and the naive 12-frame recompute:")
     for b, e in result.backends.items():
         for k, v in e.items():
