@@ -12,7 +12,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.mark.slow
+# In the wide pass beside the real-time flights: most of its time is spent waiting on the registry.
+@pytest.mark.e2e
 def test_the_base_install_flies_the_simulator_without_torch(tmp_path: Path) -> None:
     src = tmp_path / "src"  # a copy: pip builds in the source tree, and the checkout stays clean
     src.mkdir()

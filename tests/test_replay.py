@@ -11,9 +11,9 @@ import pytest
 from app.cli import main
 
 
-def _record(tmp: Path, transport: str) -> Path:
+def _record(tmp: Path, transport: str, track: str = "paper") -> Path:
     out = tmp / transport
-    assert main(["sim", "--planner", "uds", "--transport", transport, "--track", "paper", "--seed", "1000000",
+    assert main(["sim", "--planner", "uds", "--transport", transport, "--track", track, "--seed", "1000000",
                  "--noise", "paper", "--record", str(out), "--quiet"]) == 0
     return out / "flight.rec"
 
@@ -58,7 +58,11 @@ def test_another_planner_on_the_same_recording_shows_where_it_differs(
 
 @pytest.mark.e2e
 def test_a_real_time_mavlink_flight_replays_the_same(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    rec = _record(tmp_path, "mavlink")
+    from test_fly_e2e import TWO_GATES  # a two-gate course: a short real-time flight
+
+    track = tmp_path / "two.json"
+    track.write_text(json.dumps(TWO_GATES))
+    rec = _record(tmp_path, "mavlink", str(track))
     code, r = _replay(rec, capsys)
     assert code == 0 and r["differing"] == 0 and r["decisions"] > 50, r
 

@@ -52,6 +52,14 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         print_planner(presult)
         emit(presult, args)
         return 0
+    if args.what == "dry-run":
+        from sim_bridge.bench.dry_run_episodes import print_bench as print_episodes
+        from sim_bridge.bench.dry_run_episodes import run_bench_dry_run_episodes
+
+        episodes = run_bench_dry_run_episodes()
+        print_episodes(episodes)
+        emit(episodes, args)
+        return 0
     if args.what == "runtime":
         from sim_bridge.bench.runtime import print_bench as print_runtime
         from sim_bridge.bench.runtime import run_bench_runtime
@@ -76,7 +84,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 def add_commands(sub: Any) -> None:
     b = sub.add_parser("bench", help="benchmarks that print figures")
-    b.add_argument("what", choices=("sim", "perception", "planner", "race", "runtime"))
+    b.add_argument("what", choices=("sim", "perception", "planner", "race", "runtime", "dry-run"))
     b.add_argument("--seconds", type=float_in(0.0, 3600.0, above=True), default=3.0,
                    help="duration of each timed section")
     b.add_argument("--flights", type=int_in(1, 100_000), default=40)

@@ -39,7 +39,7 @@ class Clip(Result):
     episode_end_s: float
     track: str
     seed: int
-
+    true_range_m: tuple[float, ...] = ()  # per frame: the camera's distance to the gate it flies to
 
 def _pose(pts: FloatArray, s_cum: FloatArray, t_s: float, speed_m_s: float) -> tuple[FloatArray, FloatArray,
                                                                                       int, FloatArray]:
@@ -77,13 +77,16 @@ def render_clip(out: Path, seconds: float = 10.0, fps: float = 30.0, seed: int =
     if not writer.isOpened():
         raise OSError(f"{out}: OpenCV cannot write an MJPG video there")
     n = int(round(seconds * fps))
+    ranges: list[float] = []
     try:
         for i in range(n):
             t = i / fps
             pos, rot, nxt, omega = _pose(pts, s_cum, t, speed_m_s)
+            ranges.append(round(float(np.linalg.norm(course.gates[min(nxt, len(course.gates) - 1)].pos - pos)), 4))
             img = renderer.render(pos, rot, min(nxt, len(course.gates) - 1), with_visibility=False).image_rgb
             img = apply_disturbances(img, schedule.levels_at(t), omega, np.array([speed_m_s, 0.0, 0.0]), camera, rng)
             writer.write(cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
     finally:
         writer.release()
-    return Clip(str(out), n, fps, w, h, episode_onset_s, episode_onset_s + episode_s, course.name, seed)
+    return Clip(str(out), n, fps, w, h, episode_onset_s, episode_onset_s + episode_s, course.name, seed,
+                tuple(ranges))
