@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: sim demo test test-fast lint bench clean
+.PHONY: sim demo test test-fast test-install lint bench clean
 
 $(STAMP): pyproject.toml
 	test -d $(VENV) || $(PY) -m venv $(VENV)
@@ -24,12 +24,16 @@ demo: $(STAMP)
 # The whole suite in two passes: the CPU-bound tests on two workers, then the real-time flights over MAVLink
 # (the `e2e` marker), which mostly wait on the clock, on four.
 test: $(STAMP)
-	$(BIN)/python -m pytest -m "not e2e" -n 2 --dist worksteal
+	$(BIN)/python -m pytest -m "not e2e and not install" -n 2 --dist worksteal
 	$(BIN)/python -m pytest -m e2e -n 4 --dist worksteal
+
+# The lean install from the package registry into a fresh venv (needs the network; CI runs it after the suite).
+test-install: $(STAMP)
+	$(BIN)/python -m pytest -m install
 
 # The edit loop: the unit and property tests (neither `e2e` nor `slow`), under a minute.
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -m "not e2e and not slow" -n 2 --dist worksteal
+	$(BIN)/python -m pytest -m "not e2e and not slow and not install" -n 2 --dist worksteal
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

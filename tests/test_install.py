@@ -12,8 +12,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-# In the wide pass beside the real-time flights: most of its time is spent waiting on the registry.
-@pytest.mark.e2e
+# Needs the package registry: `make test-install` (CI runs it after the suite).
+@pytest.mark.install
 def test_the_base_install_flies_the_simulator_without_torch(tmp_path: Path) -> None:
     src = tmp_path / "src"  # a copy: pip builds in the source tree, and the checkout stays clean
     src.mkdir()
@@ -25,7 +25,8 @@ def test_the_base_install_flies_the_simulator_without_torch(tmp_path: Path) -> N
     venv.create(env_dir, with_pip=True)
     py = env_dir / "bin" / "python"
     # The base dependencies come from the package registry, as on a drone's computer.
-    out = subprocess.run([str(py), "-m", "pip", "install", "--quiet", "--disable-pip-version-check", str(src)],
+    out = subprocess.run([str(py), "-m", "pip", "install", "--quiet", "--disable-pip-version-check", "--no-compile",
+                          str(src)],
                          capture_output=True, text=True, timeout=900)
     assert out.returncode == 0, out.stderr[-3000:]
     check = subprocess.run([str(py), "-c", "import importlib.util as u; print(u.find_spec('torch'), "
