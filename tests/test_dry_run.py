@@ -32,7 +32,9 @@ def test_a_clip_gives_one_row_per_frame_and_every_output(clip: Clip, tmp_path: P
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     rows = _rows(out)
     assert len(rows) == clip.frames == summary["frames"]
-    t = np.array([float(r["t_s"]) for r in rows])
+    assert list(rows[0])[:10] == ["t", "r", "theta", "psi", "phi", "var_r", "var_theta", "var_psi", "var_phi",
+                                  "var_sum"]
+    t = np.array([float(r["t"]) for r in rows])
     assert np.all(np.diff(t) > 0) and abs(t[1] - t[0] - 1 / clip.fps) < 1e-3  # the video's own clock
     ticks = [r for r in rows if r["ticked"] == "1"]
     assert abs(len(ticks) - clip.frames / 2) <= 2  # 15 Hz on a 30 fps video
@@ -46,7 +48,8 @@ def test_a_clip_gives_one_row_per_frame_and_every_output(clip: Clip, tmp_path: P
     png = cv2.imread(str(out / "timeline.png"))
     assert png is not None and png.shape[1] > 800
     saved = json.loads((out / "summary.json").read_text())
-    assert saved == summary and summary["realtime_factor"] > 1.0  # faster than the video plays
+    assert saved == summary == json.loads((out / "result.json").read_text())
+    assert summary["realtime_factor"] > 1.0 and abs(summary["fps"] - clip.fps) < 0.01  # faster than it plays
     assert summary["telemetry"] is None
 
 

@@ -37,7 +37,7 @@ def test_a_recorded_flight_replays_with_the_same_decision_on_every_tick(
     assert meta["frames_written"] == len(list((lockstep_recording / "frames").glob("*.png"))) > 100
     code, r = _replay(lockstep_recording, capsys)
     ticks = sum(1 for _ in (lockstep_recording / "ticks.jsonl").open())
-    assert code == 0 and r["differing"] == 0 and r["frames_missing"] == 0
+    assert code == 0 and r["decisions_differing"] == 0 and r["frames_missing"] == 0
     assert r["ticks"] == ticks and r["decisions"] > 100 and r["max_pose_diff"] == 0.0
 
 
@@ -51,7 +51,7 @@ def test_another_planner_on_the_same_recording_shows_where_it_differs(
     meta["planner"] = "min-vel"
     (rec / "meta.json").write_text(json.dumps(meta))
     code, r = _replay(rec, capsys)
-    assert code == 1 and r["differing"] > 0
+    assert code == 1 and r["decisions_differing"] > 0
     first = r["differences"][0]  # type: ignore[index]
     assert first["strategy"]["replayed"] in ("min-vel", "safe") and "t_s" in first
 
@@ -64,7 +64,7 @@ def test_a_real_time_mavlink_flight_replays_the_same(tmp_path: Path, capsys: pyt
     track.write_text(json.dumps(TWO_GATES))
     rec = _record(tmp_path, "mavlink", str(track))
     code, r = _replay(rec, capsys)
-    assert code == 0 and r["differing"] == 0 and r["decisions"] > 50, r
+    assert code == 0 and r["decisions_differing"] == 0 and r["decisions"] > 50, r
 
 
 @pytest.mark.parametrize("case", ["missing", "not-a-recording", "no-log"])
@@ -79,3 +79,19 @@ def test_an_unreadable_recording_is_one_line_and_exit_2(case: str, tmp_path: Pat
     assert main(["replay", str(rec)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and err.startswith("uds replay: error:"), err
+
+
+@pytest.mark.slow
+def test_another_switcher_is_asked_what_it_would_have_chosen(
+        lockstep_recording: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import csv
+
+    out = tmp_path / "replay"
+    code, r = _replay(lockstep_recording, capsys, "--switcher", "models/weights/switcher_paper.npz",
+                      "--out", str(out))
+    with (out / "ticks.csv").open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == r["decisions"] and (out / "result.json").is_file()
+    differing = sum(row["same"] == "0" for row in rows)
+    assert differing == r["decisions_differing"] and (code == 0) == (differing == 0)
+    assert differing > 0  # the paper's recipe picks otherwise somewhere on a 14 s race

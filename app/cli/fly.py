@@ -62,15 +62,16 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     from app.field.replay import ReplayError, replay
 
     try:
-        result = replay(Path(args.recording), Path(args.log) if args.log else None, args.weights)
+        result = replay(Path(args.recording), Path(args.log) if args.log else None, args.weights, args.switcher,
+                        ticks_csv=Path(args.out) / "ticks.csv" if args.out else None)
     except ReplayError as exc:
         raise UserError(str(exc)) from None
-    same = "none" if result.differing == 0 else f"{result.differing}"
+    same = "none" if result.decisions_differing == 0 else f"{result.decisions_differing}"
     print(f"uds replay: {result.ticks} ticks, {result.decisions} decisions; differing from the log: {same}"
           + (f"; {result.frames_missing} frames missing from the recording" if result.frames_missing else ""),
           file=sys.stderr)
     emit(result, args)
-    return 0 if result.differing == 0 else 1
+    return 0 if result.decisions_differing == 0 else 1
 
 
 def _cmd_log(args: argparse.Namespace) -> int:
@@ -107,6 +108,8 @@ def add_commands(sub: Any) -> None:
     r.add_argument("recording", help="the recording folder (flight-....rec)")
     r.add_argument("--log", default=None, help="the flight log (default: the one the recording names)")
     r.add_argument("--weights", metavar="DIR", default=None, help="replay with these models instead")
+    r.add_argument("--switcher", metavar="FILE", default=None,
+                   help="replay with this switcher: what it would have chosen (--out DIR/ticks.csv lists each tick)")
     outputs(r)
     r.set_defaults(func=_cmd_replay)
 
@@ -125,8 +128,7 @@ def add_commands(sub: Any) -> None:
     d.add_argument("--switcher", default=None, help="a switcher file (default: the one in --weights)")
     d.add_argument("--no-plot", action="store_true", help="skip timeline.png (no matplotlib needed)")
     d.add_argument("--quiet", action="store_true")
-    d.add_argument("--out", metavar="DIR", help="the output folder")
-    d.add_argument("--json", action="store_true", help="print the summary JSON as the last line")
+    outputs(d)  # DIR: the CSV, the video, the plot, summary.json and result.json
     d.set_defaults(func=_cmd_dry_run)
 
     f = sub.add_parser("fly", help="the real flight (what systemd runs)",

@@ -11,10 +11,11 @@ stands at the origin, level, facing north, at rest: the velocity and body-rate f
 the switcher sees a hovering drone. The gate priors come from `--course` (with telemetry), or one gate 6 m
 ahead: without a course the pipeline keeps its first gate, which is the gate it sees.
 
-Outputs in `--out DIR`: `frames.csv` (one row per frame: time, the newest tick's pose, variances, σ²_sum,
-what flies, the switcher's choice and class probabilities), `annotated.mp4` (the frame with the gate
-estimate, the variance bars and the strategy), `timeline.png` (the variances and the strategy over time)
-and `summary.json`.
+Outputs in `--out DIR`: `frames.csv` (one row per frame: `t`, the newest tick's pose `r, theta, psi, phi`,
+`var_r, var_theta, var_psi, var_phi`, `var_sum`, the `strategy` that flies, the switcher's pick `chosen`, the
+tick's `reason`, the class probabilities `p_<strategy>`, then `frame`, `ticked`, `gate_prob`),
+`annotated.mp4` (the frame with the gate estimate, the variance bars and the strategy), `timeline.png` (the
+variances and the strategy over time) and `summary.json` (also `result.json`, as every command's result).
 """
 
 from __future__ import annotations
@@ -43,7 +44,9 @@ HFOV_RAD = math.radians(90.0)  # the network's camera: a 90° pinhole, 200×200
 VIDEO_PX = 400  # the annotated video's side
 TELEMETRY_COLUMNS = ("t_s", "north_m", "east_m", "down_m", "vn_m_s", "ve_m_s", "vd_m_s", "qw", "qx", "qy", "qz",
                      "p_rad_s", "q_rad_s", "r_rad_s")
-VAR_NAMES = ("var_r_m2", "var_theta_rad2", "var_psi_rad2", "var_phi_rad2")
+# The per-frame CSV's columns (the command-line contract): t and the pose in s, m and rad, the variances in
+# m² and rad², then what flies and the class probabilities p_<strategy>.
+VAR_NAMES = ("var_r", "var_theta", "var_psi", "var_phi")
 
 
 class DryRunError(ValueError):
@@ -54,6 +57,7 @@ class DryRunError(ValueError):
 class DryRunResult(Result):
     video: str
     frames: int
+    fps: float  # the video's frame rate, from its own timestamps
     ticks: int
     video_s: float
     wall_s: float
@@ -112,15 +116,14 @@ def _row(t_s: float, seq: int, ticked: bool, out: TickOutput | None) -> dict[str
     pose = est.pose if est is not None else (math.nan,) * 4
     var = est.var if est is not None and est.var is not None else (math.nan,) * 4
     probs = out.probs if out is not None and out.probs is not None else [math.nan] * len(SWITCHER_CLASSES)
-    row: dict[str, Any] = {"t_s": round(t_s, 4), "frame": seq, "ticked": int(ticked),
-                           "gate_prob": None if est is None else round(est.gate_prob, 4),
-                           "r_m": pose[0], "theta_rad": pose[1], "psi_rad": pose[2], "phi_rad": pose[3]}
+    row: dict[str, Any] = {"t": round(t_s, 4), "r": pose[0], "theta": pose[1], "psi": pose[2], "phi": pose[3]}
     row.update(dict(zip(VAR_NAMES, var, strict=True)))
     row["var_sum"] = float(sum(var))
     row["strategy"] = "" if out is None else out.strategy.value
     row["chosen"] = "" if out is None or out.chosen is None else out.chosen.value
     row["reason"] = "" if out is None else out.reason.value
     row.update({f"p_{c.value}": float(p) for c, p in zip(SWITCHER_CLASSES, probs, strict=True)})
+    row.update({"frame": seq, "ticked": int(ticked), "gate_prob": None if est is None else round(est.gate_prob, 4)})
     return row
 
 
@@ -205,8 +208,10 @@ def dry_run(video: Path, out_dir: Path, perception: Perception, selector: Select
     share: dict[str, float] = {}
     for r in ticked_rows:
         share[r["strategy"]] = share.get(r["strategy"], 0.0) + 1.0 / len(ticked_rows)
-    video_s = float(rows[-1]["t_s"] - rows[0]["t_s"]) + 1.0 / 30.0
-    result = DryRunResult(str(video), len(rows), ticks, round(video_s, 3), round(wall, 2),
+    span = float(rows[-1]["t"] - rows[0]["t"])
+    fps = (len(rows) - 1) / span if span > 0 else 30.0
+    video_s = span + 1.0 / fps
+    result = DryRunResult(str(video), len(rows), round(fps, 3), ticks, round(video_s, 3), round(wall, 2),
                           round(video_s / max(wall, 1e-9), 2), native,
                           None if telemetry is None else str(telemetry),
                           round(float(np.mean(var_sums)), 5) if var_sums else None,

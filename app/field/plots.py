@@ -43,11 +43,11 @@ def dry_run_timeline(rows: list[dict[str, Any]], out: Path, title: str) -> Path:
     """The variances (log scale) and σ²_sum over time, above the strategy that flies as a timeline."""
     plt = pyplot()
     ticks = [r for r in rows if r["ticked"]]
-    t = [r["t_s"] for r in ticks]
+    t = [r["t"] for r in ticks]
     fig, (ax_var, ax_strat) = plt.subplots(2, 1, figsize=(10, 5.5), sharex=True,
                                            gridspec_kw={"height_ratios": [3, 1]})
-    for key, label in (("var_r_m2", "σ²_r (m²)"), ("var_theta_rad2", "σ²_θ (rad²)"),
-                       ("var_psi_rad2", "σ²_ψ (rad²)"), ("var_phi_rad2", "σ²_φ (rad²)"), ("var_sum", "σ²_sum")):
+    for key, label in (("var_r", "σ²_r (m²)"), ("var_theta", "σ²_θ (rad²)"),
+                       ("var_psi", "σ²_ψ (rad²)"), ("var_phi", "σ²_φ (rad²)"), ("var_sum", "σ²_sum")):
         y = [r[key] if math.isfinite(r[key]) else math.nan for r in ticks]
         ax_var.plot(t, y, label=label, lw=2.2 if key == "var_sum" else 1.2)
     ax_var.set_yscale("log")

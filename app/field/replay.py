@@ -44,7 +44,7 @@ class ReplayResult(Result):
     log: str
     ticks: int  # recorded ticks
     decisions: int  # ticks that ran the pipeline, in the log and in the replay
-    differing: int  # decisions where any of COMPARED differs
+    decisions_differing: int  # decisions where any of COMPARED differs
     max_pose_diff: float | None  # the largest |Δ| over the pose estimates (m and rad)
     frames_missing: int  # ticks whose frame the recording dropped (replayed without it)
     differences: tuple[dict[str, Any], ...]  # the first few: time, field, logged, replayed
@@ -89,8 +89,11 @@ def _close(a: Any, b: Any) -> float:
     return float(np.max(np.abs(np.asarray(a, float) - np.asarray(b, float))))
 
 
-def replay(folder: Path, log_path: Path | None = None, weights: str | None = None) -> ReplayResult:
-    """Replay `folder` against its flight log (meta.json's, or `log_path`); `weights` replaces the models."""
+def replay(folder: Path, log_path: Path | None = None, weights: str | None = None, switcher: str | None = None,
+           ticks_csv: Path | None = None) -> ReplayResult:
+    """Replay `folder` against its flight log (meta.json's, or `log_path`); `weights` replaces the models,
+    `switcher` the switcher file (what another switcher would have chosen). `ticks_csv`: write one row per
+    decision there (time, then each compared field as logged and as replayed)."""
     meta, ticks = _load(folder)
     log_file = Path(log_path or meta.get("log") or folder.with_suffix(".jsonl"))
     if not log_file.is_file():
@@ -104,8 +107,11 @@ def replay(folder: Path, log_path: Path | None = None, weights: str | None = Non
 
         cfg = replace(cfg, models=replace(cfg.models, weights=weights))
     perception, selector = load_models(cfg)
-    if meta.get("switcher") and weights is None:
-        selector = make_selector(str(meta.get("planner") or cfg.planner.name), meta["switcher"])
+    planner = str(meta.get("planner") or cfg.planner.name)
+    if switcher is not None:
+        selector = make_selector(planner if planner in ("uds-dwell", "uds-hyst", "threshold") else "uds", switcher)
+    elif meta.get("switcher") and weights is None:
+        selector = make_selector(planner, meta["switcher"])
     priors = [(np.asarray(p, float), float(y)) for p, y in meta["priors"]]
     log = FlightLog(None, keep=True)
     inf3 = (math.inf, math.inf, math.inf)
@@ -138,5 +144,15 @@ def replay(folder: Path, log_path: Path | None = None, weights: str | None = Non
     if len(logged) != len(replayed):
         differing += abs(len(logged) - len(replayed))
         diffs.append({"decisions": {"logged": len(logged), "replayed": len(replayed)}})
+    if ticks_csv is not None:
+        import csv
+
+        ticks_csv.parent.mkdir(parents=True, exist_ok=True)
+        with ticks_csv.open("w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["t", *(f"{k}_{side}" for k in COMPARED for side in ("logged", "replayed")), "same"])
+            for a, b in zip(logged, replayed, strict=False):
+                w.writerow([a["t_s"], *(x for k in COMPARED for x in (a.get(k), b.get(k))),
+                            int(all(a.get(k) == b.get(k) for k in COMPARED))])
     return ReplayResult(str(folder), str(log_file), len(ticks), min(len(logged), len(replayed)), differing,
                         None if not logged else worst, missing, tuple(diffs))

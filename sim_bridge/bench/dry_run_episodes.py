@@ -70,7 +70,7 @@ def run_bench_dry_run_episodes() -> DryRunEpisodesBench:
                     rows = [r for r in csv.DictReader(fh) if r["ticked"] == "1"]
                 ins, outs, e_in, e_out = [], [], [], []
                 for r in rows:
-                    t, v, rr = float(r["t_s"]), float(r["var_sum"]), float(r["r_m"])
+                    t, v, rr = float(r["t"]), float(r["var_sum"]), float(r["r"])
                     frame = int(r["frame"]) - 1
                     err = abs(rr - clip.true_range_m[frame]) if math.isfinite(rr) else math.nan
                     inside = ONSET_S <= t < ONSET_S + EPISODE_S
