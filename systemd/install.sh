@@ -5,15 +5,19 @@
 #   sudo systemd/install.sh --uninstall # the unit, the venv and the user go; /etc/uds and the logs stay
 #
 # Idempotent: running it again upgrades the venv from this checkout and keeps an edited /etc/uds/uds.toml.
-# Environment: UDS_PYTHON (default python3, ≥ 3.10), UDS_EXTRAS (pip extras, e.g. "train"; default none).
+# Environment: UDS_PYTHON (default python3, ≥ 3.10), UDS_EXTRAS (pip extras, e.g. "train"; default none),
+# UDS_PIP_ARGS (more pip install options), UDS_DESTDIR (a staging root for every path: packaging, tests).
 set -euo pipefail
 
-PREFIX=/opt/uds
+ROOT="${UDS_DESTDIR:-}"
+PREFIX="$ROOT/opt/uds"
 VENV="$PREFIX/venv"
-ETC=/etc/uds
-UNIT=/etc/systemd/system/uds.service
+ETC="$ROOT/etc/uds"
+UNIT="$ROOT/etc/systemd/system/uds.service"
+LOGS="$ROOT/var/log/uds"
 SRC="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 PY="${UDS_PYTHON:-python3}"
+read -r -a PIP_ARGS <<< "${UDS_PIP_ARGS:-}"
 
 say() { printf 'uds install: %s\n' "$*"; }
 die() { printf 'uds install: %s\n' "$*" >&2; exit 1; }
@@ -31,7 +35,7 @@ if [ "${1:-}" = "--uninstall" ]; then
     if id uds >/dev/null 2>&1; then
         userdel uds
     fi
-    say "removed the unit, $VENV and the user uds; kept $ETC and /var/log/uds"
+    say "removed the unit, $VENV and the user uds; kept $ETC and $LOGS"
     exit 0
 fi
 [ -z "${1:-}" ] || die "unknown option $1 (--uninstall, or nothing)"
@@ -41,7 +45,7 @@ fi
 
 # A system user without a login, in the groups that own the serial ports and the cameras.
 if ! id uds >/dev/null 2>&1; then
-    useradd --system --home-dir /var/lib/uds --no-create-home --shell /usr/sbin/nologin uds
+    useradd --system --home-dir /nonexistent --no-create-home --shell /usr/sbin/nologin uds
     say "created the user uds"
 fi
 usermod -a -G dialout,video uds
@@ -51,10 +55,9 @@ if [ ! -x "$VENV/bin/python" ]; then
     "$PY" -m venv "$VENV"
     say "created $VENV"
 fi
-"$VENV/bin/pip" install --quiet --upgrade pip
 spec="$SRC"
 [ -z "${UDS_EXTRAS:-}" ] || spec="$SRC[$UDS_EXTRAS]"
-"$VENV/bin/pip" install --quiet --upgrade "$spec"
+"$VENV/bin/pip" install --quiet --upgrade "${PIP_ARGS[@]}" "$spec"
 say "installed $("$VENV/bin/pip" show uds 2>/dev/null | sed -n "s/^Version: /uds /p") into $VENV"
 
 install -d -m 0755 "$ETC"
@@ -64,8 +67,10 @@ if [ ! -e "$ETC/uds.toml" ]; then
 else
     say "kept your $ETC/uds.toml"
 fi
-install -d -m 0750 -o uds -g uds /var/log/uds
+install -d -m 0750 "$LOGS"
+chown uds:uds "$LOGS"
 
+install -d -m 0755 "$(dirname "$UNIT")"
 install -m 0644 "$SRC/systemd/uds.service" "$UNIT"
 systemctl daemon-reload
 systemctl enable uds.service >/dev/null

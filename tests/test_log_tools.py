@@ -13,19 +13,17 @@ from app.cli import main
 
 
 @pytest.fixture(scope="module")
-def flight_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("flight")
-    assert main(["sim", "--planner", "min-acc", "--track", "paper", "--noise", "none", "--record", str(out),
-                 "--quiet"]) in (0, 1)
-    return out / "flight.jsonl"
+def flight_log(recorded_flight: Path) -> Path:
+    return recorded_flight / "flight.jsonl"
 
 
 @pytest.mark.slow
-def test_the_plot_is_drawn_from_a_real_log(flight_log: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["log", "plot", str(flight_log), "--json"]) == 0
+def test_the_plot_is_drawn_from_a_real_log(flight_log: Path, tmp_path: Path,
+                                           capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["log", "plot", str(flight_log), "--to", str(tmp_path / "f.png"), "--json"]) == 0
     r = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     png = cv2.imread(r["out"])
-    assert r["out"] == str(flight_log.with_suffix(".png")) and png is not None and png.shape[1] >= 1200
+    assert png is not None and png.shape[1] >= 1200
     assert r["states"] > 50 and r["ticks"] > 50 and r["ending"].startswith("landed")
 
 
@@ -40,7 +38,8 @@ def test_the_csv_has_every_state_and_tick_in_time_order(flight_log: Path, tmp_pa
     t = [float(r["t_s"]) for r in table]
     assert t == sorted(t)
     ticks = [r for r in table if r["kind"] == "tick"]
-    assert {r["strategy"] for r in ticks} <= {"min-acc", "safe"} and any(r["var_sum"] for r in ticks)
+    assert {r["strategy"] for r in ticks} <= {"min-vel", "min-acc", "min-jerk", "min-jerk-stop", "safe"}
+    assert any(r["var_sum"] for r in ticks)
 
 
 @pytest.mark.parametrize("content", [None, "", "not json\n", '{"kind":"start","t_s":0}\n'])

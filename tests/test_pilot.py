@@ -194,3 +194,22 @@ def test_the_ground_stations_command_starts_the_flight(tmp_path: Path) -> None:
     ready = next(r["t_s"] for r in records if r["kind"] == "status" and "waiting for the start" in r["text"])
     assert arm - ready > 0.9  # it waited for the command
     assert any("ground station: MAV_CMD_USER_1" in t for t in fake.texts())
+
+
+@pytest.mark.e2e
+def test_a_file_starts_the_flight_once_it_appears(tmp_path: Path) -> None:
+    go = tmp_path / "go"
+    seen: dict[str, float] = {}
+
+    def bench_hand(fake: Any, now: float, v: Any) -> None:
+        if "ready" not in seen and any("waiting for the start: touch" in t for t in fake.texts()):
+            seen["ready"] = now
+        if "ready" in seen and "touched" not in seen and now > seen["ready"] + 1.0:
+            go.touch()
+            seen["touched"] = now
+        if v.armed and "armed" not in seen:
+            seen["armed"] = now
+
+    result, _records, _fake = _fly(tmp_path, f"file:{go}", bench_hand)
+    assert (result.ended, result.exit_code) == ("course_done", 0), result.extra
+    assert seen["ready"] + 1.0 < seen["touched"] <= seen["armed"]  # it waited for the file, then flew

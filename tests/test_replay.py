@@ -19,8 +19,8 @@ def _record(tmp: Path, transport: str, track: str = "paper") -> Path:
 
 
 @pytest.fixture(scope="module")
-def lockstep_recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return _record(tmp_path_factory.mktemp("rec"), "lockstep")
+def lockstep_recording(recorded_flight: Path) -> Path:
+    return recorded_flight / "flight.rec"
 
 
 def _replay(rec: Path, capsys: pytest.CaptureFixture[str], *extra: str) -> tuple[int, dict[str, object]]:

@@ -18,7 +18,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 
 from app.core.frames import FloatArray, body_to_ned, rot_to_euler, spherical_jacobian, spherical_to_cart, wrap_pi
 
@@ -73,6 +72,10 @@ class GateEstimator:
     """Filters the current target gate; `reset` when the target gate changes."""
 
     def __init__(self, config: FilterConfig = FilterConfig()) -> None:
+        # Imported here: filterpy's package pulls in scipy.stats (1.5 s), which only a flight needs, not
+        # every command that imports the pipeline.
+        from filterpy.kalman import KalmanFilter
+
         self.config = config
         self.kf = KalmanFilter(dim_x=3, dim_z=3)
         self.kf.F = np.eye(3)

@@ -31,7 +31,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from app.core.frames import FloatArray, spherical_to_cart
+from app.core.frames import FloatArray, quat_to_rot, spherical_to_cart
 from app.core.pipeline import Pipeline, PipelineConfig, Selector, TickOutput, VehicleState
 from app.core.planners import SWITCHER_CLASSES
 from app.core.results import Result
@@ -161,12 +161,19 @@ def dry_run(video: Path, out_dir: Path, perception: Perception, selector: Select
     cam = _open(video)
     out_dir.mkdir(parents=True, exist_ok=True)
     start = tel.at(float(tel.table[0, 0])) if tel is not None else AT_REST
-    priors = course_priors or [(start.pos_ned_m + np.array([AHEAD_PRIOR_M, 0.0, 0.0]), 0.0)]
+    fwd = quat_to_rot(start.quat_wxyz)[:, 0]
+    yaw = math.atan2(float(fwd[1]), float(fwd[0]))  # one gate ahead, facing the way the vehicle faces
+    ahead = np.array([math.cos(yaw), math.sin(yaw), 0.0]) * AHEAD_PRIOR_M
+    priors = course_priors or [(np.asarray(start.pos_ned_m, float) + ahead, yaw)]
     perception.reset()
     pipe = Pipeline(perception, selector, priors, PipelineConfig())
-    n_total = int(cv2.VideoCapture(str(video)).get(cv2.CAP_PROP_FRAME_COUNT)) or None
+    probe = cv2.VideoCapture(str(video))
+    n_total = int(probe.get(cv2.CAP_PROP_FRAME_COUNT)) or None  # for the progress bar only
+    fps_in = float(probe.get(cv2.CAP_PROP_FPS))
+    probe.release()
     csv_path, mp4_path = out_dir / "frames.csv", out_dir / "annotated.mp4"
-    writer = cv2.VideoWriter(str(mp4_path), cv2.VideoWriter.fourcc(*"mp4v"), 30.0, (VIDEO_PX, VIDEO_PX))
+    writer = cv2.VideoWriter(str(mp4_path), cv2.VideoWriter.fourcc(*"mp4v"),
+                             fps_in if math.isfinite(fps_in) and fps_in > 0 else 30.0, (VIDEO_PX, VIDEO_PX))
     rows: list[dict[str, Any]] = []
     out: TickOutput | None = None
     next_tick, ticks, native = 0.0, 0, (0, 0)
