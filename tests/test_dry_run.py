@@ -69,14 +69,16 @@ def test_any_size_in_grey_is_prepared_as_in_flight(clip: Clip, tmp_path: Path) -
     assert not (out / "timeline.png").exists()
 
 
-def test_telemetry_feeds_the_vehicle_state(clip: Clip, tmp_path: Path) -> None:
+def test_telemetry_feeds_the_vehicle_state(tmp_path: Path) -> None:
+    short = render_clip(tmp_path / "short.avi", seconds=2.0, episode_onset_s=0.5, episode_s=1.0)
     tel = tmp_path / "tel.csv"
     lines = ["t_s,north_m,east_m,down_m,vn_m_s,ve_m_s,vd_m_s,qw,qx,qy,qz,p_rad_s,q_rad_s,r_rad_s"]
     lines += [f"{t:.2f},{2.0 * t:.3f},0,-2,2,0,0,1,0,0,0,0,0,0.1" for t in np.arange(0.0, 3.01, 0.1)]
     tel.write_text("\n".join(lines) + "\n")
     out = tmp_path / "dry"
-    assert main(["dry-run", clip.path, "--telemetry", str(tel), "--out", str(out), "--quiet", "--no-plot"]) == 0
-    assert json.loads((out / "summary.json").read_text())["telemetry"] == str(tel)
+    assert main(["dry-run", short.path, "--telemetry", str(tel), "--out", str(out), "--quiet", "--no-plot"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["telemetry"] == str(tel) and summary["frames"] == short.frames
 
 
 @pytest.mark.parametrize("case", ["missing", "corrupt", "telemetry-header", "telemetry-values", "no-out"])

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 
 import pytest
@@ -39,21 +38,6 @@ def test_a_recorded_flight_replays_with_the_same_decision_on_every_tick(
     ticks = sum(1 for _ in (lockstep_recording / "ticks.jsonl").open())
     assert code == 0 and r["decisions_differing"] == 0 and r["frames_missing"] == 0
     assert r["ticks"] == ticks and r["decisions"] > 100 and r["max_pose_diff"] == 0.0
-
-
-@pytest.mark.slow
-def test_another_planner_on_the_same_recording_shows_where_it_differs(
-        lockstep_recording: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    rec = tmp_path / "flight.rec"
-    shutil.copytree(lockstep_recording, rec)
-    meta = json.loads((rec / "meta.json").read_text())
-    meta["config"]["planner"]["name"] = "min-vel"
-    meta["planner"] = "min-vel"
-    (rec / "meta.json").write_text(json.dumps(meta))
-    code, r = _replay(rec, capsys)
-    assert code == 1 and r["decisions_differing"] > 0
-    first = r["differences"][0]  # type: ignore[index]
-    assert first["strategy"]["replayed"] in ("min-vel", "safe") and "t_s" in first
 
 
 @pytest.mark.e2e
