@@ -147,6 +147,8 @@ def _load_npz(path: Path) -> tuple[SwitcherWeights, dict[str, Any]]:
             w = SwitcherWeights(z["feature_mean"].astype(np.float64), z["feature_std"].astype(np.float64), layers)
     except ModelLoadError:
         raise
+    # NotImplementedError: what zipfile raises for a member compressed by a method it lacks (a damaged or
+    # foreign archive), not a missing part of this module.
     except (OSError, ValueError, TypeError, KeyError, EOFError, RecursionError, MemoryError, NotImplementedError,
             zipfile.BadZipFile) as exc:
         raise ModelLoadError(f"{path}: corrupt or not a switcher .npz ({type(exc).__name__})") from None
