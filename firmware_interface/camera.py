@@ -42,6 +42,12 @@ import numpy as np  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
 
 from app.core.files import excerpt  # noqa: E402
+from firmware_interface.camera_geometry import (  # noqa: E402
+    VIRTUAL_HFOV_RAD,
+    CameraGeometry,
+    CameraModel,
+    FramePreparer,
+)
 
 SourceKind = Literal["device", "pipeline", "stream", "file"]
 
@@ -68,7 +74,7 @@ class CameraError(RuntimeError):
 class Frame:
     """One camera frame as perception sees it.
 
-    image_rgb: uint8 H×W×3, RGB, already resized to the configured size; read-only.
+    image_rgb: uint8 H×W×3, RGB, the network's camera (mapped by `camera_geometry.FramePreparer`); read-only.
     t_s: monotonic receive time in seconds (the reader thread's clock).
     seq: 1, 2, … per frame received by this source (gaps = frames the consumer skipped).
     source_t_s: position in a video file in seconds; None for live sources.
@@ -78,7 +84,7 @@ class Frame:
     t_s: float
     seq: int
     source_t_s: float | None = None
-    native_hw: tuple[int, int] | None = None  # the captured image's height and width, before resizing
+    native_hw: tuple[int, int] | None = None  # the captured image's height and width, before mapping
 
 
 @runtime_checkable
@@ -117,6 +123,7 @@ class CameraSourceConfig:
     realtime: bool = True
     open_timeout_s: float = 3.0
     read_timeout_s: float = 1.0
+    geometry: CameraGeometry = CameraGeometry()  # the lens and mount: frames are mapped to the network's camera
 
 
 def classify_source(source: str | int) -> tuple[SourceKind, str | int]:
@@ -157,17 +164,6 @@ def _u8(image: Any) -> NDArray[np.uint8]:
     return cast(NDArray[np.uint8], image)
 
 
-def to_rgb_resized(image: NDArray[np.uint8], width_px: int, height_px: int) -> NDArray[np.uint8]:
-    """OpenCV image (BGR, BGRA or gray) → RGB uint8 of the configured size (INTER_AREA suits shrinking)."""
-    if image.shape[0] != height_px or image.shape[1] != width_px:
-        image = _u8(cv2.resize(image, (width_px, height_px), interpolation=cv2.INTER_AREA))
-    if image.ndim == 2:
-        return _u8(cv2.cvtColor(image, cv2.COLOR_GRAY2RGB))
-    if image.shape[2] == 4:
-        return _u8(cv2.cvtColor(image, cv2.COLOR_BGRA2RGB))
-    return _u8(cv2.cvtColor(image, cv2.COLOR_BGR2RGB))
-
-
 class OpenCVCamera:
     """A FrameSource over cv2.VideoCapture with a newest-frame-only reader thread.
 
@@ -187,12 +183,17 @@ class OpenCVCamera:
         open_timeout_s: float = 3.0,
         read_timeout_s: float = 1.0,
         clock: Callable[[], float] = time.monotonic,
+        geometry: CameraGeometry | None = None,
     ) -> None:
+        """width_px × height_px: the frames handed over, a pinhole of the network's 90° field of view;
+        `geometry`: the source's lens and mount (default: a 90° pinhole, no tilt)."""
         if width_px <= 0 or height_px <= 0 or not fps > 0:
             raise ValueError(f"camera size and fps must be positive, got {width_px}x{height_px} @ {fps}")
         self.source = source
         self.kind, self._target = classify_source(source)
         self.width_px, self.height_px, self.fps = width_px, height_px, fps
+        self._prepare = FramePreparer(geometry or CameraGeometry(),
+                                      CameraModel.pinhole(width_px, height_px, VIRTUAL_HFOV_RAD))
         self.realtime = realtime or self.kind != "file"
         self.open_timeout_s, self.read_timeout_s = open_timeout_s, read_timeout_s
         self._clock = clock
@@ -333,7 +334,7 @@ class OpenCVCamera:
                 self._cond.notify_all()
 
     def _deliver(self, image: NDArray[np.uint8], now: float, source_t_s: float | None) -> None:
-        rgb = to_rgb_resized(image, self.width_px, self.height_px)
+        rgb = self._prepare(image)
         rgb.flags.writeable = False  # frames are shared, frozen messages
         with self._cond:
             if not self.realtime:  # unpaced file: hand over every frame, as fast as it is taken
@@ -384,6 +385,7 @@ def open_camera(cfg: CameraSourceConfig) -> OpenCVCamera:
         realtime=cfg.realtime,
         open_timeout_s=cfg.open_timeout_s,
         read_timeout_s=cfg.read_timeout_s,
+        geometry=cfg.geometry,
     )
     cam.open()
     return cam

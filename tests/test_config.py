@@ -90,3 +90,22 @@ def test_files(tmp_path: Path, content: str | bytes, message: str | None, kind: 
 def test_missing_file(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="cannot read"):
         load_config(tmp_path / "nope.toml")
+
+
+def test_camera_geometry_from_the_config() -> None:
+    import math
+
+    from app.flight.config import camera_geometry
+
+    plain = camera_geometry(parse_config({"camera": {"hfov_deg": 120, "tilt_deg": 20}}).camera)
+    assert plain.calibration is None and plain.hfov_rad == pytest.approx(math.radians(120))
+    assert plain.model_for(640, 480).tilt_up_rad == pytest.approx(math.radians(20))
+    cal = camera_geometry(parse_config({"camera": {
+        "fx_px": 554.0, "fy_px": 556.0, "calib_width_px": 640, "calib_height_px": 480,
+        "dist": [-0.12, 0.03, 0.001, -0.0008, 0.0], "tilt_deg": 15}}).camera)
+    assert cal.calibration is not None and cal.calibration.cx_px == pytest.approx(319.5)
+    assert cal.model_for(640, 480).dist == (-0.12, 0.03, 0.001, -0.0008, 0.0)
+    with pytest.raises(ConfigError, match="calibration needs fx_px"):
+        parse_config({"camera": {"fx_px": 554.0}})
+    with pytest.raises(ConfigError, match="camera.dist"):
+        parse_config({"camera": {"dist": [0.1, 0.2]}})

@@ -28,6 +28,7 @@ def _cmd_dry_run(args: argparse.Namespace) -> int:
     from app.field.plots import PlotsMissing, pyplot
     from app.flight.assemble import make_selector
     from app.flight.course import load_course
+    from firmware_interface.camera_geometry import CameraGeometry
     from models.runtime.perception import load_perception
 
     if args.out is None:
@@ -41,12 +42,17 @@ def _cmd_dry_run(args: argparse.Namespace) -> int:
     if args.course is not None:
         course = load_course(args.course)
         priors = [(g.pos, float(g.yaw_rad)) for g in course.gates]
+    geometry = CameraGeometry()
+    if args.config is not None:
+        from app.flight.config import camera_geometry, load_config
+
+        geometry = camera_geometry(load_config(args.config).camera)
     perception = load_perception(args.perception_backend, weights_dir=args.weights)
     selector = make_selector(args.planner, args.switcher or weights_switcher(args))
     try:
         result = dry_run(Path(args.video), Path(args.out), perception, selector,
                          telemetry=Path(args.telemetry) if args.telemetry else None, course_priors=priors,
-                         progress=not args.quiet, plot=not args.no_plot)
+                         progress=not args.quiet, plot=not args.no_plot, geometry=geometry)
     except DryRunError as exc:
         raise UserError(str(exc)) from None
     print(f"uds dry-run: {result.frames} frames ({result.video_s} s of video) in {result.wall_s} s, "
@@ -122,6 +128,8 @@ def add_commands(sub: Any) -> None:
     d.add_argument("--telemetry", metavar="CSV", help="t_s, north_m, east_m, down_m, vn_m_s, ve_m_s, vd_m_s, "
                    "qw, qx, qy, qz, p_rad_s, q_rad_s, r_rad_s on the video's clock")
     d.add_argument("--course", metavar="FILE", help="the gates' positions (with --telemetry)")
+    d.add_argument("--config", metavar="TOML", default=None, help="a flight config whose [camera] table gives the "
+                   "video's lens and mount (default: a 90° pinhole, no tilt)")
     d.add_argument("--planner", choices=SELECTORS, default="uds")
     d.add_argument("--perception-backend", choices=("onnx", "torch"), default="onnx")
     d.add_argument("--weights", metavar="DIR", default=None, help="a model folder (default: the shipped models)")

@@ -1,7 +1,7 @@
 """The flight configuration: one TOML file read into frozen dataclasses, checked key by key.
 
     [link]     MAVSDK connection URL and timeouts
-    [camera]   frame source, size, rate, mount tilt
+    [camera]   frame source, rate, geometry (field of view or calibration, mount tilt)
     [models]   weights folder, perception backend, switcher file
     [course]   track file (or a built-in name) and laps
     [planner]  which strategy or selector flies, rates
@@ -31,6 +31,7 @@ from app.core.files import UserFileError, excerpt, read_user_file, shown_path
 from app.core.planners import SELECTORS
 from app.core.safety import GeofenceKind
 from app.flight.signals import StartTrigger
+from firmware_interface.camera_geometry import CameraGeometry, CameraModel
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -65,10 +66,22 @@ class LinkConfig:
 @dataclass(frozen=True)
 class CameraConfig:
     source: str = "0"  # device index, /dev/videoN, GStreamer pipeline, URL or video file
-    width_px: int = field(default=200, metadata=_rng(200, 200))  # DroNet's input; other sizes are resized
+    width_px: int = field(default=200, metadata=_rng(200, 200))  # DroNet's input: every frame is mapped to it
     height_px: int = field(default=200, metadata=_rng(200, 200))
     fps: float = field(default=30.0, metadata=_rng(1.0, 240.0))
     tilt_deg: float = field(default=0.0, metadata=_rng(-10.0, 60.0))  # mount pitch-up tilt
+    # The lens: an ideal pinhole of this horizontal field of view at whatever size the frames come, unless a
+    # calibration is given (fx, fy, cx, cy in pixels at calib_width_px × calib_height_px, OpenCV's distortion
+    # k1, k2, p1, p2, k3; frames of another size scale it). Every frame is mapped to the network's camera.
+    hfov_deg: float = field(default=90.0, metadata=_rng(10.0, 170.0))
+    fx_px: float = field(default=0.0, metadata=_rng(0.0, 1e5))  # 0: no calibration
+    fy_px: float = field(default=0.0, metadata=_rng(0.0, 1e5))
+    cx_px: float = field(default=0.0, metadata=_rng(0.0, 1e5))
+    cy_px: float = field(default=0.0, metadata=_rng(0.0, 1e5))
+    calib_width_px: int = field(default=0, metadata=_rng(0, 20000))
+    calib_height_px: int = field(default=0, metadata=_rng(0, 20000))
+    dist: tuple[float, float, float, float, float] = field(default=(0.0, 0.0, 0.0, 0.0, 0.0),
+                                                           metadata={"ordered": False})
     open_timeout_s: float = field(default=5.0, metadata=_rng(0.5, 60.0))
     wait_s: float = field(default=0.0, metadata=_rng(0.0, 86400.0))  # keep trying to open it this long
 
@@ -195,7 +208,7 @@ def _check_value(where: str, value: Any, default: Any, meta: Any) -> Any:
                 any(isinstance(v, bool) or not isinstance(v, (int, float)) or not _finite(v) for v in value):
             raise ConfigError(f"{where}: expected a list of {len(default)} finite numbers, got {excerpt(value)}")
         value = tuple(float(v) for v in value)
-        if value[0] >= value[1]:
+        if meta.get("ordered", True) and value[0] >= value[1]:
             raise ConfigError(f"{where}: expected [low, high] with low < high, got {list(value)}")
         return value
     if "range" in meta:
@@ -274,6 +287,24 @@ def check_link_url(url: str, where: str = "link.url") -> None:
     raise ConfigError(f"{where}: {excerpt(url)} is not a MAVSDK connection URL (expected one of {LINK_FORMS})")
 
 
+def camera_geometry(c: CameraConfig) -> CameraGeometry:
+    """The [camera] table's lens and mount; ConfigError when a calibration is given only in part."""
+    cal = (c.fx_px, c.fy_px, c.calib_width_px, c.calib_height_px)
+    if not any(cal) and not any(c.dist) and not (c.cx_px or c.cy_px):
+        return CameraGeometry(math.radians(c.hfov_deg), math.radians(c.tilt_deg))
+    if not all(cal):
+        raise ConfigError("camera: a calibration needs fx_px, fy_px, calib_width_px and calib_height_px "
+                          "(cx_px, cy_px default to the image centre; dist to none)")
+    cx = c.cx_px or (c.calib_width_px - 1) / 2.0
+    cy = c.cy_px or (c.calib_height_px - 1) / 2.0
+    try:
+        model = CameraModel(c.calib_width_px, c.calib_height_px, c.fx_px, c.fy_px, cx, cy, c.dist,
+                            math.radians(c.tilt_deg))
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    return CameraGeometry(math.radians(c.hfov_deg), math.radians(c.tilt_deg), model)
+
+
 def parse_config(data: dict[str, Any], base_dir: Path | None = None) -> FlyConfig:
     """A FlyConfig from a parsed TOML document; relative paths resolve against `base_dir`."""
     try:
@@ -282,6 +313,7 @@ def parse_config(data: dict[str, Any], base_dir: Path | None = None) -> FlyConfi
         raise ConfigError(str(exc).lstrip(".")) from None
     _check_start(cfg.mission.start)
     check_link_url(cfg.link.url)
+    camera_geometry(cfg.camera)
     if base_dir is not None:
         def rel(p: str) -> str:
             return str(base_dir / p) if p and not Path(p).is_absolute() and "://" not in p else p

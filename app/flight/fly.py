@@ -26,7 +26,7 @@ from app.core.mission import Phase, Reason
 from app.core.pipeline import Selector
 from app.flight.announcer import Announcer
 from app.flight.assemble import build_core, check_fence, flight_settings, load_models
-from app.flight.config import FlyConfig
+from app.flight.config import FlyConfig, camera_geometry
 from app.flight.course import Course, load_course
 from app.flight.flight_core import FlightCore
 from app.flight.flight_log import FlightLog
@@ -76,7 +76,8 @@ async def fly_once(cfg: FlyConfig, course: Course, perception: Perception, selec
         c = cfg.camera
         pool = ThreadPoolExecutor(1, thread_name_prefix="uds-camera-open")
         opening = pool.submit(_open_camera_waiting, CameraSourceConfig(
-            c.source, c.width_px, c.height_px, c.fps, open_timeout_s=c.open_timeout_s), c.wait_s, service, stop)
+            c.source, c.width_px, c.height_px, c.fps, open_timeout_s=c.open_timeout_s,
+            geometry=camera_geometry(c)), c.wait_s, service, stop)
         pool.shutdown(wait=False)
         opened, camera = await unless_stopped(stop, asyncio.wrap_future(opening))
         if not opened:  # stopped while the camera opens: close it once it has, never fly

@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.core.frames import wrap_pi
+from firmware_interface.camera_geometry import CameraModel, FrameMapper
 from sim_bridge.flights.scripted_pilot import PilotConfig, ScriptedPilot
 from sim_bridge.world.camera_sim import SimCamera
 from sim_bridge.world.disturbances import PRESETS
@@ -109,8 +110,13 @@ class FrameRecord:
 
 
 def fly(seed: int, every: int = 1, camera: CameraConfig | None = None, images: bool = True) -> Iterator[FrameRecord]:
-    """The frames of one flight, every `every`-th 15 Hz tick, with ground truth and visibility labels."""
+    """The frames of one flight, every `every`-th 15 Hz tick, with ground truth and visibility labels.
+
+    `camera`: render with another camera (size, field of view, mount tilt); its frames are mapped to the
+    network's camera by the function the flight uses (`firmware_interface.camera_geometry.FrameMapper`)."""
     spec = draw_flight(seed)
+    mapper = None if camera is None else FrameMapper(
+        CameraModel.pinhole(camera.width_px, camera.height_px, camera.hfov_rad, camera.tilt_up_rad))
     track = random_track(seed)
     wind = WindConfig((spec.wind_mean_ne_m_s[0], spec.wind_mean_ne_m_s[1], 0.0), spec.gust_std_m_s)
     pilot = ScriptedPilot(pilot_track(track, spec), PilotConfig(speed_m_s=spec.speed_m_s, approach_m=spec.approach_m))
@@ -141,7 +147,7 @@ def fly(seed: int, every: int = 1, camera: CameraConfig | None = None, images: b
         vis = frame.visibility
         has_gate = frame.gate_pose is not None and frame.next_gate_index is not None
         yield FrameRecord(
-            image_rgb=frame.image_rgb if images else None,
+            image_rgb=(frame.image_rgb if mapper is None else mapper(frame.image_rgb)) if images else None,
             index=tick - 1,
             t_s=float(t + dt),
             gate_index=int(frame.next_gate_index) if has_gate else -1,  # type: ignore[arg-type]
