@@ -27,8 +27,9 @@ from models.training.dataset import gen_config, generate
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     data = tmp_path_factory.mktemp("data")
-    for split in ("train", "val", "test"):
-        generate(gen_config("dronet", split, 24, workers=1), data / f"dronet_{split}", progress=False)
+    for split in ("train", "val", "test"):  # enough clean training frames for the novelty fit (> 64)
+        generate(gen_config("dronet", split, 240 if split == "train" else 24, workers=1), data / f"dronet_{split}",
+                 progress=False)
         generate(gen_config("covnet", split, 4, workers=1), data / f"covnet_{split}", progress=False)
     out = tmp_path_factory.mktemp("weights")
     rc = main(["train", "perception", "--data", str(data), "--out", str(out), "--epochs", "1", "--covnet-epochs",
@@ -44,7 +45,7 @@ def _frames(n: int, seed: int = 0) -> np.ndarray:
 @pytest.mark.slow
 def test_train_perception_writes_all_files(tiny: tuple[Path, Path]) -> None:
     _, out = tiny
-    for name in ("dronet.pt", "covnet.pt", "covnet_nll.pt", "dronet.onnx", "covnet.onnx"):
+    for name in ("dronet.pt", "covnet.pt", "covnet_nll.pt", "dronet.onnx", "covnet.onnx", "novelty.npz"):
         assert (out / name).is_file(), name
 
 
@@ -60,6 +61,65 @@ def test_ring_buffer_warms_up_then_reports_variances(tiny: tuple[Path, Path], ba
     assert p.buffered == SEQ_LEN
     p.reset()
     assert p.step(_frames(1)[0]).warming_up
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("backend", ["torch", "onnx"])
+def test_novelty_raises_the_variances_only_on_unfamiliar_frames(tiny: tuple[Path, Path], tmp_path: Path,
+                                                                backend: str) -> None:
+    """σ² = CovNet's σ² · max(1, ν): the same networks without the statistics give CovNet's own."""
+    import shutil
+
+    _, out = tiny
+    ext = "onnx" if backend == "onnx" else "pt"
+    bare = tmp_path / "bare"
+    bare.mkdir()
+    for name in (f"dronet.{ext}", f"covnet.{ext}"):
+        shutil.copy(out / name, bare / name)
+    with_nu = load_perception(backend, weights_dir=out)
+    without = load_perception(backend, weights_dir=bare)
+    assert with_nu.novelty is not None and without.novelty is None
+    from models.training.dataset import load_frames
+
+    frames = np.concatenate([load_frames(tiny[0] / "dronet_test").images[:SEQ_LEN + 4], _frames(4, seed=9)])
+    seen = []
+    for img in frames:
+        a, b = with_nu.step(img), without.step(img)
+        assert a.novelty is not None and b.novelty is None
+        if a.var is None:
+            continue
+        assert b.var is not None
+        np.testing.assert_allclose(a.var, np.asarray(b.var) * max(1.0, a.novelty), rtol=1e-5)
+        seen.append(a.novelty)
+    assert max(seen) > 1.0  # random pixels are unlike any rendered frame
+
+
+@pytest.mark.slow
+def test_statistics_need_the_features_and_the_same_dronet(tiny: tuple[Path, Path], tmp_path: Path) -> None:
+    import shutil
+
+    from models.runtime.novelty import load_novelty
+
+    _, out = tiny
+    with pytest.raises(PerceptionLoadError, match="another DroNet"):  # the shipped DroNet with these statistics
+        load_perception("onnx", novelty=out / "novelty.npz")
+    assert load_novelty(out / "novelty.npz", load_perception("onnx", weights_dir=out).meta.dronet_sha256)
+    old = tmp_path / "old"
+    old.mkdir()
+    for name in ("covnet.onnx", "novelty.npz"):
+        shutil.copy(out / name, old / name)
+    import onnx
+    import torch
+
+    from models.nets.dronet import load_dronet
+    from models.training.export_onnx import _export, _set_meta
+
+    dronet, _, _ = load_dronet(out / "dronet.pt")  # an export from before the features: 5 outputs
+    _export(dronet, torch.zeros(1, 3, 200, 200), old / "dronet.onnx", "images", "out")
+    _set_meta(old / "dronet.onnx", {p.key: p.value for p in onnx.load(str(out / "dronet.onnx")).metadata_props
+                                    if p.key != "uds_features"})
+    with pytest.raises(PerceptionLoadError, match="exported without the features"):
+        load_perception("onnx", weights_dir=old)
 
 
 @pytest.mark.slow

@@ -87,3 +87,25 @@ def test_onnx_and_torch_agree_on_real_frames(heavy_flight: list) -> None:  # typ
         np.testing.assert_allclose(ea.pose, eb.pose, atol=1e-4)
         if ea.var is not None:
             np.testing.assert_allclose(ea.var, eb.var, rtol=1e-3, atol=1e-4)
+
+
+def test_novelty_statistics_belong_to_the_shipped_dronet() -> None:
+    from models.runtime.novelty import load_novelty
+
+    card = json.loads((W / "novelty.card.json").read_text())
+    model = load_novelty(W / "novelty.npz", file_sha256(W / "dronet.pt"))
+    assert card["dronet_sha256"] == model.dronet_sha256 and card["fit_frames"] == model.fit_frames
+    assert load_perception("onnx").novelty is not None  # the shipped ONNX export carries the features
+
+
+@pytest.mark.slow
+def test_novelty_rises_on_disturbed_frames(heavy_flight: list) -> None:  # type: ignore[type-arg]
+    p = load_perception("onnx")
+    clean, disturbed = [], []
+    for f in heavy_flight:
+        e = p.step(f.image_rgb)
+        assert e.novelty is not None
+        lv = np.asarray(f.levels)
+        (clean if not np.any(lv[:5]) and lv[5] <= BASELINE_NOISE_MAX else disturbed).append(e.novelty)
+    assert len(clean) > 10 and len(disturbed) > 10
+    assert np.median(clean) < 1.0 < np.mean(disturbed)

@@ -79,6 +79,14 @@ def _cmd_train(args: argparse.Namespace) -> int:
         return 0
     if args.what == "perception":
         return _train_perception(args)
+    if args.what == "novelty":
+        from models.training.fit_novelty import fit_and_measure
+
+        nres = fit_and_measure(args.data, args.dronet or "models/weights/dronet.pt", args.out,
+                               max_frames=args.max_train_frames or 20_000, threads=args.threads)
+        print(f"uds train novelty: fitted to {nres.fit_frames} clean frames -> {nres.weights}", flush=True)
+        emit(nres, args)
+        return 0
     if args.what == "dronet":
         from models.training.train_dronet import DronetTrainConfig, train_dronet
 
@@ -118,9 +126,16 @@ def _train_perception(args: argparse.Namespace) -> int:
         dronet_path=str(out / "dronet.pt"), progress=not args.quiet)
     shutil.copyfile(out / f"covnet_{args.loss}.pt", out / "covnet.pt")
     xres = export_onnx(out / "dronet.pt", out / "covnet.pt", out)
+    from models.training.fit_novelty import fit_and_measure
     from models.training.results import PerceptionTrainResult
 
-    emit(PerceptionTrainResult(dres, cres, xres), args)
+    try:
+        novelty = fit_and_measure(args.data, out / "dronet.pt", out, threads=args.threads).to_json()
+    except ValueError as exc:  # too few clean frames (a smoke test): the networks stand without it
+        (out / "novelty.npz").unlink(missing_ok=True)  # statistics of an older DroNet would be refused anyway
+        novelty = {"skipped": str(exc)}
+        print(f"uds train perception: novelty statistics not fitted: {exc}", flush=True)
+    emit(PerceptionTrainResult(dres, cres, xres, novelty), args)
     return 0
 
 
@@ -207,8 +222,9 @@ def add_commands(sub: Any) -> None:
     d.add_argument("--json", action="store_true", help="print the data summaries as the last line")
     d.set_defaults(func=_cmd_data)
 
-    t = sub.add_parser("train", help="train a network: dronet, covnet, switcher")
-    t.add_argument("what", choices=("dronet", "covnet", "perception", "switcher"))
+    t = sub.add_parser("train", help="train a network: dronet, covnet, switcher; or fit the novelty statistics "
+                       "(how unfamiliar a frame looks) to a DroNet")
+    t.add_argument("what", choices=("dronet", "covnet", "perception", "switcher", "novelty"))
     t.add_argument("--data", default=None, help="the folder `uds data` wrote (default data/perception; "
                    "switcher: data/planner)")
     t.add_argument("--out", default="models/weights", help="checkpoint folder")
@@ -234,7 +250,8 @@ def add_commands(sub: Any) -> None:
                    "(default all five; e.g. min-acc,min-jerk)")
     t.add_argument("--crash-penalty", type=float, default=30.0,
                    help="switcher, --label-cost time: the seconds a crash or miss costs")
-    t.add_argument("--dronet", default=None, help="covnet: DroNet checkpoint that labels the sequences")
+    t.add_argument("--dronet", default=None, help="covnet: DroNet checkpoint that labels the sequences; "
+                   "novelty: the DroNet to fit (default models/weights/dronet.pt)")
     t.add_argument("--quiet", action="store_true")
     t.add_argument("--json", action="store_true")
     t.set_defaults(func=_cmd_train)

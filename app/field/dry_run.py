@@ -1,10 +1,12 @@
 """`uds dry-run VIDEO`: the flight's perception and planner switching on a recorded video, no vehicle.
 
-Each frame is read with the camera code the flight uses (`firmware_interface.camera`, every frame handed
-over, none dropped) and prepared by the same function (`to_rgb_resized`: any size, grey or colour, to the
-network's 200×200 RGB). Frame times are the video's own. At the flight's tick rate (15 Hz on the video's
-clock) the newest frame goes through the flight's per-tick pipeline (`app.core.pipeline.Pipeline`:
-DroNet, CovNet, the gate filter, the switcher, the safe mode), exactly as in the air.
+Each frame is read with the camera code the flight uses (`firmware_interface.camera`, every frame handed over,
+none dropped) and prepared by the same function (`firmware_interface.camera_geometry.FramePreparer`: any size,
+grey or colour, mapped through the camera's geometry to the network's 200×200 RGB camera; the geometry comes
+from `--config`'s [camera] table, or is a 90° pinhole). Frame times are the video's own. At the flight's tick
+rate (15 Hz on the video's clock) the newest frame goes through the flight's per-tick pipeline
+(`app.core.pipeline.Pipeline`: DroNet, CovNet, the gate filter, the switcher, the safe mode), exactly as in
+the air.
 
 The vehicle's state comes from `--telemetry CSV` (interpolated at each tick), or, without it, the vehicle
 stands at the origin, level, facing north, at rest: the velocity and body-rate features are then zero, and
@@ -13,7 +15,7 @@ ahead: without a course the pipeline keeps its first gate, which is the gate it 
 
 Outputs in `--out DIR`: `frames.csv` (one row per frame: `t`, the newest tick's pose `r, theta, psi, phi`,
 `var_r, var_theta, var_psi, var_phi`, `var_sum`, the `strategy` that flies, the switcher's pick `chosen`, the
-tick's `reason`, the class probabilities `p_<strategy>`, then `frame`, `ticked`, `gate_prob`),
+tick's `reason`, the class probabilities `p_<strategy>`, then `frame`, `ticked`, `gate_prob`, `novelty`),
 `annotated.mp4` (the frame with the gate estimate, the variance bars and the strategy), `timeline.png` (the
 variances and the strategy over time) and `summary.json` (also `result.json`, as every command's result).
 """
@@ -36,6 +38,7 @@ from app.core.pipeline import Pipeline, PipelineConfig, Selector, TickOutput, Ve
 from app.core.planners import SWITCHER_CLASSES
 from app.core.results import Result
 from firmware_interface.camera import CameraError, OpenCVCamera
+from firmware_interface.camera_geometry import CameraGeometry
 from models.runtime.perception import Perception
 
 TICK_HZ = 15.0
@@ -100,10 +103,10 @@ class Telemetry:
 AT_REST = VehicleState(np.zeros(3), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3))
 
 
-def _open(video: Path) -> OpenCVCamera:
+def _open(video: Path, geometry: CameraGeometry) -> OpenCVCamera:
     if not video.is_file():
         raise DryRunError(f"{video}: no such video file")
-    cam = OpenCVCamera(str(video), 200, 200, realtime=False)
+    cam = OpenCVCamera(str(video), 200, 200, realtime=False, geometry=geometry)
     try:
         cam.open()
     except CameraError as exc:
@@ -123,7 +126,8 @@ def _row(t_s: float, seq: int, ticked: bool, out: TickOutput | None) -> dict[str
     row["chosen"] = "" if out is None or out.chosen is None else out.chosen.value
     row["reason"] = "" if out is None else out.reason.value
     row.update({f"p_{c.value}": float(p) for c, p in zip(SWITCHER_CLASSES, probs, strict=True)})
-    row.update({"frame": seq, "ticked": int(ticked), "gate_prob": None if est is None else round(est.gate_prob, 4)})
+    row.update({"frame": seq, "ticked": int(ticked), "gate_prob": None if est is None else round(est.gate_prob, 4),
+                "novelty": None if est is None or est.novelty is None else round(est.novelty, 4)})
     return row
 
 
@@ -153,12 +157,13 @@ def _annotate(image_rgb: np.ndarray, out: TickOutput | None) -> np.ndarray:
 
 def dry_run(video: Path, out_dir: Path, perception: Perception, selector: Selector,
             telemetry: Path | None = None, course_priors: list[tuple[FloatArray, float]] | None = None,
-            progress: bool = True, plot: bool = True) -> DryRunResult:
-    """Run the flight's per-tick pipeline over `video` and write the outputs to `out_dir`."""
+            progress: bool = True, plot: bool = True, geometry: CameraGeometry | None = None) -> DryRunResult:
+    """Run the flight's per-tick pipeline over `video` (filmed by a camera of `geometry`) and write the
+    outputs to `out_dir`."""
     from tqdm import tqdm
 
     tel = Telemetry(telemetry) if telemetry is not None else None
-    cam = _open(video)
+    cam = _open(video, geometry or CameraGeometry())
     out_dir.mkdir(parents=True, exist_ok=True)
     start = tel.at(float(tel.table[0, 0])) if tel is not None else AT_REST
     fwd = quat_to_rot(start.quat_wxyz)[:, 0]

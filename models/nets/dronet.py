@@ -94,16 +94,34 @@ class DroNet(nn.Module):
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         """images: (N, 3, H, W) float RGB in 0–255 → (N, 5): normalised (r, θ, ψ, φ) and the visibility logit."""
+        return self.forward_features(images)[0]
+
+    def forward_features(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(the 5 outputs, the first stage's channel means (N, width)): the latter are what
+        `models.runtime.novelty` measures a frame's unfamiliarity on."""
         if images.ndim != 4 or images.shape[1] != 3 or images.shape[2:] != (self.config.image_size,) * 2:
             raise ValueError(f"DroNet expects (N, 3, {self.config.image_size}, {self.config.image_size}) images, "
                              f"got {tuple(images.shape)}")
         x = images * (2.0 / 255.0) - 1.0
         x = self.pool(self.conv0(x))
+        first = x.mean((2, 3)).float()
         x = self.blocks(x)
         x = torch.relu(self.bn(x))
         # The head runs in float32 even under bf16 autocast (training): the pose outputs keep full precision.
         with torch.autocast(x.device.type, enabled=False):
-            return self.head(self.dropout(torch.flatten(x, 1).float()))
+            return self.head(self.dropout(torch.flatten(x, 1).float())), first
+
+
+class DronetWithFeatures(nn.Module):
+    """DroNet's 5 outputs followed by its first-stage features, as one (N, 5 + width) output (the export)."""
+
+    def __init__(self, dronet: DroNet) -> None:
+        super().__init__()
+        self.dronet = dronet
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        out, first = self.dronet.forward_features(images)
+        return torch.cat([out, first], 1)
 
 
 def count_params(model: nn.Module) -> int:

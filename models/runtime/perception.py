@@ -10,7 +10,11 @@ DroNet over 12 frames: that costs ten times as much). Two interchangeable backen
 
 Output (`PerceptionEstimate`), physical units: the gate pose (r m, θ/ψ/φ rad, body frame, spherical), the
 probability that the gate is in view (DroNet's fifth output; below 0.5 the pose is meaningless), and the
-variances σ²_r (m²), σ²_θ, σ²_ψ, σ²_φ (rad²) of the newest prediction's error. While fewer than 12
+variances σ²_r (m²), σ²_θ, σ²_ψ, σ²_φ (rad²) of the newest prediction's error, and how unfamiliar the
+frame looks (`novelty`, ν: ≤ 1 on 99 % of clean training frames; `models.runtime.novelty`). The variances
+are CovNet's times max(1, ν): in distribution CovNet's own, raised on a frame unlike the training world,
+which CovNet, reading only DroNet's predictions, cannot see. Without a `novelty.npz` beside the weights ν is
+None and the variances are CovNet's. While fewer than 12
 predictions exist `warming_up` is true and `var` is None (the switcher then uses its maximal-uncertainty
 ceiling, `app.core.features.WARMUP_VARIANCE`). A non-finite network output is not pushed into the buffer; it
 comes back as `fault` (one line), and the caller goes to its safe state.
@@ -40,6 +44,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.core.files import excerpt
+from models.runtime.novelty import FEATURE_DIM, NOVELTY_FILE, NoveltyModel, load_novelty
 from models.runtime.version import ModelLoadError, check_weights_file
 
 SEQ_LEN = 12
@@ -58,6 +63,7 @@ class PerceptionMeta:
     dronet_sha256: str  # of the DroNet .pt the networks come from
     covnet_sha256: str
     covnet_loss: str
+    features: int = 0  # DroNet's first-stage features after its 5 outputs (0: an export without them)
 
 
 @dataclass(frozen=True)
@@ -67,6 +73,7 @@ class PerceptionEstimate:
     var: tuple[float, float, float, float] | None  # m², rad², rad², rad²; None while warming up
     warming_up: bool
     fault: str | None = None  # set when a network returned non-finite numbers; nothing else is valid then
+    novelty: float | None = None  # ν = d²/d²_ref of this frame; None without novelty statistics
 
     @property
     def gate_visible(self) -> bool:
@@ -81,7 +88,8 @@ class PerceptionBackend(Protocol):
     meta: PerceptionMeta
 
     def dronet(self, image_rgb: NDArray[np.uint8]) -> NDArray[np.float32]:
-        """(200, 200, 3) uint8 RGB → (5,): normalised (r, θ, ψ, φ) and the visibility logit."""
+        """(200, 200, 3) uint8 RGB → (5 + meta.features,): normalised (r, θ, ψ, φ), the visibility logit,
+        then the first stage's features."""
         ...
 
     def covnet(self, seq_norm: NDArray[np.float32]) -> NDArray[np.float32]:
@@ -131,14 +139,16 @@ class TorchBackend:
                                       f"(sha256 {str(cck.get('dronet_sha256'))[:12]}… vs {d_sha[:12]}…)")
         self._dronet = self._dronet.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
         self._torch = torch
-        self.meta = PerceptionMeta(norm.mean, norm.std, d_sha, file_sha256(covnet_path), str(cck.get("loss")))
+        self.meta = PerceptionMeta(norm.mean, norm.std, d_sha, file_sha256(covnet_path), str(cck.get("loss")),
+                                   self._dronet.config.width)
 
     def dronet(self, image_rgb: NDArray[np.uint8]) -> NDArray[np.float32]:
         torch = self._torch
         # HWC → NCHW as a view: its strides are already channels_last.
         x = torch.from_numpy(image_rgb).permute(2, 0, 1).unsqueeze(0).float()
         with torch.inference_mode():
-            return self._dronet(x)[0].numpy().astype(np.float32, copy=False)
+            out, first = self._dronet.forward_features(x)
+            return torch.cat([out, first], 1)[0].numpy().astype(np.float32, copy=False)
 
     def covnet(self, seq_norm: NDArray[np.float32]) -> NDArray[np.float32]:
         torch = self._torch
@@ -204,7 +214,8 @@ class OnnxBackend:
             norm = json.loads(dm["uds_norm"])
             mean, std = tuple(float(x) for x in norm["mean"]), tuple(float(x) for x in norm["std"])
             self.meta = PerceptionMeta(mean, std, dm["uds_source_sha256"],  # type: ignore[arg-type]
-                                       cm["uds_source_sha256"], cm.get("uds_loss", "?"))
+                                       cm["uds_source_sha256"], cm.get("uds_loss", "?"),
+                                       int(dm.get("uds_features", "0")))
         except (KeyError, TypeError, ValueError, OverflowError, RecursionError):
             raise PerceptionLoadError(f"{dronet_path}: pose normalisation (uds_norm) missing or malformed") from None
 
@@ -222,9 +233,10 @@ class OnnxBackend:
 class Perception:
     """DroNet + ring buffer + CovNet. Construct with a backend; `load_perception` picks one from files."""
 
-    def __init__(self, backend: PerceptionBackend) -> None:
+    def __init__(self, backend: PerceptionBackend, novelty: NoveltyModel | None = None) -> None:
         self.backend = backend
         self.meta = backend.meta
+        self.novelty = novelty
         self._mean = np.asarray(self.meta.norm_mean, np.float32)
         self._std = np.asarray(self.meta.norm_std, np.float32)
         self._buffer: deque[NDArray[np.float32]] = deque(maxlen=SEQ_LEN)
@@ -257,18 +269,21 @@ class Perception:
                 return PerceptionEstimate((math.nan,) * 4, 0.0, None, len(self._buffer) < SEQ_LEN,
                                           "DroNet returned non-finite output")
             pose_n = np.asarray(out[:4], np.float32)
+            nu = None if self.novelty is None or len(out) <= 5 else self.novelty.score(out[5:])
             self._buffer.append(pose_n)
             pose = pose_n * self._std + self._mean
             gate_prob = float(1.0 / (1.0 + math.exp(-float(np.clip(out[4], -60.0, 60.0)))))
             pose_t = (float(pose[0]), float(pose[1]), float(pose[2]), float(pose[3]))
             if len(self._buffer) < SEQ_LEN:
-                return PerceptionEstimate(pose_t, gate_prob, None, True)
+                return PerceptionEstimate(pose_t, gate_prob, None, True, novelty=nu)
             var_n = self.backend.covnet(np.stack(self._buffer))
             if not np.all(np.isfinite(var_n)) or np.any(var_n <= 0):
-                return PerceptionEstimate(pose_t, gate_prob, None, False, "CovNet returned non-finite output")
+                return PerceptionEstimate(pose_t, gate_prob, None, False, "CovNet returned non-finite output", nu)
             var = var_n * self._std**2  # σ²_phys = σ²_norm · std²
+            if nu is not None and nu > 1.0:
+                var = var * np.float32(nu)  # σ² · max(1, ν): the frame is unlike the training world
             return PerceptionEstimate(pose_t, gate_prob, (float(var[0]), float(var[1]), float(var[2]),
-                                                          float(var[3])), False)
+                                                          float(var[3])), False, novelty=nu)
 
 
 BACKENDS = ("onnx", "torch")
@@ -297,7 +312,7 @@ SELF_TEST_GREY = 128  # DroNet's self-test frame: mid-grey
 def self_test(backend: PerceptionBackend, dronet_path: str | Path, covnet_path: str | Path) -> None:
     """DroNet on a mid-grey frame → 5 finite numbers; CovNet on a 12×4 zero sequence → 4 finite variances > 0."""
     frame = np.full(IMAGE_SHAPE, SELF_TEST_GREY, np.uint8)
-    for path, net, run, shape in ((dronet_path, "DroNet", lambda: backend.dronet(frame), (5,)),
+    for path, net, run, shape in ((dronet_path, "DroNet", lambda: backend.dronet(frame), (5 + backend.meta.features,)),
                                   (covnet_path, "CovNet", lambda: backend.covnet(np.zeros((SEQ_LEN, 4), np.float32)),
                                    (4,))):
         try:
@@ -316,11 +331,12 @@ def self_test(backend: PerceptionBackend, dronet_path: str | Path, covnet_path: 
 
 def load_perception(backend: str = "onnx", dronet: str | Path | None = None, covnet: str | Path | None = None,
                     threads: int | None = None, weights_dir: str | Path | None = None, provider: str = "cpu",
-                    provider_fallback: bool = False) -> Perception:
-    """DroNet + CovNet from weights_dir (default: the shipped weights) unless paths are given.
+                    provider_fallback: bool = False, novelty: str | Path | None = None) -> Perception:
+    """DroNet + CovNet from weights_dir (default: the shipped weights) unless paths are given, and the
+    novelty statistics (`novelty`, default `novelty.npz` beside DroNet, used when that file exists).
 
-    The files are checked (format, architecture, version, DroNet/CovNet pairing, pose normalisation)
-    and self-tested before use; PerceptionLoadError naming the file otherwise.
+    The files are checked (format, architecture, version, DroNet/CovNet pairing, pose normalisation, the
+    statistics' DroNet) and self-tested before use; PerceptionLoadError naming the file otherwise.
     """
     if backend not in BACKENDS:
         raise PerceptionLoadError(f"perception backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
@@ -334,4 +350,14 @@ def load_perception(backend: str = "onnx", dronet: str | Path | None = None, cov
         else TorchBackend(d, c, threads)
     check_meta(impl.meta, d)
     self_test(impl, d, c)
-    return Perception(impl)
+    n_path = Path(novelty) if novelty is not None else d.parent / NOVELTY_FILE
+    if novelty is None and not n_path.exists():
+        return Perception(impl)
+    if impl.meta.features != FEATURE_DIM:
+        raise PerceptionLoadError(f"{d}: exported without the features {n_path.name} needs "
+                                  "(export it again with `uds export onnx`)")
+    try:
+        model = load_novelty(n_path, impl.meta.dronet_sha256)
+    except ModelLoadError as exc:
+        raise PerceptionLoadError(str(exc)) from None
+    return Perception(impl, model)

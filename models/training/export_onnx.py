@@ -2,7 +2,9 @@
 
 Each file carries metadata: uds_arch, uds_version, uds_source_sha256 (the .pt it came from), and for DroNet
 the pose normalisation (uds_norm), for CovNet uds_dronet_sha256 and uds_loss, so the runtime needs neither
-torch nor the checkpoints. After writing, both are run against torch on random inputs (parity ≤ 1e-4).
+torch nor the checkpoints. DroNet's one output is its 5 numbers followed by its first stage's channel means
+(uds_features), which the novelty signal reads. After writing, both are run against torch on random inputs
+(parity ≤ 1e-4).
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import numpy as np
 import torch
 
 from models.nets.covnet import ARCH_COVNET, load_covnet
-from models.nets.dronet import ARCH_DRONET, MODEL_VERSION, ModelLoadError, load_dronet
+from models.nets.dronet import ARCH_DRONET, MODEL_VERSION, DronetWithFeatures, ModelLoadError, load_dronet
 from models.runtime.version import file_sha256
 from models.training.results import ExportResult
 
@@ -57,10 +59,12 @@ def export_onnx(dronet_pt: str | Path, covnet_pt: str | Path, out_dir: str | Pat
     images = torch.rand(3, 3, 200, 200, generator=g) * 255.0
     seqs = torch.randn(3, 12, 4, generator=g)
     d_path, c_path = out / "dronet.onnx", out / "covnet.onnx"
-    _export(dronet, images[:1], d_path, "images", "out")
+    with_features = DronetWithFeatures(dronet).eval()
+    _export(with_features, images[:1], d_path, "images", "out")
     _export(covnet, seqs[:1], c_path, "seq", "var")
     common = {"uds_version": str(MODEL_VERSION), "uds_opset": str(OPSET)}
     _set_meta(d_path, {**common, "uds_arch": ARCH_DRONET, "uds_source_sha256": d_sha,
+                       "uds_features": str(dronet.config.width),
                        "uds_norm": json.dumps({"mean": list(norm.mean), "std": list(norm.std)})})
     _set_meta(c_path, {**common, "uds_arch": ARCH_COVNET, "uds_source_sha256": c_sha, "uds_dronet_sha256": d_sha,
                        "uds_loss": str(cck.get("loss"))})
@@ -69,7 +73,7 @@ def export_onnx(dronet_pt: str | Path, covnet_pt: str | Path, out_dir: str | Pat
     sd = ort.InferenceSession(str(d_path), so, providers=["CPUExecutionProvider"])
     sc = ort.InferenceSession(str(c_path), so, providers=["CPUExecutionProvider"])
     with torch.no_grad():
-        d_ref, c_ref = dronet(images).numpy(), covnet(seqs).numpy()
+        d_ref, c_ref = with_features(images).numpy(), covnet(seqs).numpy()
     d_diff = float(np.abs(sd.run(None, {"images": images.numpy()})[0] - d_ref).max())
     c_diff = float(np.abs(sc.run(None, {"seq": seqs.numpy()})[0] - c_ref).max())
     if max(d_diff, c_diff) > PARITY_TOL:

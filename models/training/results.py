@@ -40,11 +40,12 @@ class ExportResult(Result):
 
 @dataclass(frozen=True)
 class PerceptionTrainResult(Result):
-    """`uds train perception`: DroNet, CovNet on it, and their ONNX export."""
+    """`uds train perception`: DroNet, CovNet on it, their ONNX export and the novelty statistics' fit."""
 
     dronet: TrainResult
     covnet: TrainResult
     onnx: ExportResult
+    novelty: dict[str, Any] | None = None
 
 
 @dataclass(frozen=True)
