@@ -41,6 +41,9 @@ def test_a_clip_gives_one_row_per_frame_and_every_output(clip: Clip, tmp_path: P
     assert {r["strategy"] for r in ticks} <= {"min-vel", "min-acc", "min-jerk", "min-jerk-stop", "safe"}
     warm = [r for r in ticks if r["var_sum"] not in ("nan", "")]
     assert len(warm) >= len(ticks) - 12  # CovNet needs 12 ticks to warm up
+    inside = [float(r["var_sum"]) for r in warm if clip.episode_onset_s <= float(r["t"]) < clip.episode_end_s]
+    outside = [float(r["var_sum"]) for r in warm if not clip.episode_onset_s <= float(r["t"]) < clip.episode_end_s]
+    assert len(inside) > 20 and len(outside) > 20 and np.mean(inside) > np.mean(outside)  # the disturbance shows
     assert all(abs(sum(float(r[f"p_{c}"]) for c in ("min-vel", "min-acc", "min-jerk", "min-jerk-stop", "safe"))
                    - 1.0) < 1e-3 for r in warm)
     video = cv2.VideoCapture(str(out / "annotated.mp4"))

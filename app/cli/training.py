@@ -90,11 +90,13 @@ def _cmd_train(args: argparse.Namespace) -> int:
     if args.what == "dronet":
         from models.training.train_dronet import DronetTrainConfig, train_dronet
 
-        cfg = DronetTrainConfig(epochs=args.epochs or 15, seed=args.seed, batch_size=args.batch_size, lr=args.lr,
+        cfg = DronetTrainConfig(epochs=args.epochs or (3 if args.init else 15), seed=args.seed,
+                                batch_size=args.batch_size, lr=args.lr or (3e-4 if args.init else None),
                                 weight_decay=args.weight_decay, threads=args.threads, flip=not args.no_flip,
                                 max_steps=args.max_steps, max_train_frames=args.max_train_frames,
                                 bf16=not args.fp32)
-        result = train_dronet(Path(args.data), Path(args.out), cfg, resume=args.resume, progress=not args.quiet)
+        result = train_dronet(Path(args.data), Path(args.out), cfg, resume=args.resume, progress=not args.quiet,
+                              init=Path(args.init) if args.init else None)
     else:
         from models.training.train_covnet import CovnetTrainConfig, train_covnet
 
@@ -136,6 +138,19 @@ def _train_perception(args: argparse.Namespace) -> int:
         novelty = {"skipped": str(exc)}
         print(f"uds train perception: novelty statistics not fitted: {exc}", flush=True)
     emit(PerceptionTrainResult(dres, cres, xres, novelty), args)
+    return 0
+
+
+def _cmd_label(args: argparse.Namespace) -> int:
+    from models.training.label_recording import label_recording
+    from models.training.results import PerceptionDataRun
+
+    parts = label_recording(args.recording, args.course, args.out, val_fraction=args.val_fraction,
+                            progress=not args.quiet)
+    for split, part in parts.items():
+        print(f"uds label recording: {split}: {part.frames} frames ({part.visibility_counts}) -> "
+              f"{args.out}/dronet_{split}", flush=True)
+    emit(PerceptionDataRun({f"dronet_{k}": v for k, v in parts.items()}), args)
     return 0
 
 
@@ -239,6 +254,9 @@ def add_commands(sub: Any) -> None:
     t.add_argument("--fp32", action="store_true", help="dronet: train in float32 (no bf16 autocast; slower)")
     t.add_argument("--no-flip", action="store_true", help="dronet: no horizontal-flip augmentation")
     t.add_argument("--resume", action="store_true", help="dronet: continue from OUT/dronet_last.pt")
+    t.add_argument("--init", default=None, metavar="DRONET.pt", help="dronet: fine-tune this checkpoint (e.g. on "
+                   "`uds label recording` data; default 3 epochs at lr 3e-4); then label CovNet and fit the "
+                   "novelty statistics again")
     t.add_argument("--loss", choices=("nll", "mse"), default="nll",
                    help="covnet: Gaussian NLL on the error, or the paper's MSE on the squared error (Eq. 7)")
     t.add_argument("--objective", choices=("ce", "cost", "regress", "regress-l1"), default="ce",
@@ -284,3 +302,13 @@ def add_commands(sub: Any) -> None:
     x.add_argument("--out-dir", default="models/weights", help="writes dronet.onnx and covnet.onnx here")
     outputs(x)
     x.set_defaults(func=_cmd_export)
+
+    lb = sub.add_parser("label", help="turn a recorded flight into a DroNet training set (with the gates' survey)")
+    lb.add_argument("what", choices=("recording",))
+    lb.add_argument("recording", help="the recording folder (uds fly --record / uds sim --record: flight-....rec)")
+    lb.add_argument("--course", required=True, help="the surveyed gates: a .json/.toml track file (or paper)")
+    lb.add_argument("--out", required=True, help="writes OUT/dronet_train and OUT/dronet_val")
+    lb.add_argument("--val-fraction", type=float, default=0.2, help="the flight's last share kept for validation")
+    lb.add_argument("--quiet", action="store_true")
+    lb.add_argument("--json", action="store_true", help="print the sets' summaries as the last line")
+    lb.set_defaults(func=_cmd_label)

@@ -65,7 +65,8 @@ def _telemetry(rec: dict[str, Any]) -> VehicleTelemetry:
         tuple(int(x) for x in rec.get("rc_us") or ()), num(rec.get("rc_t_s")))
 
 
-def _load(folder: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+def load_recording(folder: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """A recording's meta.json and its tick records; ReplayError (one line) otherwise."""
     try:
         meta = json.loads((folder / "meta.json").read_text())
     except FileNotFoundError:
@@ -94,7 +95,7 @@ def replay(folder: Path, log_path: Path | None = None, weights: str | None = Non
     """Replay `folder` against its flight log (meta.json's, or `log_path`); `weights` replaces the models,
     `switcher` the switcher file (what another switcher would have chosen). `ticks_csv`: write one row per
     decision there (time, then each compared field as logged and as replayed)."""
-    meta, ticks = _load(folder)
+    meta, ticks = load_recording(folder)
     log_file = Path(log_path or meta.get("log") or folder.with_suffix(".jsonl"))
     if not log_file.is_file():
         raise ReplayError(f"{log_file}: the recording's flight log is missing (give it with --log)")

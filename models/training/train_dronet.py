@@ -173,7 +173,9 @@ def _schedule(step: int, total: int, warmup: int) -> float:
 
 
 def train_dronet(data_dir: Path, out_dir: Path, cfg: DronetTrainConfig = DronetTrainConfig(),
-                 resume: bool = False, progress: bool = True) -> TrainResult:
+                 resume: bool = False, progress: bool = True, init: Path | None = None) -> TrainResult:
+    """Train DroNet on DATA/dronet_train (validated on DATA/dronet_val); `init`: fine-tune that checkpoint
+    (its weights and its pose normalisation, so its outputs keep their meaning)."""
     from tqdm import tqdm
 
     torch.set_num_threads(cfg.threads)
@@ -184,7 +186,14 @@ def train_dronet(data_dir: Path, out_dir: Path, cfg: DronetTrainConfig = DronetT
     norm = pose_norm_from({k: v[:n_train] for k, v in train.labels.items()})
     reg_all, vis_all = masks(train.labels)
 
-    model = DroNet(DronetConfig()).to(memory_format=torch.channels_last)  # type: ignore[call-overload]
+    model = DroNet(DronetConfig())
+    if init is not None:
+        if (out_dir / "dronet.pt").resolve() == Path(init).resolve():
+            raise ValueError(f"--init {init} is the file this run writes; choose another --out")
+        from models.nets.dronet import load_dronet
+
+        model, norm, _ = load_dronet(init)
+    model = model.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.peak_lr, weight_decay=cfg.weight_decay)
     steps_per_epoch = max(1, n_train // cfg.batch)
     total = steps_per_epoch * cfg.epochs if cfg.max_steps is None else min(cfg.max_steps, steps_per_epoch * cfg.epochs)
@@ -264,7 +273,8 @@ def train_dronet(data_dir: Path, out_dir: Path, cfg: DronetTrainConfig = DronetT
               f"val MAE r {m['r_m']} m, θ {m['theta_deg']}°, ψ {m['psi_deg']}°, φ {m['phi_deg']}°, "
               f"vis acc {metrics['vis_accuracy']:.3f}, {entry['images_per_s']} img/s", flush=True)
         train_wall = wall_before + time.perf_counter() - t_start
-        extra = {"norm": asdict(norm), "train_config": asdict(cfg), "metrics": metrics, "epoch": epoch,
+        extra = {"norm": asdict(norm), "train_config": {**asdict(cfg), "init": None if init is None else str(init)},
+                 "metrics": metrics, "epoch": epoch,
                  "step": step, "train_wall_s": train_wall, "data": {"train_frames": n_train, "val_frames": len(val),
                                                                     "train_meta": train.meta["config"]},
                  "params": count_params(model), "history": history}
