@@ -26,6 +26,16 @@ PARSED_ONLY = {
     "uds train dronet --data data/perception --out models/weights --epochs 15 --seed 0",
     "uds data planner --flights 400 --seed0 900000 --out data/planner",
     "uds train switcher --data data/planner --out models/weights",
+    "uds train novelty --data data/perception",
+    # fine-tuning on a user's recorded flight (`tests/test_label_recording.py` runs the labelling and a
+    # fine-tuning step on a simulated recording)
+    "uds train dronet --init models/weights/dronet.pt --data data/field --out weights/field",
+    "uds train covnet --data data/perception --dronet weights/field/dronet.pt --out weights/field",
+    "cp weights/field/covnet_nll.pt weights/field/covnet.pt",
+    "uds export onnx --dronet weights/field/dronet.pt --covnet weights/field/covnet.pt --out-dir weights/field",
+    "uds train novelty --data data/field --dronet weights/field/dronet.pt --out weights/field",
+    "cp models/weights/switcher.npz weights/field/",
+    "uds dry-run another-flight.mp4 --weights weights/field --out dry-run",
 }
 RUN_LOCKSTEP = {
     "make sim",

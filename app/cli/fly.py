@@ -98,7 +98,38 @@ def _cmd_log(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_record(args: argparse.Namespace) -> int:
+    import asyncio
+    import time
+    from pathlib import Path
+
+    from app.field.record import record_manual
+    from app.flight.config import load_config, with_overrides
+
+    cfg = with_overrides(load_config(args.config), link=args.link, camera=args.camera)
+    out = Path(args.out) if args.out else Path(cfg.log.dir) / time.strftime("record-%Y%m%d-%H%M%S.rec", time.gmtime())
+    if out.exists():
+        raise UserError(f"{out} exists; record into a new folder")
+    result = asyncio.run(record_manual(cfg, out, args.seconds))
+    print(f"uds record: {result.seconds} s, {result.ticks} ticks, {result.frames_written} frames written"
+          f" ({result.frames_dropped} dropped), {result.telemetry_samples} telemetry samples -> {out}",
+          file=sys.stderr)
+    emit(result, args)
+    return 0
+
+
 def add_commands(sub: Any) -> None:
+    rc = sub.add_parser("record", help="record the camera and the telemetry while a pilot flies (never commands "
+                        "the vehicle): the input of `uds label recording`")
+    rc.add_argument("--config", required=True, help="the flight config (TOML): [link], [camera], [log] dir")
+    rc.add_argument("--link", default=None, help="MAVSDK URL, overrides [link] url")
+    rc.add_argument("--camera", default=None, help="camera source, overrides [camera] source")
+    rc.add_argument("--seconds", type=float, default=None, help="stop after this long (default: SIGINT/SIGTERM)")
+    rc.add_argument("--out", default=None, metavar="DIR", help="the recording folder (default: [log] dir/"
+                    "record-<UTC time>.rec)")
+    rc.add_argument("--json", action="store_true", help="print the result JSON as the last line")
+    rc.set_defaults(func=_cmd_record)
+
     lg = sub.add_parser("log", help="a flight log as a figure (plot) or one CSV table (csv)")
     lg.add_argument("what", choices=("plot", "csv"))
     lg.add_argument("log", help="a flight log (flight-....jsonl)")
