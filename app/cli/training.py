@@ -16,6 +16,16 @@ from app.cli.common import emit, float_in, need_extra, outputs
 # ------------------------------------------------------------------------ handlers
 
 
+def _styles(text: str) -> tuple[str, ...]:
+    """--styles: a comma list of style families; `training` is every family but the held-out one."""
+    from sim_bridge.world.scene import TRAINING_FAMILIES
+
+    out: list[str] = []
+    for name in (n for n in text.split(",") if n):
+        out.extend(TRAINING_FAMILIES if name == "training" else (name,))
+    return tuple(out)
+
+
 def _classes(text: str | None) -> tuple[str, ...] | None:
     return tuple(c for c in text.split(",") if c) if text else None
 
@@ -52,7 +62,7 @@ def _cmd_data(args: argparse.Namespace) -> int:
     for product in products:
         for split in splits:
             size = args.frames if product == "dronet" else args.sequences
-            cfg = gen_config(product, split, size, workers=args.workers)
+            cfg = gen_config(product, split, size, workers=args.workers, styles=_styles(args.styles))
             part = generate(cfg, Path(args.out or "data/perception") / f"{product}_{split}", progress=not args.quiet)
             parts[f"{product}_{split}"] = part
             print(f"uds data perception: {product} {split}: {part.frames} frames from {part.flights} flights "
@@ -213,6 +223,8 @@ def add_commands(sub: Any) -> None:
     d.add_argument("--hover", type=float_in(1.0, 30.0), default=None, metavar="M",
                    help="clip: hover this far before the first gate instead of flying the course")
     d.add_argument("--split", choices=("train", "val", "test", "all"), default="all")
+    d.add_argument("--styles", default="classic", metavar="A,B", help="perception: the renderer's style families "
+                   "(classic, backdrop, clutter, dim, shapes; `training` = all but shapes, the held-out family)")
     d.add_argument("--product", choices=("dronet", "covnet", "all"), default="dronet",
                    help="dronet: single frames with images; covnet: 12-frame sequences (ground truth only)")
     d.add_argument("--frames", type=int, default=None, help="DroNet frames (default 60000 train, 6000 val/test)")

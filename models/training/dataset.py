@@ -65,6 +65,7 @@ class GenConfig:
     seed_end: int
     every: int
     workers: int = 2
+    styles: tuple[str, ...] = ("classic",)  # the style families flights are drawn in (`sim_bridge.world.scene`)
 
     def __post_init__(self) -> None:
         if self.product not in SEED0:
@@ -73,18 +74,23 @@ class GenConfig:
             raise ValueError(f"split must be one of {', '.join(SPLITS)}, got {self.split!r}")
         if self.size < 1 or self.workers < 1 or self.every < 1:
             raise ValueError("size, workers and every must be ≥ 1")
+        from sim_bridge.world.scene import STYLE_FAMILIES
+
+        if not self.styles or any(f not in STYLE_FAMILIES for f in self.styles):
+            raise ValueError(f"styles must be some of {', '.join(STYLE_FAMILIES)}, got {','.join(self.styles)!r}")
         if not 0 <= self.seed0 < self.seed_end <= MAX_SEED:
             raise ValueError(f"seed range [{self.seed0}, {self.seed_end}) must lie in [0, {MAX_SEED})")
 
 
-def gen_config(product: str, split: str, size: int | None = None, workers: int = 2) -> GenConfig:
+def gen_config(product: str, split: str, size: int | None = None, workers: int = 2,
+               styles: tuple[str, ...] = ("classic",)) -> GenConfig:
     if product not in SEED0:
         raise ValueError(f"product must be dronet or covnet, got {product!r}")
     if split not in SPLITS:
         raise ValueError(f"split must be one of {', '.join(SPLITS)}, got {split!r}")
     return GenConfig(product, split, DEFAULT_SIZE[product][split] if size is None else size,
                      SEED0[product][split], SEED_END[product][split], DRONET_EVERY if product == "dronet" else 1,
-                     workers)
+                     workers, tuple(styles))
 
 
 def distance_band(r_m: NDArray[np.float64]) -> NDArray[np.int8]:
@@ -118,10 +124,11 @@ def _rows(seed: int, frames: list[FrameRecord]) -> dict[str, NDArray[Any]]:
     }
 
 
-def flight_job(args: tuple[int, int, bool]) -> tuple[int, NDArray[np.uint8] | None, dict[str, NDArray[Any]]]:
+def flight_job(args: tuple[int, int, bool, tuple[str, ...]]
+               ) -> tuple[int, NDArray[np.uint8] | None, dict[str, NDArray[Any]]]:
     """One flight: (seed, images or None, per-frame label arrays). Runs in a worker process."""
-    seed, every, images = args
-    frames = list(fly(seed, every=every, images=images))
+    seed, every, images, styles = args
+    frames = list(fly(seed, every=every, images=images, families=styles))
     imgs = np.stack([f.image_rgb for f in frames]) if images and frames else None  # type: ignore[misc]
     return seed, imgs, _rows(seed, frames)
 
@@ -134,7 +141,7 @@ def _init_worker() -> None:
 
 def _flights(cfg: GenConfig, images: bool) -> Iterator[tuple[int, NDArray[np.uint8] | None, dict[str, NDArray[Any]]]]:
     """Flights in seed order (deterministic whatever the worker timing), on cfg.workers processes."""
-    jobs = ((s, cfg.every, images) for s in range(cfg.seed0, cfg.seed_end))
+    jobs = ((s, cfg.every, images, cfg.styles) for s in range(cfg.seed0, cfg.seed_end))
     if cfg.workers == 1:
         _init_worker()
         yield from map(flight_job, jobs)

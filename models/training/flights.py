@@ -3,7 +3,8 @@
 One flight per seed, everything drawn from it (so a frame is reproducible from (seed, frame index)):
 
 - course `random_track(seed)` (the course id is the seed: disjoint seed ranges are disjoint course draws);
-- renderer style `Renderer(seed)` (domain randomisation: sky, ground texture, gate shade, fog, distractors);
+- renderer style `Renderer(seed)` (domain randomisation: sky, ground texture, gate shade, fog, distractors),
+  in a style family drawn from the seed among the ones asked for (`family_of`; `classic` by default);
 - disturbance preset none / paper / heavy with probability 1/3 each, schedule `draw_schedule(preset, seed)`;
 - pilot speed U(1, 4) m/s and approach length U(1, 2.5) m;
 - the pilot flies a *perturbed copy* of the course: every gate centre moved by U(±0.3) m sideways and
@@ -109,7 +110,13 @@ class FrameRecord:
     vel_body_m_s: NDArray[np.float64]
 
 
-def fly(seed: int, every: int = 1, camera: CameraConfig | None = None, images: bool = True) -> Iterator[FrameRecord]:
+def family_of(seed: int, families: tuple[str, ...]) -> str:
+    """The style family a flight of `seed` is rendered in, drawn from `families` (one stream of its own)."""
+    return families[int(np.random.default_rng([seed, 0x5717E]).integers(len(families)))] if families else "classic"
+
+
+def fly(seed: int, every: int = 1, camera: CameraConfig | None = None, images: bool = True,
+        families: tuple[str, ...] = ("classic",)) -> Iterator[FrameRecord]:
     """The frames of one flight, every `every`-th 15 Hz tick, with ground truth and visibility labels.
 
     `camera`: render with another camera (size, field of view, mount tilt); its frames are mapped to the
@@ -123,7 +130,7 @@ def fly(seed: int, every: int = 1, camera: CameraConfig | None = None, images: b
     limit_s = pilot.duration_s + 5.0
     vehicle = SimVehicle(track, seed=seed, wind=wind, time_limit_s=limit_s + 10.0)
     cam = SimCamera(vehicle, seed, spec.preset, camera, spec.distractors, with_visibility=True,
-                    duration_s=limit_s + 10.0)
+                    duration_s=limit_s + 10.0, family=family_of(seed, families))
     dt = 1.0 / TICK_HZ
     first = pilot.setpoint(0.0)
     for _ in range(int(1.2 / dt) + 1):  # PX4: a > 2 Hz stream alive for > 1 s before OFFBOARD

@@ -38,11 +38,11 @@ class SimCamera:
 
     def __init__(self, vehicle: SimVehicle, seed: int, noise: str = "paper",
                  camera: CameraConfig | None = None, distractors: int = 6,
-                 with_visibility: bool = False, duration_s: float | None = None) -> None:
+                 with_visibility: bool = False, duration_s: float | None = None, family: str = "classic") -> None:
         self.vehicle = vehicle
         self.camera = camera or CameraConfig()
         self.seed = seed
-        self.renderer = Renderer(vehicle.track, self.camera, seed, distractors)
+        self.renderer = Renderer(vehicle.track, self.camera, seed, distractors, family=family)
         self.schedule = draw_schedule(noise, seed, duration_s or vehicle.referee.time_limit_s + 30.0)
         self.with_visibility = with_visibility
         self._seq = 0

@@ -62,6 +62,8 @@ from sim_bridge.world.scene import (
     SceneStyle,
     _build_boxes,
     _hsv,
+    camera_look,
+    make_backdrop,
     make_ground_texture,
 )
 from sim_bridge.world.tracks import GATE_OUTER_M, Track
@@ -167,12 +169,14 @@ class Renderer:
     """
 
     def __init__(self, track: Track, camera: CameraConfig, seed: int, distractors: int = 0,
-                 *, style: SceneStyle | None = None) -> None:
+                 *, style: SceneStyle | None = None, family: str = "classic") -> None:
         if len(track.gates) > MAX_GATES:
             raise ValueError(f"renderer: at most {MAX_GATES} gates (uint8 ID buffer), got {len(track.gates)}")
         self.track, self.camera, self.seed, self.distractors = track, camera, seed, distractors
-        style_rng, tex_rng, box_rng, sky_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(4))
-        self.style = style if style is not None else SceneStyle.random(style_rng)
+        # Independent streams (a fifth for the backdrop leaves the first four, and so `classic`, unchanged).
+        style_rng, tex_rng, box_rng, sky_rng, backdrop_rng = (
+            np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(5))
+        self.style = style if style is not None else SceneStyle.for_family(family, style_rng)
         st = self.style
         w, h = camera.width_px, camera.height_px
         self._fx, self._fy, self._cx, self._cy = camera.intrinsics
@@ -206,6 +210,12 @@ class Renderer:
         self._cloud_rgb = np.array([_hsv(0.6, 0.03, sky_rng.uniform(0.8, 1.0)) for _ in range(n_cl)], float)
 
         self._boxes = _build_boxes(track, st, distractors, box_rng)
+        self._backdrop = make_backdrop(st, backdrop_rng)
+        if self._backdrop is not None:  # full-resolution rays: the backdrop has detail, unlike the sky
+            us_f = (np.arange(w) - self._cx) / self._fx
+            vs_f = (np.arange(h) - self._cy) / self._fy
+            rays_f = np.stack(np.broadcast_arrays(us_f[None, :], vs_f[:, None], np.ones((1, 1))), axis=-1)
+            self._rays_full = (rays_f / np.linalg.norm(rays_f, axis=-1, keepdims=True)).reshape(-1, 3).T.copy()
         tx, ty = (w / 2.0) / self._fx, (h / 2.0) / self._fy
         self._tan_half = (tx, ty)
         gx, gy = GUARD_BAND * tx, GUARD_BAND * ty
@@ -240,6 +250,7 @@ class Renderer:
         labels = np.zeros(img.shape[:2], np.uint8) if with_visibility and nxt is not None else None
         alone = np.zeros(img.shape[:2], np.uint8) if labels is not None else None
         self._draw_boxes(img, labels, alone, nxt, pos, rot_w2c)
+        img = camera_look(img, self.style)
 
         gate_pose = centre_px = vis = None
         if nxt is not None:
@@ -275,6 +286,8 @@ class Renderer:
             sky += (255.0 * st.sun_glow) * np.maximum(0.0, np.asarray(st.sun_dir_ned) @ dirs) ** 24
         sky_u8 = cv2.merge([np.clip(ch, 0, 255).astype(np.uint8).reshape(self._lh, self._lw) for ch in sky])
         sky_img = cv2.resize(sky_u8, (w, h), interpolation=cv2.INTER_LINEAR)
+        if self._backdrop is not None:
+            sky_img = self._backdrop_view(rot_c2n)
 
         # Ground: clamp the camera to ≥ 5 cm above d = 0 so the homography never degenerates.
         cam = pos.copy()
@@ -331,6 +344,16 @@ class Renderer:
         # out = ground · g + sky · (1 − g), in uint8 with g in 1/255 steps.
         return cv2.add(cv2.multiply(ground, g3, scale=1.0 / 255.0),
                        cv2.multiply(sky_img, cv2.subtract(255, g3), scale=1.0 / 255.0))
+
+    def _backdrop_view(self, rot_c2n: FloatArray) -> ImageRGB:
+        """The world-fixed equirectangular backdrop seen along every pixel's ray."""
+        bh, bw = self._backdrop.shape[:2]  # type: ignore[union-attr]
+        d = rot_c2n @ self._rays_full
+        az = np.arctan2(d[1], d[0])
+        el = np.arcsin(np.clip(-d[2], -1.0, 1.0))
+        mx = ((az + math.pi) / (2.0 * math.pi) * bw - 0.5).astype(np.float32).reshape(self.camera.height_px, -1)
+        my = ((math.pi / 2.0 - el) / math.pi * bh - 0.5).astype(np.float32).reshape(self.camera.height_px, -1)
+        return cv2.remap(self._backdrop, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)  # type: ignore[arg-type,return-value]
 
     # -------------------------------------------------------------------- boxes
 

@@ -1,12 +1,26 @@
 """The simulated scene a `Renderer` projects: the style a seed draws once per flight (domain randomisation:
 sky gradient and clouds, a procedural ground texture, the gates' red shade, sun direction, fog), and the
-flat-shaded boxes of the gates, their posts and the distractors away from the flight corridor."""
+flat-shaded boxes of the gates, their posts and the distractors away from the flight corridor.
+
+Style families (`SceneStyle.for_family`), so a network cannot learn one world's shortcuts:
+
+- `classic`: the look above, and nothing else (the default; the race benchmark flies it);
+- `backdrop`: the sky replaced by a world-fixed procedural backdrop (fractal noise in two random colours,
+  like a treeline or a hall's walls), gates of any hue and bar thickness, with or without posts;
+- `clutter`: the classic world with occluders beside the approach that hide part of the gates, gates of
+  any hue and bar thickness;
+- `dim`: low light (gain, gamma), strong vignetting, near fog, gates of any hue;
+- `shapes`: a backdrop of random geometric shapes in random colours, floating gates (no posts) of any hue
+  and bar thickness. Never used for training (`HELD_OUT_FAMILY`): the out-of-distribution test.
+
+Every family but `classic` also draws a camera look: vignetting, a global gain and gamma, and JPEG
+re-encoding at a random quality (half the flights)."""
 
 from __future__ import annotations
 
 import colorsys
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -19,6 +33,10 @@ ImageRGB = NDArray[np.uint8]
 TEXTURE_TILE_PX = 512  # period of the ground texture
 TEXTURE_M_PER_PX = 0.08  # → 41 m period; the texture holds 3 × 3 periods around the camera
 GROUND_KINDS = ("noise", "grass", "checker", "patches", "tiles")
+STYLE_FAMILIES = ("classic", "backdrop", "clutter", "dim", "shapes")
+HELD_OUT_FAMILY = "shapes"
+TRAINING_FAMILIES = tuple(f for f in STYLE_FAMILIES if f != HELD_OUT_FAMILY)
+BACKDROP_SIZE = (256, 1024)  # equirectangular: elevation +90°…−90° down the rows, azimuth −180°…180° across
 OTHER_LABEL = 255  # ID-buffer value for posts and distractors
 # Box corners: index = (sx > 0) + 2 (sy > 0) + 4 (sz > 0); faces as corner cycles, one per axis sign.
 _SIGNS = np.array([[1 if i & 1 else -1, 1 if i & 2 else -1, 1 if i & 4 else -1] for i in range(8)], float)
@@ -50,7 +68,14 @@ class SceneStyle:
     post_rgb: RGB
     sun_dir_ned: tuple[float, float, float]  # unit vector towards the sun
     ambient: float  # shade = ambient + (1 − ambient) · max(0, n · sun); 1 = no shading
-
+    family: str = "classic"
+    backdrop: str = "none"  # "none" (the sky), "fractal" or "shapes"
+    gate_bar_m: float = GATE_BAR_M  # the opening stays 1.6 m; the outer size grows with the bars
+    occluders: float = 0.0  # per gate, the chance of an occluder beside its approach
+    vignette: float = 0.0  # corner darkening: 1 − vignette · (r / r_corner)²
+    gain: float = 1.0  # out = 255 · gain · (in / 255) ** gamma
+    gamma: float = 1.0
+    jpeg_quality: int = 0  # 0: none
     @classmethod
     def plain(cls) -> SceneStyle:
         """Uniform sky and ground, pure unshaded red gates, no posts, no fog."""
@@ -78,6 +103,83 @@ class SceneStyle:
                    GROUND_KINDS[int(rng.integers(len(GROUND_KINDS)))], ground_colour(), ground_colour(),
                    u(0.3, 4.0), u(-math.pi, math.pi), u(20.0, 90.0), gate, u(0.0, 0.15), bool(u() < 0.7),
                    _hsv(u(0, 1), u(0.0, 0.3), u(0.2, 0.7)), sun, u(0.45, 0.75))
+
+
+    @classmethod
+    def for_family(cls, family: str, rng: np.random.Generator) -> SceneStyle:
+        """A style of `family` (STYLE_FAMILIES). `classic` draws exactly what `random` draws."""
+        if family not in STYLE_FAMILIES:
+            raise ValueError(f"unknown style family {family!r}; known: {', '.join(STYLE_FAMILIES)}")
+        base = cls.random(rng)
+        if family == "classic":
+            return base
+        u = rng.uniform
+        look = {"vignette": u(0.0, 0.4), "gain": u(0.75, 1.25), "gamma": u(0.8, 1.25),
+                "jpeg_quality": int(rng.integers(35, 95)) if u() < 0.5 else 0, "family": family}
+        any_gate = _hsv(u(0.0, 1.0), u(0.5, 1.0), u(0.45, 0.95))
+        bar = u(0.08, 0.25)
+        if family == "backdrop":
+            return replace(base, backdrop="fractal", gate_rgb=any_gate, gate_bar_m=bar, posts=bool(u() < 0.5),
+                           **look)
+        if family == "clutter":
+            return replace(base, gate_rgb=any_gate if u() < 0.6 else base.gate_rgb, gate_bar_m=bar,
+                           occluders=u(0.4, 0.9), **look)
+        if family == "dim":
+            look.update(gain=u(0.3, 0.6), gamma=u(1.1, 1.6), vignette=u(0.3, 0.7))
+            return replace(base, gate_rgb=any_gate, fog_m=u(10.0, 30.0), sun_glow=0.0, **look)
+        return replace(base, backdrop="shapes", gate_rgb=any_gate, gate_bar_m=bar, posts=False, **look)
+
+
+def make_backdrop(style: SceneStyle, rng: np.random.Generator) -> ImageRGB | None:
+    """The equirectangular backdrop (BACKDROP_SIZE) that replaces the sky, or None for the sky."""
+    h, w = BACKDROP_SIZE
+    if style.backdrop == "none":
+        return None
+    u = rng.uniform
+    if style.backdrop == "fractal":
+        a = np.array(_hsv(u(0, 1), u(0.1, 0.8), u(0.15, 0.9)), np.float32)
+        b = np.array(_hsv(u(0, 1), u(0.1, 0.8), u(0.15, 0.9)), np.float32)
+        field = _periodic_noise(rng, w, u(4.0, 40.0), u(1.4, 2.6))[:h]  # periodic across the azimuth
+        t = 0.5 + 0.5 * np.tanh(u(0.6, 1.5) * field)
+        return np.clip(a + (b - a) * t[..., None], 0, 255).astype(np.uint8)
+    import cv2
+
+    img = np.empty((h, w, 3), np.uint8)
+    img[:] = _hsv(u(0, 1), u(0.0, 0.8), u(0.2, 0.9))
+    for _ in range(int(rng.integers(60, 160))):
+        colour = tuple(int(c) for c in _hsv(u(0, 1), u(0.0, 1.0), u(0.1, 1.0)))
+        cx, cy = int(u(0, w)), int(u(0, h))
+        size = int(u(4, 60))
+        kind = int(rng.integers(3))
+        if kind == 0:
+            cv2.rectangle(img, (cx, cy), (cx + size, cy + int(u(4, 60))), colour, -1)
+        elif kind == 1:
+            cv2.circle(img, (cx, cy), size // 2, colour, -1)
+        else:
+            pts = np.array([[cx + int(u(-size, size)), cy + int(u(-size, size))] for _ in range(3)], np.int32)
+            cv2.fillConvexPoly(img, pts, colour)
+    return img
+
+
+def camera_look(image: ImageRGB, style: SceneStyle) -> ImageRGB:
+    """The family's camera look: gain and gamma, vignetting, JPEG re-encoding (identity for classic)."""
+    if style.gain == 1.0 and style.gamma == 1.0 and style.vignette == 0.0 and not style.jpeg_quality:
+        return image
+    import cv2
+
+    h, w = image.shape[:2]
+    x = image.astype(np.float32) / 255.0
+    out = style.gain * np.power(x, style.gamma)
+    if style.vignette > 0.0:
+        yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+        r2 = ((xx - (w - 1) / 2) ** 2 + (yy - (h - 1) / 2) ** 2) / (((w - 1) / 2) ** 2 + ((h - 1) / 2) ** 2)
+        out *= (1.0 - style.vignette * r2)[..., None]
+    img = np.clip(out * 255.0 + 0.5, 0, 255).astype(np.uint8)
+    if style.jpeg_quality:
+        ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, style.jpeg_quality])
+        if ok:
+            img = np.asarray(cv2.imdecode(buf, cv2.IMREAD_UNCHANGED), np.uint8)
+    return img
 
 
 # ------------------------------------------------------------------------ ground texture
@@ -188,7 +290,7 @@ def _build_boxes(track: Track, style: SceneStyle, n_distractors: int, rng: np.ra
         cen.append(centre), cor.append(c), nor.append(n), pts.append(p)
         rgb.append(_shade(colour, n, style)), lab.append(label), own.append(owner)
 
-    h, o = GATE_BAR_M / 2.0, GATE_OPENING_M / 2.0
+    h, o = style.gate_bar_m / 2.0, GATE_OPENING_M / 2.0
     bars = (((0.0, 0.0, -(o + h)), (h, o + 2 * h, h)), ((0.0, 0.0, o + h), (h, o + 2 * h, h)),
             ((0.0, -(o + h), 0.0), (h, h, o)), ((0.0, o + h, 0.0), (h, h, o)))
     for i, gate in enumerate(track.gates):
@@ -197,12 +299,26 @@ def _build_boxes(track: Track, style: SceneStyle, n_distractors: int, rng: np.ra
         rot = gate.rot_g2n
         for c_g, half in bars:
             add(gate.pos + rot @ np.array(c_g), rot, np.array(half), colour, i + 1, i)
-        bottom_d = gate.pos[2] + GATE_OUTER_M / 2.0
+        outer_half = GATE_OUTER_M / 2.0 if style.gate_bar_m == GATE_BAR_M else o + 2 * h
+        bottom_d = gate.pos[2] + outer_half
         if style.posts and bottom_d < -0.05:
             for side in (-1.0, 1.0):
                 foot = gate.pos + rot @ np.array([0.0, side * (o + h), 0.0])
                 centre = np.array([foot[0], foot[1], bottom_d / 2.0])
                 add(centre, rot, np.array([0.04, 0.04, -bottom_d / 2.0]), style.post_rgb, OTHER_LABEL, -1)
+
+    if style.occluders > 0.0:  # beside the approach, hiding part of the gate from it
+        for gate in track.gates:
+            if rng.uniform() >= style.occluders:
+                continue
+            rot = gate.rot_g2n
+            side = 1.0 if rng.uniform() < 0.5 else -1.0
+            half = np.array([rng.uniform(0.05, 0.3), rng.uniform(0.1, 0.35), rng.uniform(0.3, 1.0)])
+            # its centre 0.55–1.3 m beside the line through the gate's centre: over a side bar as seen on the
+            # approach (the referee knows only the gates, so nothing collides with it)
+            local = np.array([-rng.uniform(1.0, 3.0), side * rng.uniform(0.55, 1.3), rng.uniform(-0.8, 0.8)])
+            colour = _hsv(rng.uniform(), rng.uniform(0.0, 0.9), rng.uniform(0.2, 0.9))
+            add(gate.pos + rot @ local, rot, half, colour, OTHER_LABEL, -1)
 
     path = np.array([track.start.pos[:2]] + [g.pos[:2] for g in track.gates])
     lo, hi = np.array(track.geofence.min_ned_m[:2]), np.array(track.geofence.max_ned_m[:2])
