@@ -245,3 +245,19 @@ def test_eval_perception_missing_data_is_one_line(tmp_path: Path, capsys: pytest
     assert main(["eval", "perception", "--data", str(tmp_path), "--quiet"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "meta.json" in err[0]
+
+
+@pytest.mark.slow
+def test_novelty_fit_measures_the_held_out_style_and_writes_its_card(tiny: tuple[Path, Path],
+                                                                     tmp_path: Path) -> None:
+    data, out = tiny
+    shapes = tmp_path / "shapes"
+    generate(gen_config("dronet", "test", 24, workers=1, styles=("shapes",)), shapes / "dronet_test", progress=False)
+    card = tmp_path / "novelty.md"
+    assert main(["train", "novelty", "--data", str(data), "--dronet", str(out / "dronet.pt"), "--out",
+                 str(tmp_path), "--held-out", str(shapes), "--card", str(card), "--quiet"]) == 0
+    figures = json.loads((tmp_path / "novelty.card.json").read_text())
+    assert set(figures["splits"]) == {"val", "test", "held_out"}
+    assert figures["splits"]["held_out"]["frames"] == 24
+    text = card.read_text()
+    assert "held-out style" in text and "--held-out" in text and (tmp_path / "novelty.npz").is_file()

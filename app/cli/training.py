@@ -93,8 +93,22 @@ def _cmd_train(args: argparse.Namespace) -> int:
         from models.training.fit_novelty import fit_and_measure
 
         nres = fit_and_measure(args.data, args.dronet or "models/weights/dronet.pt", args.out,
-                               max_frames=args.max_train_frames or 20_000, threads=args.threads)
+                               max_frames=args.max_train_frames or 20_000, threads=args.threads,
+                               held_out=args.held_out)
         print(f"uds train novelty: fitted to {nres.fit_frames} clean frames -> {nres.weights}", flush=True)
+        if args.card:
+            import json
+
+            from models.training.fit_novelty import write_card
+
+            card = Path(args.card)
+            card.with_suffix(".card.json").write_text(json.dumps(nres.to_json(), indent=4) + "\n")
+            steps = [f"uds data perception --product dronet --split all --out {args.data}"]
+            if args.held_out:
+                steps.append(f"uds data perception --product dronet --split test --styles shapes --out {args.held_out}")
+            steps.append(f"uds train novelty --data {args.data}" + (f" --held-out {args.held_out}" if args.held_out
+                                                                   else "") + f" --card {args.card}")
+            write_card(nres.to_json(), card, "\n".join(steps))
         emit(nres, args)
         return 0
     if args.what == "dronet":
@@ -287,6 +301,10 @@ def add_commands(sub: Any) -> None:
     t.set_defaults(func=_cmd_train)
 
     t.add_argument("--covnet-epochs", type=int, default=20, help="perception: CovNet epochs after DroNet's")
+    t.add_argument("--card", default=None, metavar="FILE.md", help="novelty: write the model card there (and "
+                   "its figures beside it, FILE.card.json)")
+    t.add_argument("--held-out", default=None, metavar="DATA", help="novelty: also measure on DATA/dronet_test, "
+                   "frames of the held-out style family (uds data perception --styles shapes --split test)")
 
     e = sub.add_parser("eval", help="evaluate networks on held-out data")
     e.add_argument("what", choices=("perception", "switcher"))

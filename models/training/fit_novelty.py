@@ -8,7 +8,9 @@ The fit set is the clean frames (no disturbance) of DATA/dronet_train, at most `
 - `flagged_r_err_over_1m`: the share of gate-seen frames whose r error exceeds 1 m that have ν > 1;
 - `var_ratio_r_err_over_1m`: on those frames, the mean of max(1, ν) — the factor the variances grow by;
 - `auroc_disturbed_by_stage`, `flagged_r_err_over_1m_by_stage`: the same statistics fitted to the channel
-  means of each of DroNet's stages, to compare (the flight uses the first stage's).
+  means of each of DroNet's stages, to compare (the flight uses the first stage's);
+- on the held-out style (`held_out`), `flag_3x_clean_mean_r_err_over_1m`: the share of frames with an r
+  error over 1 m whose ν is at least 3× its mean on the clean in-distribution test frames.
 """
 
 from __future__ import annotations
@@ -92,7 +94,9 @@ def _share(mask: NDArray[np.bool_]) -> float | None:
 
 
 def fit_and_measure(data_dir: str | Path, dronet_pt: str | Path, out_dir: str | Path, max_frames: int = 20_000,
-                    threads: int = 2) -> NoveltyFitResult:
+                    threads: int = 2, held_out: str | Path | None = None) -> NoveltyFitResult:
+    """Fit to DATA/dronet_train's clean frames; measure on DATA/dronet_val, DATA/dronet_test and, as
+    `held_out`, HELD_OUT/dronet_test (frames of a style family never trained on)."""
     import torch
 
     from models.nets.dronet import load_dronet
@@ -111,20 +115,28 @@ def fit_and_measure(data_dir: str | Path, dronet_pt: str | Path, out_dir: str | 
                          f"{FEATURE_DIM}")
     train_stages, _ = _features(dronet, train.images[np.sort(clean)], norm)
     model = fit_novelty(train_stages[0], sha)
-    others = [fit_novelty(f, sha) for f in train_stages]  # every stage, to compare (stage 0 is `model`)
+    # every stage, to compare (stage 0 is `model`); a stage wider than the fit set has frames is left out
+    others = [fit_novelty(f, sha) if len(f) > f.shape[1] else None for f in train_stages]
     path = model.save(Path(out_dir) / NOVELTY_FILE)
     splits: dict[str, dict[str, Any]] = {}
-    for split in ("val", "test"):
-        folder = Path(data_dir) / f"dronet_{split}"
+    folders = {split: Path(data_dir) / f"dronet_{split}" for split in ("val", "test")}
+    if held_out is not None:
+        folders["held_out"] = Path(held_out) / "dronet_test"
+    for split, folder in folders.items():
         if not (folder / "meta.json").exists():
+            if split == "held_out":
+                raise ValueError(f"{folder}: no frames (make them with `uds data perception --styles shapes "
+                                 f"--split test --out {held_out}`)")
             continue
         fs = load_frames(folder)
         stages, pose = _features(dronet, fs.images, norm)
         nu = model.d2_batch(stages[0]) / model.d2_ref
         disturbed = np.any(np.asarray(fs.labels["levels"]) != 0, axis=1)
         seen = np.asarray(fs.labels["vis"]) <= 1
-        big = seen & (np.abs(pose[:, 0] - np.asarray(fs.labels["pose"])[:, 0]) > 1.0)
+        err_r = np.abs(pose[:, 0] - np.asarray(fs.labels["pose"])[:, 0])
+        big = seen & (err_r > 1.0)
         a = auroc(disturbed, nu)
+        reference = splits.get("test", {}).get("nu_mean_clean")
 
         splits[split] = {
             "frames": len(nu), "disturbed": int(disturbed.sum()),
@@ -133,10 +145,106 @@ def fit_and_measure(data_dir: str | Path, dronet_pt: str | Path, out_dir: str | 
             "r_err_over_1m": int(big.sum()), "flagged_r_err_over_1m": _share(nu[big] > 1.0),
             "var_ratio_r_err_over_1m": None if not big.any() else round(float(np.maximum(1.0, nu[big]).mean()), 3),
             "nu_median_clean": round(float(np.median(nu[~disturbed])), 4) if (~disturbed).any() else None,
-            "auroc_disturbed_by_stage": {name: _round(auroc(disturbed, m.d2_batch(f)))
+            "nu_mean_clean": round(float(np.mean(nu[~disturbed])), 4) if (~disturbed).any() else None,
+            "r_mae_seen_m": round(float(err_r[seen].mean()), 4) if seen.any() else None,
+            # the goal for unfamiliar frames: ν ≥ 3 × its mean on clean in-distribution (test) frames
+            "flag_3x_clean_mean_r_err_over_1m": None if reference is None or split != "held_out"
+            else _share(nu[big] >= 3.0 * reference),
+            "auroc_disturbed_by_stage": {name: None if m is None else _round(auroc(disturbed, m.d2_batch(f)))
                                          for name, m, f in zip(STAGES, others, stages, strict=True)},
             "flagged_r_err_over_1m_by_stage": {
-                name: _share(m.d2_batch(f)[big] > m.d2_ref) for name, m, f in zip(STAGES, others, stages, strict=True)},
+                name: None if m is None else _share(m.d2_batch(f)[big] > m.d2_ref)
+                for name, m, f in zip(STAGES, others, stages, strict=True)},
         }
     return NoveltyFitResult(str(path), sha, model.fit_frames, round(model.d2_ref, 4),
                             round(time.perf_counter() - t0, 1), splits)
+
+
+def _pct(x: float | None) -> str:
+    return "—" if x is None else f"{100 * x:.1f} %"
+
+
+def write_card(result: dict[str, Any], path: str | Path, command: str) -> Path:
+    """The model card (markdown) of a fit's result (`NoveltyFitResult.to_json()`), beside `.card.json`."""
+    sp = result["splits"]
+    names = [n for n in ("val", "test", "held_out") if n in sp]
+    head = {"val": "val", "test": "test", "held_out": "held-out style (test seeds)"}
+
+    def row(label: str, key: str, fmt: Any = str) -> str:
+        return f"| {label} | " + " | ".join(fmt(sp[n].get(key)) for n in names) + " |"
+
+    stage_rows = "\n".join(
+        f"| {stage} | " + " | ".join(str(sp[n]["auroc_disturbed_by_stage"][stage]) for n in names if n != "held_out")
+        + " | " + " | ".join(_pct(sp[n]["flagged_r_err_over_1m_by_stage"][stage]) for n in names) + " |"
+        for stage in STAGES)
+    auroc_cols = [n for n in names if n != "held_out"]
+    stage_head = ("| stage | " + " | ".join("AUROC " + head[n] for n in auroc_cols) + " | "
+                  + " | ".join("r error > 1 m flagged, " + head[n] for n in names) + " |\n| --- |"
+                  + " --- |" * (len(auroc_cols) + len(names)))
+    ho = sp.get("held_out")
+    held_out_text = "" if ho is None else f"""
+## The held-out style
+
+Frames of the `shapes` family (random shapes behind floating gates of any hue; never trained on), on the
+test split's seeds. DroNet's r error there: {ho['r_mae_seen_m']} m mean (gate seen), against
+{sp['test']['r_mae_seen_m']} m on the classic test frames; {ho['r_err_over_1m']:,} frames err by more than 1 m.
+Of those, {_pct(ho['flagged_r_err_over_1m'])} have ν > 1 and {_pct(ho['flag_3x_clean_mean_r_err_over_1m'])}
+have ν ≥ 3× its mean on clean classic test frames (the goal is all of them): the first stage's colour and
+contrast statistics of this world look familiar. **The signal does not flag this unfamiliar world.**
+"""
+    md = f"""# Novelty statistics — `models/weights/novelty.npz`
+
+How unfamiliar a frame looks to DroNet: a Mahalanobis distance on the channel means of DroNet's first
+stage (conv 5×5/32 and max-pool; 32 numbers), against the clean frames of the training set. ν = d²/d²_ref,
+with d²_ref the fit set's 99th percentile, so ν ≤ 1 on 99 % of clean training frames. The variances the
+flight uses are CovNet's times max(1, ν). `novelty.card.json` holds every figure below.
+
+## Reproduce
+
+```sh
+{command}
+```
+
+No randomness: the fit set is the training split's clean frames (no disturbance, no sensor noise), evenly
+spaced, at most 20,000; the shrinkage λ = 0.05 was chosen on the validation split. Fitted to
+{result['fit_frames']:,} frames of DroNet `{result['dronet_sha256'][:12]}…` in {result['wall_s']} s on
+2 vCPU; d²_ref = {result['d2_ref']}.
+
+## Figures (every frame of the split; a frame is disturbed when any disturbance level is non-zero)
+
+| figure | {' | '.join(head[n] for n in names)} |
+| --- | {' | '.join('---' for _ in names)} |
+{row('frames', 'frames')}
+{row('AUROC, disturbed against clean frames', 'auroc_disturbed')}
+{row('clean frames with ν > 1', 'flagged_clean', _pct)}
+{row('disturbed frames with ν > 1', 'flagged_disturbed', _pct)}
+{row("DroNet's mean r error, gate seen (m)", 'r_mae_seen_m')}
+{row('gate-seen frames with r error > 1 m', 'r_err_over_1m')}
+{row('… of those with ν > 1 (variances raised)', 'flagged_r_err_over_1m', _pct)}
+{row('… mean factor max(1, ν) on those', 'var_ratio_r_err_over_1m')}
+{row('median ν, clean frames', 'nu_median_clean')}
+{held_out_text}
+## Which features
+
+The same statistics fitted to the channel means of each of DroNet's stages. The penultimate features,
+the usual choice, barely separate disturbed frames; the first stage does, and the flight uses it (chosen
+on the validation split).
+
+{stage_head}
+{stage_rows}
+
+## Cost
+
+One 32×32 product per tick, beside DroNet's pass (the features are a second part of the ONNX output);
+`uds bench perception` measures the whole tick (`models/weights/dronet.md`).
+
+## Limits
+
+- Fitted to clean frames, ν also rises on the training set's own disturbances, which CovNet already
+  knows: on those frames the variances are conservative (larger than the errors), not calibrated.
+- A steady wrong estimate on a clean, familiar-looking frame is not flagged: ν measures the picture, not
+  the answer (the hover-8 m clips of `uds bench dry-run`: r off by 3.8 m on clean frames, ν ≤ 1).
+"""
+    p = Path(path)
+    p.write_text(md)
+    return p
