@@ -89,6 +89,10 @@ def _round(v: float | None) -> float | None:
     return None if v is None else round(v, 4)
 
 
+def _mean(values: NDArray[np.float64]) -> float | None:
+    return None if values.size == 0 else round(float(values.mean()), 4)
+
+
 def _share(mask: NDArray[np.bool_]) -> float | None:
     return None if mask.size == 0 else round(float(mask.mean()), 4)
 
@@ -101,6 +105,7 @@ def fit_and_measure(data_dir: str | Path, dronet_pt: str | Path, out_dir: str | 
 
     from models.nets.dronet import load_dronet
     from models.training.dataset import load_frames
+    from models.training.train_dronet import clean_mask
 
     t0 = time.perf_counter()
     torch.set_num_threads(threads)
@@ -134,6 +139,8 @@ def fit_and_measure(data_dir: str | Path, dronet_pt: str | Path, out_dir: str | 
         disturbed = np.any(np.asarray(fs.labels["levels"]) != 0, axis=1)
         seen = np.asarray(fs.labels["vis"]) <= 1
         err_r = np.abs(pose[:, 0] - np.asarray(fs.labels["pose"])[:, 0])
+        r_true = np.asarray(fs.labels["pose"])[:, 0]
+        goal = (np.asarray(fs.labels["vis"]) == 0) & (r_true >= 2.0) & (r_true <= 10.0)
         big = seen & (err_r > 1.0)
         a = auroc(disturbed, nu)
         reference = splits.get("test", {}).get("nu_mean_clean")
@@ -147,6 +154,8 @@ def fit_and_measure(data_dir: str | Path, dronet_pt: str | Path, out_dir: str | 
             "nu_median_clean": round(float(np.median(nu[~disturbed])), 4) if (~disturbed).any() else None,
             "nu_mean_clean": round(float(np.mean(nu[~disturbed])), 4) if (~disturbed).any() else None,
             "r_mae_seen_m": round(float(err_r[seen].mean()), 4) if seen.any() else None,
+            # as DroNet's card counts it: no disturbance episode (the presets' sensor noise allowed)
+            "r_mae_clean_visible_2_10m": _mean(err_r[goal & clean_mask(np.asarray(fs.labels["levels"]))]),
             # the goal for unfamiliar frames: ν ≥ 3 × its mean on clean in-distribution (test) frames
             "flag_3x_clean_mean_r_err_over_1m": None if reference is None or split != "held_out"
             else _share(nu[big] >= 3.0 * reference),
@@ -189,8 +198,8 @@ Frames of the `shapes` family (random shapes behind floating gates of any hue; n
 test split's seeds. DroNet's r error there: {ho['r_mae_seen_m']} m mean (gate seen), against
 {sp['test']['r_mae_seen_m']} m on the classic test frames; {ho['r_err_over_1m']:,} frames err by more than 1 m.
 Of those, {_pct(ho['flagged_r_err_over_1m'])} have ν > 1 and {_pct(ho['flag_3x_clean_mean_r_err_over_1m'])}
-have ν ≥ 3× its mean on clean classic test frames (the goal is all of them): the first stage's colour and
-contrast statistics of this world look familiar. **The signal does not flag this unfamiliar world.**
+have ν ≥ 3× its mean on clean classic test frames (the goal is all of them). On the held-out style's clean
+frames ν > 1 on {_pct(ho['flagged_clean'])} (classic test: {_pct(sp['test']['flagged_clean'])}).
 """
     md = f"""# Novelty statistics — `models/weights/novelty.npz`
 
@@ -219,6 +228,7 @@ spaced, at most 20,000; the shrinkage λ = 0.05 was chosen on the validation spl
 {row('clean frames with ν > 1', 'flagged_clean', _pct)}
 {row('disturbed frames with ν > 1', 'flagged_disturbed', _pct)}
 {row("DroNet's mean r error, gate seen (m)", 'r_mae_seen_m')}
+{row("… no disturbance episode, gate fully visible, 2–10 m (m)", 'r_mae_clean_visible_2_10m')}
 {row('gate-seen frames with r error > 1 m', 'r_err_over_1m')}
 {row('… of those with ν > 1 (variances raised)', 'flagged_r_err_over_1m', _pct)}
 {row('… mean factor max(1, ν) on those', 'var_ratio_r_err_over_1m')}
