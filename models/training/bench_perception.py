@@ -48,6 +48,7 @@ class PerceptionBench(Result):
     # by backend: "files", one {"tick", "naive_12_frames"} entry per "threads_N", and "memory"
     backends: dict[str, dict[str, Any]]
     fastest: Fastest
+    novelty_us: float | None = None  # the novelty score alone (part of every tick), µs; None without it
 
 
 def _stats_ms(samples: list[float]) -> TickTiming:
@@ -133,8 +134,18 @@ def run_bench_perception(seconds: float = 3.0, threads: tuple[int, ...] = (1, 2)
     best = min(((b, k, v["tick"]) for b, e in backends.items() for k, v in e.items() if k.startswith("threads_")),
                key=lambda t: (t[2].p99_ms, t[2].median_ms))
     b, k, t = best
+    onnx = load_perception("onnx", *(default_paths("onnx") if weights_dir is None
+                                     else default_paths("onnx", weights_dir)), threads=1)
+    novelty_us = None
+    if onnx.novelty is not None:
+        feats = np.asarray(onnx.backend.dronet(images[0])[5:], np.float32)
+        n_calls = 20_000
+        t0 = time.perf_counter()
+        for _ in range(n_calls):
+            onnx.novelty.score(feats)
+        novelty_us = round(1e6 * (time.perf_counter() - t0) / n_calls, 2)
     return PerceptionBench(seconds, tuple(ort.get_available_providers()), backends,
-                           Fastest(b, k, t.median_ms, t.p99_ms, t.mean_ms, t.n))
+                           Fastest(b, k, t.median_ms, t.p99_ms, t.mean_ms, t.n), novelty_us)
 
 
 def print_bench(result: PerceptionBench) -> None:
@@ -154,3 +165,5 @@ def print_bench(result: PerceptionBench) -> None:
                   f"{m['torch_imported']}")
     f = result.fastest
     print(f"fastest (lowest p99): {f.backend} {f.config}: median {f.median_ms} ms, p99 {f.p99_ms} ms")
+    if result.novelty_us is not None:
+        print(f"novelty score (inside every tick): {result.novelty_us} µs")

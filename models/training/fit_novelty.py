@@ -173,9 +173,22 @@ def _pct(x: float | None) -> str:
     return "—" if x is None else f"{100 * x:.1f} %"
 
 
-def write_card(result: dict[str, Any], path: str | Path, command: str) -> Path:
-    """The model card (markdown) of a fit's result (`NoveltyFitResult.to_json()`), beside `.card.json`."""
+BENCH_JSON = Path(__file__).resolve().parents[1] / "cards" / "bench_novelty" / "result.json"
+
+
+def write_card(result: dict[str, Any], path: str | Path, command: str, bench: Path = BENCH_JSON) -> Path:
+    """The model card (markdown) of a fit's result (`NoveltyFitResult.to_json()`), beside `.card.json`;
+    the cost from `uds bench perception`'s result when `bench` exists."""
+    import json
+
     sp = result["splits"]
+    cost = ""
+    if bench.is_file():
+        b = json.loads(bench.read_text())
+        f = b["fastest"]
+        cost = (f"\n\n`uds bench perception --seconds 5 --out models/cards/bench_novelty`: the score alone "
+                f"{b.get('novelty_us')} µs a tick; the whole tick ({f['backend']}, {f['config']}) median "
+                f"{f['median_ms']} ms, p99 {f['p99_ms']} ms on a 2-vCPU x86-64 machine.")
     names = [n for n in ("val", "test", "held_out") if n in sp]
     head = {"val": "val", "test": "test", "held_out": "held-out style (test seeds)"}
 
@@ -245,8 +258,7 @@ on the validation split).
 
 ## Cost
 
-One 32×32 product per tick, beside DroNet's pass (the features are a second part of the ONNX output);
-`uds bench perception` measures the whole tick (`models/weights/dronet.md`).
+One 32×32 product per tick, beside DroNet's pass (the features are a second part of the ONNX output).{cost}
 
 ## Limits
 
