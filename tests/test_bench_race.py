@@ -95,7 +95,8 @@ def test_table_puts_ours_beside_the_paper() -> None:
 def bench(tmp_path_factory: pytest.TempPathFactory) -> tuple[RaceBench, Path]:
     from sim_bridge.bench.race import run_bench_race, write_outputs
 
-    r = run_bench_race(2, ["min-acc", "uds"], jobs=1, progress=False)  # min-acc crashes on seed 1,000,000
+    # min-acc crashes on seed 1,000,003 (models/cards/race/paper)
+    r = run_bench_race(2, ["min-acc", "uds"], seed0=1_000_003, jobs=1, progress=False)
     out = tmp_path_factory.mktemp("bench_race")
     write_outputs(r, out)
     return r, out
