@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from models.runtime.novelty import FEATURE_DIM, REF_QUANTILE, fit_novelty, load_novelty
+from models.runtime.npz import meta_member
 from models.runtime.version import ModelLoadError
 
 SHA = "ab" * 32
@@ -65,10 +66,14 @@ def test_the_file_round_trips_and_bad_files_are_refused(tmp_path: Path) -> None:
     with pytest.raises(ModelLoadError, match="corrupt"):
         load_novelty(garbage, SHA)
     bad = tmp_path / "bad.npz"
-    np.savez(bad, mean=m.mean, scale=-m.scale, precision=m.precision, d2_ref=m.d2_ref, dronet_sha256=SHA,
-             layer="conv0-pool-mean", fit_frames=1, shrinkage=0.05)
+    meta = {"layer": "conv0-pool-mean", "dronet_sha256": SHA, "fit_frames": 1, "shrinkage": 0.05}
+    np.savez(bad, mean=m.mean, scale=-m.scale, precision=m.precision, d2_ref=m.d2_ref, meta_json=meta_member(meta))
     with pytest.raises(ModelLoadError, match="malformed"):
         load_novelty(bad, SHA)
+    strings = tmp_path / "strings.npz"  # text outside meta_json: refused before numpy reads it
+    np.savez(strings, mean=m.mean, scale=m.scale, precision=m.precision, d2_ref=m.d2_ref, layer="conv0-pool-mean")
+    with pytest.raises(ModelLoadError, match="not a number type"):
+        load_novelty(strings, SHA)
 
 
 def test_too_few_frames_is_an_error() -> None:

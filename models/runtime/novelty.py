@@ -23,13 +23,13 @@ One d×d product (d = 32) per tick.
 
 from __future__ import annotations
 
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
+from models.runtime.npz import meta_member, read_npz
 from models.runtime.version import ModelLoadError, check_weights_file
 
 FEATURE_DIM = 32
@@ -37,7 +37,6 @@ SHRINKAGE = 0.05  # chosen on the validation split, not the test split
 REF_QUANTILE = 0.99
 NOVELTY_FILE = "novelty.npz"
 NOVELTY_LAYER = "conv0-pool-mean"
-_KEYS = ("mean", "scale", "precision", "d2_ref", "dronet_sha256", "layer", "fit_frames", "shrinkage")
 
 
 @dataclass(frozen=True)
@@ -67,9 +66,10 @@ class NoveltyModel:
         p = Path(path)
         p.parent.mkdir(parents=True, exist_ok=True)
         tmp = p.with_name(p.name + ".tmp.npz")
+        meta = {"layer": NOVELTY_LAYER, "dronet_sha256": self.dronet_sha256, "fit_frames": self.fit_frames,
+                "shrinkage": self.shrinkage}
         np.savez(tmp, mean=self.mean, scale=self.scale, precision=self.precision, d2_ref=np.float64(self.d2_ref),
-                 dronet_sha256=np.str_(self.dronet_sha256), layer=np.str_(NOVELTY_LAYER),
-                 fit_frames=np.int64(self.fit_frames), shrinkage=np.float64(self.shrinkage))
+                 meta_json=meta_member(meta))
         tmp.replace(p)
         return p
 
@@ -94,25 +94,22 @@ def load_novelty(path: str | Path, dronet_sha256: str) -> NoveltyModel:
     """`novelty.npz`, checked: the keys, shapes and values, and that it belongs to this DroNet."""
     p = Path(path)
     check_weights_file(p, "novelty statistics (make them with `uds train novelty`)")
-    try:
-        with np.load(p, allow_pickle=False) as z:
-            data = {k: z[k] for k in _KEYS}
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, NotImplementedError) as exc:
-        raise ModelLoadError(f"{p}: corrupt or not a novelty file ({type(exc).__name__})") from None
+    data, meta = read_npz(p, "novelty file")
     try:
         mean, scale = np.asarray(data["mean"], np.float64), np.asarray(data["scale"], np.float64)
         precision = np.asarray(data["precision"], np.float64)
-        d2_ref, sha = float(data["d2_ref"]), str(data["dronet_sha256"])
+        d2_ref, sha = float(data["d2_ref"]), str(meta["dronet_sha256"])
+        fit_frames, shrinkage = int(meta["fit_frames"]), float(meta["shrinkage"])
         d = mean.shape[0]
         ok = (mean.shape == scale.shape == (d,) and precision.shape == (d, d) and d == FEATURE_DIM
-              and str(data["layer"]) == NOVELTY_LAYER and d2_ref > 0.0 and np.all(scale > 0.0)
+              and meta.get("layer") == NOVELTY_LAYER and d2_ref > 0.0 and np.all(scale > 0.0)
               and all(np.all(np.isfinite(a)) for a in (mean, scale, precision)) and np.isfinite(d2_ref)
               and np.allclose(precision, precision.T))
-    except (TypeError, ValueError, IndexError):
+    except (TypeError, ValueError, IndexError, KeyError, AttributeError):
         ok = False
     if not ok:
         raise ModelLoadError(f"{p}: novelty statistics malformed (expected {FEATURE_DIM} features of "
                              f"{NOVELTY_LAYER}, finite, positive scale and reference)")
     if sha != dronet_sha256:
         raise ModelLoadError(f"{p}: fitted to another DroNet (sha256 {sha[:12]}… vs {dronet_sha256[:12]}…)")
-    return NoveltyModel(mean, scale, precision, d2_ref, sha, int(data["fit_frames"]), float(data["shrinkage"]))
+    return NoveltyModel(mean, scale, precision, d2_ref, sha, fit_frames, shrinkage)

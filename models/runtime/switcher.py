@@ -20,9 +20,7 @@ The checkpoint it returns holds either no "threshold" or a well-formed one ({"th
 
 from __future__ import annotations
 
-import json
 import math
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -33,14 +31,12 @@ from numpy.typing import NDArray
 from app.core.features import N_FEATURES
 from app.core.files import excerpt
 from app.core.planners import SWITCHER_CLASSES, Strategy
+from models.runtime.npz import meta_member, read_npz
 from models.runtime.perception import PerceptionEstimate
 from models.runtime.version import CHECKPOINT_FORMAT, MODEL_VERSION, ModelLoadError, check_weights_file
 
 ARCH_SWITCHER = "switcher-mlp"
 HIDDEN = (64, 64)
-MAX_NPZ_MEMBERS = 64  # the shipped file has 9 arrays
-MAX_ARRAY_ELEMENTS = 1 << 20  # per array: a 1024×1024 layer is far beyond any switcher
-MAX_META_BYTES = 1 << 20  # the JSON metadata (meta_json)
 
 
 def build_mlp(hidden: tuple[int, ...] = HIDDEN) -> Any:
@@ -93,7 +89,7 @@ def export_switcher_npz(pt_path: str | Path, npz_path: str | Path) -> Path:
     meta = {k: v for k, v in ckpt.items() if k not in ("state_dict", "config")}
     meta["source_sha256"] = file_sha256(pt_path)
     arrays: dict[str, NDArray[Any]] = {"feature_mean": w.mean, "feature_std": w.std,
-              "meta_json": np.frombuffer(json.dumps(meta, default=str).encode(), np.uint8)}
+              "meta_json": meta_member(meta)}
     for k, (wk, bk) in enumerate(w.layers):
         arrays[f"w{k}"], arrays[f"b{k}"] = wk.astype(np.float32), bk.astype(np.float32)  # trained in float32: exact
     out = Path(npz_path)
@@ -102,55 +98,16 @@ def export_switcher_npz(pt_path: str | Path, npz_path: str | Path) -> Path:
     return out
 
 
-def _check_npz_members(path: Path) -> None:
-    """Every member of the zip, before numpy allocates it: a bounded uncompressed size, and a .npy header
-    whose numeric dtype and shape fit in the member's bytes and under MAX_ARRAY_ELEMENTS."""
-    def refuse(name: str, why: str) -> ModelLoadError:
-        return ModelLoadError(f"{path}: corrupt or not a switcher .npz (array {excerpt(name)} {why})")
-
-    with zipfile.ZipFile(path) as zf:
-        infos = zf.infolist()
-        if len(infos) > MAX_NPZ_MEMBERS:
-            raise ModelLoadError(f"{path}: corrupt or not a switcher .npz ({len(infos)} members, at most "
-                                 f"{MAX_NPZ_MEMBERS})")
-        for info in infos:
-            name = info.filename.removesuffix(".npy")
-            limit = MAX_META_BYTES if name == "meta_json" else MAX_ARRAY_ELEMENTS * 8
-            if info.file_size > limit + 4096:  # the data and a .npy header
-                raise refuse(name, f"is {info.file_size} bytes, more than {limit + 4096}")
-            with zf.open(info) as fh:
-                version = np.lib.format.read_magic(fh)
-                if version == (1, 0):
-                    shape, _, dtype = np.lib.format.read_array_header_1_0(fh)
-                elif version in ((2, 0), (3, 0)):
-                    shape, _, dtype = np.lib.format.read_array_header_2_0(fh)
-                else:
-                    raise refuse(name, f"has .npy format version {version}")
-                header_bytes = fh.tell()
-            if dtype.hasobject or dtype.kind not in "biuf":
-                raise refuse(name, f"has dtype {excerpt(str(dtype))}, not a number type")
-            count = math.prod(int(n) for n in shape)
-            if count > (MAX_META_BYTES if name == "meta_json" else MAX_ARRAY_ELEMENTS):
-                raise refuse(name, f"claims shape {excerpt(tuple(shape))}: too large for a switcher")
-            if count * dtype.itemsize > info.file_size - header_bytes:
-                raise refuse(name, f"claims shape {excerpt(tuple(shape))}, more than its "
-                                   f"{info.file_size - header_bytes} bytes hold")
-
-
 def _load_npz(path: Path) -> tuple[SwitcherWeights, dict[str, Any]]:
+    arrays, meta = read_npz(path, "switcher .npz")
     try:
-        _check_npz_members(path)
-        with np.load(path, allow_pickle=False) as z:
-            meta = json.loads(bytes(z["meta_json"]).decode())
-            n = sum(1 for k in z.files if k.startswith("w"))
-            layers = tuple((z[f"w{k}"].astype(np.float64), z[f"b{k}"].astype(np.float64)) for k in range(n))
-            w = SwitcherWeights(z["feature_mean"].astype(np.float64), z["feature_std"].astype(np.float64), layers)
-    except ModelLoadError:
-        raise
-    # NotImplementedError: what zipfile raises for a member compressed by a method it lacks (a damaged or
-    # foreign archive), not a missing part of this module.
-    except (OSError, ValueError, TypeError, KeyError, EOFError, RecursionError, MemoryError, NotImplementedError,
-            zipfile.BadZipFile) as exc:
+        if meta is None:
+            raise KeyError("meta_json")
+        n = sum(1 for k in arrays if k.startswith("w"))
+        layers = tuple((arrays[f"w{k}"].astype(np.float64), arrays[f"b{k}"].astype(np.float64)) for k in range(n))
+        w = SwitcherWeights(arrays["feature_mean"].astype(np.float64), arrays["feature_std"].astype(np.float64),
+                            layers)
+    except (KeyError, ValueError, TypeError) as exc:
         raise ModelLoadError(f"{path}: corrupt or not a switcher .npz ({type(exc).__name__})") from None
     if not isinstance(meta, dict) or meta.get("format") != CHECKPOINT_FORMAT or meta.get("arch") != ARCH_SWITCHER:
         raise ModelLoadError(f"{path}: not a UDS switcher file")
