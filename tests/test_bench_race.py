@@ -158,3 +158,20 @@ def test_tradeoff_cli_draws_several_presets(bench: tuple[RaceBench, Path], tmp_p
     png = tmp_path / "both.png"
     assert main(["tradeoff", str(png), str(out / "result.json"), str(tmp_path / "heavy.json")]) == 0
     assert cv2.imread(str(png)) is not None
+
+
+def test_compare_pairs_races_by_method_and_seed() -> None:
+    from sim_bridge.bench.compare import compare
+
+    def result(outcomes: dict[str, list[bool]]) -> dict[str, object]:
+        return {"runs": [{"planner": m, "seed": 1_000_000 + k, "success": ok, "lap_time_s": 10.0 + k if ok else None}
+                         for m, oks in outcomes.items() for k, ok in enumerate(oks)]}
+
+    rows = compare(result({"uds": [True, False, False, True], "min-acc": [True, True, True, True]}),
+                   result({"uds": [True, True, True, False], "min-acc": [True, True, True, True], "new": [True]}))
+    by = {r["method"]: r for r in rows}
+    assert set(by) == {"uds", "min-acc"}  # a method only one side flew is left out
+    assert (by["uds"]["won"], by["uds"]["lost"]) == (2, 1)
+    assert by["uds"]["success_before"] == 0.5 and by["uds"]["success_after"] == 0.75
+    assert by["uds"]["lap_before_s"] == 11.5 and by["uds"]["lap_after_s"] == 11.0
+    assert (by["min-acc"]["won"], by["min-acc"]["lost"]) == (0, 0)
