@@ -108,34 +108,10 @@ def test_a_tilted_narrow_camera_gives_the_native_pose_after_mapping() -> None:
     mapped: DroNet's pose errors stay of the native error's order (the part of the view the narrow camera
     does not see is filled from its edge, which DroNet never saw in training: up to 3× the native error),
     while resizing without the geometry is an order of magnitude worse."""
-    from app.core.frames import rot_z
-    from models.runtime.perception import load_perception
-    from sim_bridge.world.render import CameraConfig, Renderer
-    from sim_bridge.world.tracks import load_track
+    from sim_bridge.bench.camera_mapping import measure
 
-    track = load_track("paper")
-    perception = load_perception("onnx")
-    mean, std = np.array(perception.meta.norm_mean), np.array(perception.meta.norm_std)
-    tilted = CameraConfig(640, 480, math.radians(60.0), math.radians(15.0))
-    mapper = FrameMapper(CameraModel.pinhole(640, 480, math.radians(60.0), math.radians(15.0)))
-    rng = np.random.default_rng(0)
-    errs: dict[str, list[np.ndarray]] = {"native": [], "mapped": [], "resized": []}
-    for k in range(24):
-        gate = track.gates[k % len(track.gates)]
-        fwd, side = rot_z(gate.yaw_rad)[:, 0], rot_z(gate.yaw_rad)[:, 1]
-        # 3.5–5.5 m before the gate, below its centre, so the whole gate is in the tilted camera's view
-        pos = gate.pos - rng.uniform(3.5, 5.5) * fwd + rng.uniform(-0.8, 0.8) * side \
-            + np.array([0.0, 0.0, rng.uniform(1.0, 1.3)])
-        rot = rot_z(gate.yaw_rad + rng.uniform(-0.25, 0.25))
-        for name, cam, prepare in (
-                ("native", CameraConfig(), lambda im: im), ("mapped", tilted, mapper),
-                ("resized", tilted, lambda im: cv2.resize(im, (200, 200), interpolation=cv2.INTER_AREA))):
-            out = Renderer(track, cam, seed=3 + k).render(pos, rot, k % len(track.gates))
-            assert out.gate_pose is not None
-            o = perception.backend.dronet(np.ascontiguousarray(prepare(out.image_rgb)))
-            e = np.abs(o[:4] * std + mean - np.array(out.gate_pose))
-            errs[name].append(e)
-    native, mapped, resized = (np.mean(errs[n], axis=0) for n in ("native", "mapped", "resized"))
+    r = measure(24)
+    native, mapped, resized = r["native"], r["mapped"], r["resized"]
     assert np.all(mapped[:3] <= 3.0 * native[:3])  # r, θ, ψ (φ, the gate's roll, is DroNet's weakest)
     assert mapped[0] < 0.35 and resized[0] > 5.0 * mapped[0] and resized[1] > 5.0 * mapped[1]
 
