@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -22,6 +23,22 @@ W = Path(__file__).resolve().parents[1] / "models" / "weights"
 
 def _first_seed(start: int, preset: str) -> int:
     return next(s for s in range(start, start + 200) if draw_flight(s).preset == preset)
+
+
+def _by_episode(flight: list, pick: Any) -> tuple[list, list]:  # type: ignore[type-arg]
+    """The shipped perception over a flight: pick(frame, estimate) for frames outside / inside a disturbance
+    episode (the presets' sensor noise counts as outside); a pick of None skips the frame."""
+    p = load_perception("onnx")
+    clean: list[Any] = []
+    disturbed: list[Any] = []
+    for f in flight:
+        e = p.step(f.image_rgb)
+        lv = np.asarray(f.levels)
+        value = pick(f, e)
+        if value is None:
+            continue
+        (clean if not np.any(lv[:5]) and lv[5] <= BASELINE_NOISE_MAX else disturbed).append(value)
+    return clean, disturbed
 
 
 @pytest.fixture(scope="module")
@@ -66,15 +83,8 @@ def test_dronet_beats_a_constant_prediction(heavy_flight: list) -> None:  # type
 
 @pytest.mark.slow
 def test_covnet_variance_rises_with_disturbance(heavy_flight: list) -> None:  # type: ignore[type-arg]
-    p = load_perception("onnx")
-    clean, disturbed = [], []
-    for f in heavy_flight:
-        e = p.step(f.image_rgb)
-        if e.var is None or f.vis_code not in (0, 1):
-            continue
-        lv = np.asarray(f.levels)
-        is_clean = not np.any(lv[:5]) and lv[5] <= BASELINE_NOISE_MAX
-        (clean if is_clean else disturbed).append(e.var_sum)
+    clean, disturbed = _by_episode(heavy_flight, lambda f, e: e.var_sum
+                                   if e.var is not None and f.vis_code in (0, 1) else None)
     assert len(clean) > 10 and len(disturbed) > 10
     assert np.mean(disturbed) > 1.5 * np.mean(clean)
 
@@ -100,12 +110,7 @@ def test_novelty_statistics_belong_to_the_shipped_dronet() -> None:
 
 @pytest.mark.slow
 def test_novelty_rises_on_disturbed_frames(heavy_flight: list) -> None:  # type: ignore[type-arg]
-    p = load_perception("onnx")
-    clean, disturbed = [], []
-    for f in heavy_flight:
-        e = p.step(f.image_rgb)
-        assert e.novelty is not None
-        lv = np.asarray(f.levels)
-        (clean if not np.any(lv[:5]) and lv[5] <= BASELINE_NOISE_MAX else disturbed).append(e.novelty)
+    clean, disturbed = _by_episode(heavy_flight, lambda f, e: e.novelty)
+    assert len(clean) + len(disturbed) == len(heavy_flight)  # every frame has its novelty
     assert len(clean) > 10 and len(disturbed) > 10
     assert np.median(clean) < 1.0 < np.mean(disturbed)

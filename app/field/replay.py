@@ -50,7 +50,8 @@ class ReplayResult(Result):
     differences: tuple[dict[str, Any], ...]  # the first few: time, field, logged, replayed
 
 
-def _telemetry(rec: dict[str, Any]) -> VehicleTelemetry:
+def telemetry_from_record(rec: dict[str, Any]) -> VehicleTelemetry:
+    """A recorded telemetry record (`app.flight.recorder.telemetry_record`) back as VehicleTelemetry."""
     def num(v: Any) -> float:
         return math.nan if v is None else float(v)
 
@@ -129,7 +130,7 @@ def replay(folder: Path, log_path: Path | None = None, weights: str | None = Non
             missing += image is None
         hw = rec["native_hw"]
         core.perception_tick(float(rec["t_s"]), image, math.nan if rec["frame_t_s"] is None else rec["frame_t_s"],
-                             -1 if seq is None else int(seq), _telemetry(rec["telemetry"]),
+                             -1 if seq is None else int(seq), telemetry_from_record(rec["telemetry"]),
                              None if hw is None else (int(hw[0]), int(hw[1])))
     logged = [r for r in read_log(log_file) if r["kind"] == "tick"]
     replayed = [r for r in log.records if r["kind"] == "tick"]

@@ -99,17 +99,29 @@ class DroNet(nn.Module):
     def forward_features(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(the 5 outputs, the first stage's channel means (N, width)): the latter are what
         `models.runtime.novelty` measures a frame's unfamiliarity on."""
+        out, means = self.forward_stages(images)
+        return out, means[0]
+
+    def forward_stages(self, images: torch.Tensor, every_stage: bool = False) -> tuple[torch.Tensor,
+                                                                                       list[torch.Tensor]]:
+        """(the 5 outputs, the channel means of the first stage (conv + pool) and, with `every_stage`, of
+        each residual block and of the final BN-ReLU: what `uds train novelty` compares)."""
         if images.ndim != 4 or images.shape[1] != 3 or images.shape[2:] != (self.config.image_size,) * 2:
             raise ValueError(f"DroNet expects (N, 3, {self.config.image_size}, {self.config.image_size}) images, "
                              f"got {tuple(images.shape)}")
         x = images * (2.0 / 255.0) - 1.0
         x = self.pool(self.conv0(x))
-        first = x.mean((2, 3)).float()
-        x = self.blocks(x)
+        means = [x.mean((2, 3)).float()]
+        for block in self.blocks:
+            x = block(x)
+            if every_stage:
+                means.append(x.mean((2, 3)).float())
         x = torch.relu(self.bn(x))
+        if every_stage:
+            means.append(x.mean((2, 3)).float())
         # The head runs in float32 even under bf16 autocast (training): the pose outputs keep full precision.
         with torch.autocast(x.device.type, enabled=False):
-            return self.head(self.dropout(torch.flatten(x, 1).float())), first
+            return self.head(self.dropout(torch.flatten(x, 1).float())), means
 
 
 class DronetWithFeatures(nn.Module):

@@ -53,13 +53,7 @@ def _features(dronet: Any, images: Any, norm: Any) -> tuple[list[NDArray[np.floa
     for i in range(0, len(images), BATCH):
         x = torch.from_numpy(np.array(images[i:i + BATCH])).permute(0, 3, 1, 2).float()
         with torch.inference_mode():
-            out, first = dronet.forward_features(x)
-            h = dronet.pool(dronet.conv0(x * (2.0 / 255.0) - 1.0))
-            means = [first]
-            for block in dronet.blocks:
-                h = block(h)
-                means.append(h.mean((2, 3)))
-            means.append(torch.relu(dronet.bn(h)).mean((2, 3)))
+            out, means = dronet.forward_stages(x, every_stage=True)
         for k, m in enumerate(means):
             stages[k].append(m.numpy())
         poses.append(norm.denormalise(out[:, :4]).numpy())

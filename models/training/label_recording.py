@@ -26,6 +26,7 @@ Label errors come from the telemetry (the estimator's error and its latency) and
 from __future__ import annotations
 
 import json
+import math
 import time
 from pathlib import Path
 from typing import Any
@@ -33,8 +34,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from app.core.frames import FloatArray, quat_to_rot, rot_z
-from app.field.replay import ReplayError, load_recording
+from app.core.frames import FloatArray, quat_to_rot
+from app.core.pipeline import passage_dir
+from app.field.replay import ReplayError, load_recording, telemetry_from_record
 from app.flight.course import Track, load_course
 from app.flight.recorder import read_frame
 from models.training.dataset import DATA_VERSION, DISTANCE_BANDS_M, FRAME_FIELDS, IMAGE_SHAPE, distance_band
@@ -53,14 +55,14 @@ def _telemetry_table(folder: Path) -> tuple[NDArray[np.float64], NDArray[np.floa
             for line in fh:
                 if not line.strip():
                     continue
-                tel = json.loads(line)["telemetry"]
-                p, q, t = tel.get("pos_ned_m"), tel.get("quat_wxyz"), tel.get("t_s")
-                if t is None or p is None or q is None or None in p or None in q or not tel.get("connected", True):
+                tel = telemetry_from_record(json.loads(line)["telemetry"])
+                if not (tel.connected and math.isfinite(tel.t_s) and np.all(np.isfinite(tel.pos_ned_m))
+                        and np.all(np.isfinite(tel.quat_wxyz))):
                     continue
-                ts.append(float(t))
-                pos.append([float(v) for v in p])
-                quat.append([float(v) for v in q])
-    except (OSError, ValueError, KeyError, TypeError) as exc:
+                ts.append(tel.t_s)
+                pos.append(tel.pos_ned_m)
+                quat.append(tel.quat_wxyz)
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
         raise ReplayError(f"{folder}/telemetry.jsonl: unreadable ({exc})") from None
     if len(ts) < 2:
         raise ReplayError(f"{folder}: fewer than two telemetry samples; nothing to label")
@@ -87,7 +89,7 @@ def pose_at(t_s: float, table: tuple[NDArray[np.float64], NDArray[np.float64], N
 def passed(track: Track, gate: int, prev_ned_m: FloatArray, pos_ned_m: FloatArray) -> bool:
     """Whether the segment prev → pos crosses gate's plane forward within PASS_RADIUS_M of its centre."""
     g = track.gates[gate]
-    d = rot_z(g.yaw_rad)[:, 0]
+    d = passage_dir(g.yaw_rad)
     s0, s1 = float((prev_ned_m - g.pos) @ d), float((pos_ned_m - g.pos) @ d)
     if not s0 < 0.0 <= s1:
         return False
