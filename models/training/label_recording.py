@@ -120,7 +120,7 @@ def label_recording(folder: str | Path, course: str | Path, out_dir: str | Path,
     order = sorted(frames.items(), key=lambda kv: (kv[1], kv[0]))
     renderer = Renderer(track, CameraConfig(), LABEL_SEED, style=SceneStyle.plain())
     images: list[NDArray[np.uint8]] = []
-    rows: dict[str, list[Any]] = {k: [] for k in FRAME_FIELDS}
+    rows: dict[str, list[Any]] = {k: [] for k in FRAME_FIELDS if k != "band"}  # band: from the pose, at the end
     nxt: int | None = 0
     last: tuple[float, FloatArray] | None = None  # the previous labelled frame's time and position
     skipped = {"no_frame": 0, "no_telemetry": 0}
@@ -158,7 +158,6 @@ def label_recording(folder: str | Path, course: str | Path, out_dir: str | Path,
         rows["pixels"].append(vis.pixels if vis is not None else 0)
         rows["levels"].append(np.zeros(6))
         rows["preset"].append(0)
-        rows["band"].append(0)
         rows["speed_m_s"].append(0.0)
         rows["pos_ned_m"].append(pos)
         rows["quat_wxyz"].append(quat)
@@ -182,7 +181,7 @@ def label_recording(folder: str | Path, course: str | Path, out_dir: str | Path,
 def _arrays(rows: dict[str, list[Any]]) -> dict[str, NDArray[Any]]:
     dtypes = {"seed": np.int32, "index": np.int32, "t_s": np.float32, "gate_index": np.int16, "pose": np.float32,
               "vis": np.int8, "frac_in_view": np.float32, "frac_unoccluded": np.float32, "pixels": np.int32,
-              "levels": np.float32, "preset": np.int8, "band": np.int8, "speed_m_s": np.float32,
+              "levels": np.float32, "preset": np.int8, "speed_m_s": np.float32,
               "pos_ned_m": np.float32, "quat_wxyz": np.float32, "omega_body_rad_s": np.float32,
               "vel_body_m_s": np.float32}
     arrays = {k: np.asarray(v, dtypes[k]) for k, v in rows.items()}
