@@ -259,6 +259,23 @@ def test_visibility_labels() -> None:
     assert edge is not None and edge.visibility == "partial" and 0.05 < edge.frac_in_view < 0.9
 
 
+def test_any_gate_pixels_tell_an_empty_frame_from_one_showing_another_gate() -> None:
+    near, far = Gate((5.7, 0.0, -2.0), 0.0), Gate((12.0, 0.0, -2.0), 0.0)
+    renderer = Renderer(Track("pair", (near, far), ONE_GATE.start), CAM, seed=0, style=PLAIN)
+    pos, rot = np.array([0.0, 0.0, -2.0]), np.eye(3)
+    both = renderer.render(pos, rot, 0)
+    assert both.gate_visibility is not None and both.any_gate_px is not None
+    assert both.any_gate_px > both.gate_visibility.pixels > 0  # the far gate shows through the near one
+    past = renderer.render(np.array([8.0, 0.0, -2.0]), rot, 0)  # the next gate is behind; the far one ahead
+    assert past.gate_visibility is not None and past.gate_visibility.visibility == "not_visible"
+    assert past.any_gate_px is not None and past.any_gate_px > 0
+    done = renderer.render(np.array([8.0, 0.0, -2.0]), rot, None)  # no next gate: the other still counts
+    assert done.gate_visibility is None and done.any_gate_px == past.any_gate_px
+    away = renderer.render(pos, euler_to_rot(0.0, 0.0, math.pi), 0)  # facing away: nothing
+    assert away.any_gate_px == 0
+    assert renderer.render(pos, rot, 0, with_visibility=False).any_gate_px is None
+
+
 def test_without_visibility_same_pixels_and_no_gate() -> None:
     renderer = Renderer(paper_track(), CAM, seed=4, distractors=6)
     pos, rot = np.array([1.0, 0.5, -2.0]), euler_to_rot(0.1, 0.05, 0.2)

@@ -37,16 +37,17 @@ def _init(dronet_path: str) -> None:
     _WORKER["model"], _WORKER["norm"], _ = load_dronet(dronet_path)
 
 
-def _label_flight(args: tuple[int, NDArray[np.int32], NDArray[np.float32]]) -> tuple[int, NDArray[Any], NDArray[Any]]:
+def _label_flight(args: tuple[int, NDArray[np.int32], NDArray[np.float32], tuple[str, ...]]
+                  ) -> tuple[int, NDArray[Any], NDArray[Any]]:
     import torch
 
     from models.training.flights import fly
 
-    seed, indices, poses = args
+    seed, indices, poses, styles = args
     wanted = {int(i): k for k, i in enumerate(indices)}
     images = np.zeros((len(indices), 200, 200, 3), np.uint8)
     found = 0
-    for fr in fly(seed, every=1):
+    for fr in fly(seed, every=1, families=styles):  # the set's style families: the same frames bit for bit
         k = wanted.get(fr.index)
         if k is None:
             continue
@@ -79,15 +80,16 @@ def label_sequences(seq_dir: str | Path, dronet_path: str | Path, workers: int =
     sha = file_sha256(dronet_path)
     lab = ss.labels
     starts = list(lab["flight_start"]) + [len(lab["seed"])]
-    jobs = [(int(lab["seed"][a]), lab["index"][a:b], lab["pose"][a:b]) for a, b in zip(starts[:-1], starts[1:],
-                                                                                      strict=True)]
+    styles = tuple(ss.meta["config"].get("styles", ("classic",)))
+    jobs = [(int(lab["seed"][a]), lab["index"][a:b], lab["pose"][a:b], styles)
+            for a, b in zip(starts[:-1], starts[1:], strict=True)]
     pred = np.zeros((len(lab["seed"]), 4), np.float32)
     prob = np.zeros(len(lab["seed"]), np.float32)
     t0 = time.perf_counter()
     bar = tqdm(total=len(pred), unit="frame", desc=f"covnet labels {Path(seq_dir).name}", disable=not progress,
                mininterval=0.1 if sys.stderr.isatty() else 30.0)
     ctx = mp.get_context("spawn")  # the parent may have used torch's thread pools: never fork after that
-    pos = {seed: (a, b) for (seed, _, _), a, b in zip(jobs, starts[:-1], starts[1:], strict=True)}
+    pos = {seed: (a, b) for (seed, _, _, _), a, b in zip(jobs, starts[:-1], starts[1:], strict=True)}
     with ctx.Pool(max(1, workers), initializer=_init, initargs=(str(dronet_path),)) as pool:
         for seed, p, q in pool.imap(_label_flight, jobs, chunksize=1):
             a, b = pos[seed]

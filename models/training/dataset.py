@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 from models.training.flights import MAX_SEED, VIS_CODES, FrameRecord, draw_flight, fly
 from models.training.results import PerceptionData
 
-DATA_VERSION = 1
+DATA_VERSION = 2  # 2: + gate_pixels_any
 IMAGE_SHAPE = (200, 200, 3)
 SEQ_LEN = 12
 DRONET_EVERY = 3
@@ -48,8 +48,8 @@ DEFAULT_SIZE = {"dronet": {"train": 60_000, "val": 6_000, "test": 6_000},  # fra
                 "covnet": {"train": 20_000, "val": 2_000, "test": 2_000}}  # sequences
 DISTANCE_BANDS_M = (0.0, 2.0, 5.0, 10.0, math.inf)  # band k: [edge k, edge k+1)
 FRAME_FIELDS = ("seed", "index", "t_s", "gate_index", "pose", "vis", "frac_in_view", "frac_unoccluded", "pixels",
-                "levels", "preset", "band", "speed_m_s", "pos_ned_m", "quat_wxyz", "omega_body_rad_s",
-                "vel_body_m_s")
+                "gate_pixels_any", "levels", "preset", "band", "speed_m_s", "pos_ned_m", "quat_wxyz",
+                "omega_body_rad_s", "vel_body_m_s")
 
 
 class DataError(ValueError):
@@ -113,6 +113,7 @@ def _rows(seed: int, frames: list[FrameRecord]) -> dict[str, NDArray[Any]]:
         "frac_in_view": np.array([f.frac_in_view for f in frames], np.float32),
         "frac_unoccluded": np.array([f.frac_unoccluded for f in frames], np.float32),
         "pixels": np.array([f.pixels for f in frames], np.int32),
+        "gate_pixels_any": np.array([f.gate_pixels_any for f in frames], np.int32),
         "levels": np.array([f.levels for f in frames], np.float32).reshape(n, 6),
         "preset": np.full(n, PRESETS.index(spec.preset), np.int8),
         "band": distance_band(pose[:, 0].astype(np.float64)),

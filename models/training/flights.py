@@ -103,6 +103,7 @@ class FrameRecord:
     frac_in_view: float
     frac_unoccluded: float
     pixels: int
+    gate_pixels_any: int  # pixels of any gate, the next or another (0: an empty frame)
     levels: NDArray[np.float64]  # (6,) Levels.as_array()
     pos_ned_m: NDArray[np.float64]
     quat_wxyz: NDArray[np.float64]
@@ -163,6 +164,7 @@ def fly(seed: int, every: int = 1, camera: CameraConfig | None = None, images: b
             frac_in_view=float(vis.frac_in_view) if vis is not None else 0.0,
             frac_unoccluded=float(vis.frac_unoccluded) if vis is not None else 0.0,
             pixels=int(vis.pixels) if vis is not None else 0,
+            gate_pixels_any=int(frame.any_gate_px or 0),
             levels=frame.levels.as_array(),
             pos_ned_m=st.pos_ned_m.copy(),
             quat_wxyz=st.quat_wxyz.copy(),

@@ -156,6 +156,7 @@ def label_recording(folder: str | Path, course: str | Path, out_dir: str | Path,
         rows["frac_in_view"].append(vis.frac_in_view if vis is not None else 0.0)
         rows["frac_unoccluded"].append(vis.frac_unoccluded if vis is not None else 0.0)
         rows["pixels"].append(vis.pixels if vis is not None else 0)
+        rows["gate_pixels_any"].append(out.any_gate_px or 0)
         rows["levels"].append(np.zeros(6))
         rows["preset"].append(0)
         rows["speed_m_s"].append(0.0)
@@ -181,6 +182,7 @@ def label_recording(folder: str | Path, course: str | Path, out_dir: str | Path,
 def _arrays(rows: dict[str, list[Any]]) -> dict[str, NDArray[Any]]:
     dtypes = {"seed": np.int32, "index": np.int32, "t_s": np.float32, "gate_index": np.int16, "pose": np.float32,
               "vis": np.int8, "frac_in_view": np.float32, "frac_unoccluded": np.float32, "pixels": np.int32,
+              "gate_pixels_any": np.int32,
               "levels": np.float32, "preset": np.int8, "speed_m_s": np.float32,
               "pos_ned_m": np.float32, "quat_wxyz": np.float32, "omega_body_rad_s": np.float32,
               "vel_body_m_s": np.float32}

@@ -27,6 +27,7 @@ class SimFrame:
     gate_pose: tuple[float, float, float, float] | None  # truth (r, θ, ψ, φ) of the next gate
     visibility: GateVisibility | None
     levels: Levels  # the disturbance levels applied to this frame
+    any_gate_px: int | None = None  # pixels of any gate (with_visibility only)
 
 
 class SimCamera:
@@ -56,6 +57,7 @@ class SimCamera:
         rng = np.random.default_rng((self.seed, self._seq))
         vel_body = rot.T @ st.vel_ned_m_s
         img = apply_disturbances(out.image_rgb, levels, st.omega_body_rad_s, vel_body, self.camera, rng)
-        frame = SimFrame(img, v.t_s, self._seq, out.next_gate_index, out.gate_pose, out.gate_visibility, levels)
+        frame = SimFrame(img, v.t_s, self._seq, out.next_gate_index, out.gate_pose, out.gate_visibility, levels,
+                         out.any_gate_px)
         self._seq += 1
         return frame

@@ -31,7 +31,9 @@ Drawing:
 
 Visibility of the next gate (`with_visibility=True`): a uint8 ID buffer is drawn
 in the same painter's order (0 = background, gate i → i + 1, 255 = posts and
-distractors) and the next gate is also drawn alone. Then
+distractors) and the next gate is also drawn alone. `any_gate_px` counts the
+buffer's pixels of every gate, so a frame with no gate at all (an "empty" frame)
+is told apart from one that shows only another gate. Then
 - `in_front`: the gate centre is in front of the near plane;
 - `frac_in_view`: the fraction of the gate's outer square (1.9 m × 1.9 m, sampled
   on a 15 × 15 grid in the gate plane) that lies in front of the camera and
@@ -129,7 +131,8 @@ class RenderOutput:
     gate_pose: tuple[float, float, float, float] | None  # (r, θ, ψ, φ), app.core.frames.gate_pose_body
     gate_center_px: tuple[float, float] | None  # projected gate centre (u, v); None when behind
     gate_visibility: GateVisibility | None  # None without with_visibility or without a next gate
-    labels: NDArray[np.uint8] | None  # H×W ID buffer (module docstring) with_visibility and a next gate
+    labels: NDArray[np.uint8] | None  # H×W ID buffer (module docstring) with_visibility
+    any_gate_px: int | None  # ID-buffer pixels of any gate (the next or another); None without with_visibility
 
 
 def _clip_polygon(poly: list[tuple[float, float, float]],
@@ -247,7 +250,7 @@ class Renderer:
         img = self._background(pos, rot_w2c)
         n_gates = len(self.track.gates)
         nxt = next_gate_index if next_gate_index is not None and 0 <= next_gate_index < n_gates else None
-        labels = np.zeros(img.shape[:2], np.uint8) if with_visibility and nxt is not None else None
+        labels = np.zeros(img.shape[:2], np.uint8) if with_visibility else None
         alone = np.zeros(img.shape[:2], np.uint8) if labels is not None else None
         self._draw_boxes(img, labels, alone, nxt, pos, rot_w2c)
         img = camera_look(img, self.style)
@@ -261,7 +264,9 @@ class Renderer:
             centre_px = (float(uv[0, 0]), float(uv[0, 1])) if in_front else None
             if labels is not None and alone is not None:
                 vis = self._visibility(nxt, in_front, labels, alone, pos, rot_b2n)
-        return RenderOutput(img, nxt, gate_pose, centre_px, vis, labels)
+        # Gate ids are 1..n_gates; 255 marks posts and distractors (module docstring).
+        any_px = None if labels is None else int(np.count_nonzero((labels >= 1) & (labels <= n_gates)))
+        return RenderOutput(img, nxt, gate_pose, centre_px, vis, labels, any_px)
 
     # -------------------------------------------------------------------- background
 
