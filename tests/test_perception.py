@@ -22,6 +22,7 @@ from models.runtime.perception import (
     load_perception,
 )
 from models.training.dataset import gen_config, generate
+from models.training.eval_styles import GOALS
 
 
 @pytest.fixture(scope="module")
@@ -221,10 +222,12 @@ def test_export_cli_reports_parity(tiny: tuple[Path, Path], tmp_path: Path,
 def test_eval_perception_json_has_the_contract_keys(tiny: tuple[Path, Path], tmp_path: Path,
                                                     capsys: pytest.CaptureFixture[str]) -> None:
     data, out = tiny
+    shapes = tmp_path / "shapes"
+    generate(gen_config("dronet", "test", 24, workers=1, styles=("shapes",)), shapes / "dronet_test", progress=False)
     rc = main(["eval", "perception", "--data", str(data), "--dronet", str(out / "dronet.pt"), "--covnet",
                str(out / "covnet.pt"), "--workers", "1", "--quiet", "--json", "--out", str(tmp_path),
                "--figure", str(tmp_path / "noise.png"), "--cards", str(tmp_path / "cards"),
-               "--compare-covnet", str(out / "covnet_nll.pt")])
+               "--compare-covnet", str(out / "covnet_nll.pt"), "--held-out", str(shapes)])
     assert rc == 0
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert res["frames"] == 24
@@ -233,6 +236,14 @@ def test_eval_perception_json_has_the_contract_keys(tiny: tuple[Path, Path], tmp
     for key in ("mean_z2", "coverage_1sigma", "coverage_2sigma", "spearman"):
         assert set(res["covnet"][key]) == {"r", "theta", "psi", "phi"}
     assert "disturbed_to_clean_var_ratio" in res["covnet"]
+    vis = res["dronet"]["visibility"]
+    assert vis["empty_frames"] + vis["other_gate_frames"] + vis["gate_frames"] == 24
+    assert set(res["dronet"]["held_out"]["by_style"]) == {"shapes"}
+    assert res["dronet"]["held_out"]["all"]["frames"] == 24
+    assert set(res["goals"]) == set(GOALS)
+    assert all(g["met"] in (True, False, None) for g in res["goals"].values())
+    in_dist = res["goals"]["r_mae_clean_2_10m_in_distribution_m"]
+    assert in_dist["value"] == res["dronet"]["mae_clean_visible_2_10m"]["r_m"]
     assert (tmp_path / "result.json").is_file()
     assert "covnet_other" in res
     for name in ("dronet.md", "covnet.md", "dronet.card.json", "covnet.card.json"):

@@ -118,7 +118,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
                                 batch_size=args.batch_size, lr=args.lr or (3e-4 if args.init else None),
                                 weight_decay=args.weight_decay, threads=args.threads, flip=not args.no_flip,
                                 max_steps=args.max_steps, max_train_frames=args.max_train_frames,
-                                bf16=not args.fp32)
+                                bf16=not args.fp32, no_gate_weight=args.no_gate_weight)
         result = train_dronet(Path(args.data), Path(args.out), cfg, resume=args.resume, progress=not args.quiet,
                               init=Path(args.init) if args.init else None)
     else:
@@ -129,7 +129,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
                                  weight_decay=args.weight_decay, threads=args.threads,
                                  max_steps=args.max_steps)
         result = train_covnet(Path(args.data), Path(args.out), ccfg, dronet_path=args.dronet,
-                              progress=not args.quiet)
+                              progress=not args.quiet, recorded=Path(args.recorded) if args.recorded else None)
     emit(result, args)
     return 0
 
@@ -146,7 +146,8 @@ def _train_perception(args: argparse.Namespace) -> int:
     dres = train_dronet(Path(args.data), out, DronetTrainConfig(
         epochs=args.epochs or 15, seed=args.seed, batch_size=args.batch_size, lr=args.lr,
         weight_decay=args.weight_decay, threads=args.threads, flip=not args.no_flip, max_steps=args.max_steps,
-        max_train_frames=args.max_train_frames, bf16=not args.fp32), resume=args.resume, progress=not args.quiet)
+        max_train_frames=args.max_train_frames, bf16=not args.fp32, no_gate_weight=args.no_gate_weight),
+        resume=args.resume, progress=not args.quiet)
     cres = train_covnet(Path(args.data), out, CovnetTrainConfig(
         epochs=args.covnet_epochs, seed=args.seed, loss=args.loss, threads=args.threads, max_steps=args.max_steps),
         dronet_path=str(out / "dronet.pt"), progress=not args.quiet)
@@ -195,12 +196,13 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         return 0
     from models.training.eval_perception import eval_perception
 
+    bench = json.loads(Path(args.bench_json).read_text()) if args.bench_json else None
     result = eval_perception(args.data or "data/perception", args.dronet, args.covnet, figure=args.figure,
-                             workers=args.workers, progress=not args.quiet, compare_covnet=args.compare_covnet)
+                             workers=args.workers, progress=not args.quiet, compare_covnet=args.compare_covnet,
+                             held_out=args.held_out, bench=bench)
     if args.cards:
         from models.training.cards import write_cards
 
-        bench = json.loads(Path(args.bench_json).read_text()) if args.bench_json else None
         result = replace(result, cards=tuple(str(p) for p in write_cards(result.to_json(), Path(args.cards), bench)))
     d, c = result.dronet, result.covnet
     g = d["mae_clean_visible_2_10m"]
@@ -279,6 +281,8 @@ def add_commands(sub: Any) -> None:
     t.add_argument("--max-train-frames", type=int, default=None, help="use only the first N training frames")
     t.add_argument("--fp32", action="store_true", help="dronet: train in float32 (no bf16 autocast; slower)")
     t.add_argument("--no-flip", action="store_true", help="dronet: no horizontal-flip augmentation")
+    t.add_argument("--no-gate-weight", type=float, default=3.0, help="dronet: the weight of frames without the "
+                   "next gate in the visibility loss (default 3)")
     t.add_argument("--resume", action="store_true", help="dronet: continue from OUT/dronet_last.pt")
     t.add_argument("--init", default=None, metavar="DRONET.pt", help="dronet: fine-tune this checkpoint (e.g. on "
                    "`uds label recording` data; default 3 epochs at lr 3e-4); then label CovNet and fit the "
@@ -296,6 +300,8 @@ def add_commands(sub: Any) -> None:
                    help="switcher, --label-cost time: the seconds a crash or miss costs")
     t.add_argument("--dronet", default=None, help="covnet: DroNet checkpoint that labels the sequences; "
                    "novelty: the DroNet to fit (default models/weights/dronet.pt)")
+    t.add_argument("--recorded", default=None, metavar="DATA", help="covnet: also train on this labelled "
+                   "recording (uds label recording; one DroNet was not fine-tuned on)")
     t.add_argument("--quiet", action="store_true")
     t.add_argument("--json", action="store_true")
     t.set_defaults(func=_cmd_train)
@@ -321,6 +327,9 @@ def add_commands(sub: Any) -> None:
     e.add_argument("--card", default=None, metavar="DIR", help="switcher: write switcher.md + .card.json here")
     e.add_argument("--bench-json", default=None, metavar="FILE", help="perception: `uds bench perception` JSON "
                    "for the cards' speed and memory figures")
+    e.add_argument("--held-out", default=None, metavar="DATA", help="perception: also score DroNet on "
+                   "DATA/dronet_test, frames of a style family kept out of training (uds data perception "
+                   "--styles shapes --split test --out DATA)")
     e.add_argument("--quiet", action="store_true")
     outputs(e)
     e.set_defaults(func=_cmd_eval)

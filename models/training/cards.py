@@ -14,11 +14,19 @@ from models.runtime.version import file_sha256
 
 GOALS = {"r_m": 0.3, "theta_deg": 3.0, "psi_deg": 3.0, "phi_deg": 8.0}
 REPRODUCE_DRONET = [
-    "uds data perception --product dronet --split all --out data/perception",
-    "uds train dronet --data data/perception --out models/weights --epochs 15 --seed 0",
+    "# 1. the classic style alone, from scratch",
+    "uds data perception --product dronet --split all --out data/perception_classic",
+    "uds train dronet --data data/perception_classic --out models/weights/classic --epochs 15 --seed 0",
+    "# 2. continued on every training style family (all but the held-out `shapes`)",
+    "uds data perception --product dronet --split all --styles training --out data/perception",
+    "uds data perception --product dronet --split test --styles shapes --out data/perception_shapes",
+    "uds train dronet --data data/perception --out models/weights --init models/weights/classic/dronet.pt "
+    "--epochs 6 --lr 5e-4 --seed 0",
 ]
 REPRODUCE_COVNET = [
-    "uds data perception --product covnet --split all --out data/perception",
+    "uds data perception --product covnet --split train --sequences 8000 --styles training --out data/perception",
+    "uds data perception --product covnet --split val --sequences 1000 --styles training --out data/perception",
+    "uds data perception --product covnet --split test --sequences 2000 --styles training --out data/perception",
     "uds train covnet --data data/perception --out models/weights --dronet models/weights/dronet.pt --loss {loss}",
     "cp models/weights/covnet_{loss}.pt models/weights/covnet.pt",
     "uds export onnx",
@@ -26,7 +34,7 @@ REPRODUCE_COVNET = [
 EVAL = ["uds bench perception --seconds 5 --out models/cards/bench",
         "uds eval perception --json --out models/cards/eval --figure models/cards/noise_levels.png "
         "--cards models/weights --bench-json models/cards/bench/result.json "
-        "--compare-covnet models/weights/covnet_mse.pt"]
+        "--compare-covnet models/weights/covnet_mse.pt --held-out data/perception_shapes"]
 
 
 def _mae_row(name: str, m: dict[str, Any], frames: int | None = None) -> str:
@@ -40,6 +48,30 @@ def _goal(v: float | None, limit: float, below: bool = True) -> str:
         return "not measured"
     ok = v <= limit if below else v >= limit
     return "met" if ok else "**missed**"
+
+
+def _style_lines(dr: dict[str, Any]) -> list[str]:
+    """The per-style-family table: training families from the test split, the held-out one from --held-out."""
+    rows = [(name, blk, "trained on") for name, blk in (dr.get("by_style") or {}).items()]
+    held = dr.get("held_out") or {}
+    rows += [(name, blk, "**held out**") for name, blk in (held.get("by_style") or {}).items()]
+    if not rows:
+        return []
+
+    def r(m: dict[str, Any]) -> str:
+        return "—" if m.get("r_m") is None else f"{m['r_m']} m"
+
+    return ["", "## By renderer style family", "",
+            "r MAE on clean, fully visible frames at 2–10 m and on disturbed frames; the visibility output on "
+            "empty frames (no gate at all) and on frames showing the next gate; ν's flag (> 1, and ≥ 3× its mean "
+            "on clean in-distribution frames) on frames whose r error is over 1 m.", "",
+            "| family | frames | r clean 2–10 m | r disturbed | empty said *no gate* | gate said *gate* "
+            "| r err > 1 m | flagged | flagged 3× |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+            *[f"| {name} ({kind}) | {b['frames']:,} | {r(b['mae_clean_visible_2_10m'])} | {r(b['mae_disturbed'])} "
+              f"| {b['visibility']['empty_said_no_gate']} ({b['visibility']['empty_frames']}) "
+              f"| {b['visibility']['gate_said_gate']} | {b['r_err_over_1m']} | {b.get('r_err_over_1m_flagged')} "
+              f"| {b.get('r_err_over_1m_flagged_3x')} |" for name, b, kind in rows]]
 
 
 def write_cards(result: dict[str, Any], out_dir: Path, bench: dict[str, Any] | None = None) -> list[Path]:
@@ -82,7 +114,7 @@ def write_cards(result: dict[str, Any], out_dir: Path, bench: dict[str, Any] | N
         f"{dcard['kept_epoch']} (lowest validation loss); {dcard['params']:,} parameters. Departures from the "
         "paper: `models/README.md`.",
         "",
-        "## Test figures (DATA/dronet_test, 6,000 frames, 65 flights, seeds from 700,000)",
+        f"## Test figures (DATA/dronet_test, {dr['frames']:,} frames, seeds from 700,000)",
         "",
         "| frames | r MAE | θ MAE | ψ MAE | φ MAE |",
         "| --- | --- | --- | --- | --- |",
@@ -112,6 +144,19 @@ def write_cards(result: dict[str, Any], out_dir: Path, bench: dict[str, Any] | N
         "", "| visibility label | frames | share said 'gate' |", "| --- | --- | --- |",
         *[f"| {k} | {v['frames']} | {v['said_gate']} |" for k, v in dr["visibility"]["by_class"].items()],
     ]
+    vis = dr["visibility"]
+    if vis.get("empty_frames") is not None:
+        lines += ["", f"Of the frames without the next gate, {vis['empty_frames']} show no gate at all (*empty*): "
+                  f"it says *no gate* on {vis['empty_said_no_gate']} of them (goal ≥ 0.95). "
+                  f"{vis['other_gate_frames']} show only another gate: it says *gate* on "
+                  f"{vis['other_gate_said_gate']} of those. It says *gate* on {vis['gate_said_gate']} "
+                  "of the frames showing the next gate (goal ≥ 0.99)."]
+    lines += _style_lines(dr)
+    goals = result.get("goals") or {}
+    if goals:
+        lines += ["", "## Goals", "", "| goal | measured | target | met |", "| --- | --- | --- | --- |",
+                  *[f"| {k} | {v['value']} | {v['goal']} | "
+                    f"{'—' if v['met'] is None else ('yes' if v['met'] else '**no**')} |" for k, v in goals.items()]]
     if fastest:
         lines += ["", "## Speed and memory (`uds bench perception`, a 2-vCPU x86-64 machine, no GPU)", "",
                   f"Per tick (DroNet + CovNet), fastest backend {fastest['backend']} {fastest['config']}: median "

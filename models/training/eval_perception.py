@@ -2,8 +2,10 @@
 
 DroNet is scored on DATA/dronet_test (stored frames): mean absolute error per variable (r in m, angles in
 degrees) on frames where the gate is seen, clean vs disturbed, per distance band, per disturbance severity
-and per kind; the visibility ("no gate") output's accuracy per visibility class; and a constant prediction
-(the training mean) as the baseline every learned figure must beat.
+and per kind; the visibility ("no gate") output's accuracy per visibility class and on empty frames; the
+same per renderer style family, and on a held-out family's frames (`--held-out`); a constant prediction
+(the training mean) as the baseline every learned figure must beat; and each perception goal, met or not
+(`models.training.eval_styles`).
 
 CovNet is scored on every 12-frame window of DATA/covnet_test whose newest frame shows the gate; DroNet's
 predictions on it come from replaying the flights (models/training/covnet_data.py, done once, cached beside the set):
@@ -25,14 +27,22 @@ from numpy.typing import NDArray
 
 from models.nets.covnet import load_covnet
 from models.nets.dronet import POSE_NAMES, PoseNorm, load_dronet
+from models.runtime.novelty import NOVELTY_FILE, NoveltyModel, load_novelty
 from models.runtime.version import file_sha256
 from models.training.covnet_data import label_sequences, load_predictions
 from models.training.dataset import DISTANCE_BANDS_M, DataError, load_frames, load_sequences
+from models.training.eval_styles import (
+    held_out_block,
+    perception_goals,
+    predict_with_novelty,
+    style_block,
+    visibility_split,
+)
 from models.training.flights import VIS_CODES
 from models.training.results import PerceptionEval
 from models.training.severity import LEVEL_NAMES, SEVERITY_BINS, dominant_kind, severity, severity_bin
 from models.training.train_covnet import build_windows, calibration, predict_var, spearman
-from models.training.train_dronet import clean_mask, mae_dict, masks, pose_errors, predict
+from models.training.train_dronet import clean_mask, mae_dict, masks, pose_errors
 
 
 def _band_names() -> list[str]:
@@ -40,10 +50,18 @@ def _band_names() -> list[str]:
     return [f"{e[k]:g}-{e[k + 1]:g} m" if math.isfinite(e[k + 1]) else f">= {e[k]:g} m" for k in range(len(e) - 1)]
 
 
-def eval_dronet(dronet_path: str | Path, data_dir: Path) -> tuple[dict[str, Any], PoseNorm]:
+def _novelty_beside(dronet_path: str | Path) -> NoveltyModel | None:
+    """The novelty statistics fitted to this DroNet, if they lie beside it."""
+    path = Path(dronet_path).with_name(NOVELTY_FILE)
+    return load_novelty(path, file_sha256(dronet_path)) if path.is_file() else None
+
+
+def eval_dronet(dronet_path: str | Path, data_dir: Path, held_out: str | Path | None = None
+                ) -> tuple[dict[str, Any], PoseNorm]:
     model, norm, _ = load_dronet(dronet_path)
     fs = load_frames(data_dir / "dronet_test")
-    pose, prob = predict(model, norm, fs)
+    novelty = _novelty_beside(dronet_path)
+    pose, prob, nu = predict_with_novelty(model, norm, fs, novelty)
     lab = fs.labels
     reg, vis_t = masks(lab)
     true = lab["pose"].astype(np.float64)
@@ -56,6 +74,7 @@ def eval_dronet(dronet_path: str | Path, data_dir: Path) -> tuple[dict[str, Any]
     sev_bin = severity_bin(severity(lab["levels"]))
     kind = dominant_kind(lab["levels"])
     vis_pred = prob >= 0.5
+    nu_ref = None if nu is None or not clean.any() else float(nu[clean].mean())
     return {
         "frames": len(fs),
         "frames_seen": int(reg.sum()),
@@ -80,7 +99,11 @@ def eval_dronet(dronet_path: str | Path, data_dir: Path) -> tuple[dict[str, Any]
                                 "said_gate": round(float(np.mean(vis_pred[lab["vis"] == k])), 4)
                                 if (lab["vis"] == k).any() else None}
                          for k, name in enumerate(VIS_CODES)},
+            **visibility_split(lab, prob),
         },
+        "nu_mean_clean": _round(nu_ref),
+        "by_style": style_block(fs, pose, prob, nu, nu_ref),
+        "held_out": None if held_out is None else held_out_block(model, norm, Path(held_out), novelty, nu_ref),
     }, norm
 
 
@@ -153,12 +176,13 @@ def _round(v: float | None, nd: int = 4) -> float | None:
 
 def eval_perception(data_dir: str | Path, dronet_path: str | Path, covnet_path: str | Path,
                     figure: str | Path | None = None, workers: int = 2, progress: bool = True,
-                    compare_covnet: str | Path | None = None) -> PerceptionEval:
+                    compare_covnet: str | Path | None = None, held_out: str | Path | None = None,
+                    bench: dict[str, Any] | None = None) -> PerceptionEval:
     import torch
 
     torch.set_num_threads(2)
     data = Path(data_dir)
-    dronet, norm = eval_dronet(dronet_path, data)
+    dronet, norm = eval_dronet(dronet_path, data, held_out)
     covnet, extra = eval_covnet(covnet_path, dronet_path, data, norm, workers, progress)
     other_part = None
     if compare_covnet is not None:
@@ -172,4 +196,5 @@ def eval_perception(data_dir: str | Path, dronet_path: str | Path, covnet_path: 
         fig_path = None if fig is None else str(fig)
     return PerceptionEval(frames=dronet["frames"], dronet=dronet, covnet=covnet,
                           weights={"dronet": str(dronet_path), "covnet": str(covnet_path)},
-                          variables=tuple(POSE_NAMES), covnet_other=other_part, figure=fig_path)
+                          variables=tuple(POSE_NAMES), covnet_other=other_part, figure=fig_path,
+                          goals=perception_goals(dronet, dronet["held_out"], bench))

@@ -141,3 +141,4 @@ class PerceptionEval(Result):
     covnet_other: dict[str, Any] | None = None  # --compare-covnet
     figure: str | None = None
     cards: tuple[str, ...] | None = None
+    goals: dict[str, Any] | None = None  # each goal: value, goal, met (None: not measured)

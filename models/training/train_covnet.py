@@ -120,8 +120,31 @@ def _prepare(data_dir: Path, split: str, dronet_path: str | None, sha: str | Non
     return build_windows(ss.labels, pred, norm, stride), ss.meta
 
 
+def _join(a: Windows | None, b: Windows | None) -> Windows:
+    parts = [w for w in (a, b) if w is not None]
+    return Windows(np.concatenate([w.inputs for w in parts]), np.concatenate([w.sq_err for w in parts]),
+                   np.concatenate([w.end for w in parts]))
+
+
+def recorded_windows(folder: Path, dronet_file: str, norm: PoseNorm) -> Windows:
+    """Windows over a labelled recording's frames (`uds label recording`), DroNet run on the stored frames."""
+    from models.nets.dronet import load_dronet
+    from models.training.dataset import load_frames
+    from models.training.train_dronet import predict
+
+    fs = load_frames(folder)
+    model, _, _ = load_dronet(dronet_file)
+    pose, _ = predict(model, norm, fs)
+    return build_windows(fs.labels, pose.astype(np.float32), norm)
+
+
 def train_covnet(data_dir: Path, out_dir: Path, cfg: CovnetTrainConfig = CovnetTrainConfig(),
-                 dronet_path: str | None = None, progress: bool = True) -> TrainResult:
+                 dronet_path: str | None = None, progress: bool = True,
+                 recorded: Path | None = None) -> TrainResult:
+    """CovNet on DATA's simulated sequences and, with `recorded`, on the windows of a labelled recording
+    (RECORDED/dronet_train for training, RECORDED/dronet_val for validation); a recording alone needs no DATA.
+    The recording should be one DroNet was not fine-tuned on: CovNet learns the errors DroNet makes on
+    frames it has not seen."""
     from tqdm import tqdm
 
     torch.set_num_threads(cfg.threads)
@@ -130,8 +153,18 @@ def train_covnet(data_dir: Path, out_dir: Path, cfg: CovnetTrainConfig = CovnetT
     dck = read_checkpoint(dronet_file, "dronet-resnet8")
     norm = PoseNorm(tuple(dck["norm"]["mean"]), tuple(dck["norm"]["std"]))  # type: ignore[arg-type]
     sha = file_sha256(dronet_file)
-    train, train_meta = _prepare(data_dir, "train", dronet_file, sha, norm, 1, progress, cfg.label_workers)
-    val, _ = _prepare(data_dir, "val", dronet_file, sha, norm, 1, progress, cfg.label_workers)
+    sim = recorded is None or (data_dir / "covnet_train" / "meta.json").is_file()
+    train_sim, train_meta = _prepare(data_dir, "train", dronet_file, sha, norm, 1, progress, cfg.label_workers) \
+        if sim else (None, {"config": None})
+    val_sim = _prepare(data_dir, "val", dronet_file, sha, norm, 1, progress, cfg.label_workers)[0] if sim else None
+    rec_train = rec_val = None
+    if recorded is not None:
+        rec_train = recorded_windows(recorded / "dronet_train", dronet_file, norm)
+        if (recorded / "dronet_val" / "meta.json").is_file():
+            rec_val = recorded_windows(recorded / "dronet_val", dronet_file, norm)
+    if rec_val is None or len(rec_val.end) == 0:  # a short recording: validate on its training windows
+        rec_val = rec_train
+    train, val = _join(train_sim, rec_train), _join(val_sim, rec_val)
     if len(train.end) == 0 or len(val.end) == 0:
         raise DataError(f"{data_dir}: no CovNet windows with a visible gate")
     model = CovNet(CovnetConfig())
@@ -188,7 +221,9 @@ def train_covnet(data_dir: Path, out_dir: Path, cfg: CovnetTrainConfig = CovnetT
                              "metrics": metrics, "epoch": epoch, "step": step, "params": count_params(model),
                              "train_wall_s": time.perf_counter() - t0, "history": history,
                              "data": {"train_windows": len(train.end), "val_windows": len(val.end),
-                                      "train_meta": train_meta["config"]}})
+                                      "train_meta": train_meta["config"],
+                                      "recorded": None if recorded is None else str(recorded),
+                                      "recorded_train_windows": 0 if rec_train is None else len(rec_train.end)}})
         last_val, epochs_done = metrics, epoch + 1
     return TrainResult("covnet", epochs_done, step, best, round(time.perf_counter() - t0, 1),
                        str(out_dir / f"covnet_{cfg.loss}.pt"), last_val)

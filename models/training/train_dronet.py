@@ -1,7 +1,9 @@
 """`uds train dronet`: DroNet on the generated frames (DATA/dronet_train, validated on DATA/dronet_val).
 
 Loss: the paper's Eq. 6 on normalised targets, L = (1/N) Σ_n ||y_n − ŷ_n||², over frames where the gate is
-seen (dronet.MIN_PIXELS), plus BCE on the visibility logit over all frames (the "no gate" output).
+seen (dronet.MIN_PIXELS), plus BCE on the visibility logit over all frames (the "no gate" output); frames
+without the next gate weigh `no_gate_weight` in it (they are few, and a gate called where there is none is
+the costly mistake).
 
 Departure from the paper (recorded in every checkpoint): the paper trained SGD, lr 1e-4, batch 16,
 weight decay 1e-2, 100 epochs on 175k sequences. On a 2-core CPU that would take days; AdamW (lr 1e-3,
@@ -54,6 +56,7 @@ class DronetTrainConfig:
     weight_decay: float = 1e-2
     warmup_steps: int = 300
     vis_weight: float = 1.0
+    no_gate_weight: float = 3.0  # BCE weight of frames without the next gate: few, and the costly miss
     threads: int = 2
     flip: bool = True
     bf16: bool = True  # bf16 autocast for the conv trunk (AMX/AVX-512 BF16: ~1.5× faster here); head in fp32
@@ -216,7 +219,6 @@ def train_dronet(data_dir: Path, out_dir: Path, cfg: DronetTrainConfig = DronetT
         history = list(ck.get("history", []))
     elif log_path.exists():
         log_path.unlink()
-    bce = nn.BCEWithLogitsLoss()
     mean_t, std_t = torch.tensor(norm.mean), torch.tensor(norm.std)
     t_start = time.perf_counter()
     images_seen = 0
@@ -245,7 +247,9 @@ def train_dronet(data_dir: Path, out_dir: Path, cfg: DronetTrainConfig = DronetT
                 out = model(x)
             # Eq. 6 on the frames that show the gate: (1/N) Σ ||y − ŷ||²
             mse = (((out[:, :4] - y) ** 2).sum(dim=1) * reg).sum() / reg.sum().clamp(min=1.0)
-            loss = mse + cfg.vis_weight * bce(out[:, 4], vis_t)
+            w_vis = 1.0 + (cfg.no_gate_weight - 1.0) * (1.0 - vis_t)
+            bce = nn.functional.binary_cross_entropy_with_logits(out[:, 4].float(), vis_t, weight=w_vis)
+            loss = mse + cfg.vis_weight * bce
             if not torch.isfinite(loss):
                 raise FloatingPointError(f"dronet: non-finite loss at step {step}")
             opt.zero_grad(set_to_none=True)
