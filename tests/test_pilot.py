@@ -83,6 +83,15 @@ def test_the_announcer_tells_the_story_and_limits_a_flood() -> None:
     assert a.said[-1] == (Severity.NOTICE, "landed, disarmed (+4 not sent)")
 
 
+def test_an_unfamiliar_scene_is_said_once_when_it_starts_and_once_when_it_ends() -> None:
+    a = Announcer(Heard(), gates_total=3)
+    a({"kind": "mission", "to": "race", "reason": "climbed"})
+    for reason, nu in (("track", 0.4), ("unfamiliar", 6.25), ("unfamiliar", 7.0), ("track", 0.5)):
+        a({"kind": "tick", "phase": "race", "target_gate": 0, "reason": reason, "novelty": nu})
+    assert a.said[1:] == [(Severity.WARNING, "unfamiliar scene, holding (nu 6.2)"),
+                          (Severity.NOTICE, "scene familiar again, flying on")]
+
+
 def test_a_long_line_goes_in_chunks_with_one_id() -> None:
     link = Heard()
     Announcer(link, 2).say(Severity.WARNING, "w" * 80)

@@ -91,7 +91,8 @@ def test_tick_reasons_and_rollout_outcomes_keep_their_strings() -> None:
     from app.core.pipeline import TickReason
     from sim_bridge.flights.branching import RolloutOutcome
 
-    assert [r.value for r in TickReason] == ["track", "coast", "commit", "search", "fault", "done"]
+    assert [r.value for r in TickReason] == ["track", "coast", "commit", "search", "fault",
+                                                 "unfamiliar", "done"]
     assert json.dumps({"reason": TickReason.COMMIT}) == '{"reason": "commit"}'
     assert TickReason("search") is TickReason.SEARCH
     assert [(o.value, o.code) for o in RolloutOutcome] == [("crash", 0), ("arrived", 1), ("horizon", 2), ("skipped", 3)]

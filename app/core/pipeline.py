@@ -28,6 +28,11 @@ Rules the paper leaves open (decided as a user flying a real drone would expect)
   estimate is flown for `coast_s`; after that, or when the target has never been seen, the strategy is
   `safe` (brake to a hover) with yaw toward the filter's estimate (the prior until a measurement arrives),
   so the camera turns to find the gate. A perception fault (NaN) is treated the same way.
+- **An unfamiliar scene flies safe.** DroNet's novelty score ν (1 = the 99th percentile of clean training
+  frames) at or above `unfamiliar_nu` says the frame looks like nothing it was trained on, so its pose is
+  likely wrong however confident CovNet is: the pose is not used, and the strategy is `safe` (brake to a
+  hover, yaw toward the estimate) until the frames look familiar again. Outside the committed last metres;
+  without novelty statistics ν is absent and the rule is off.
 - **Warming up.** Until CovNet has 12 predictions the features carry `WARMUP_VARIANCE` (maximal uncertainty).
 - **Continuity.** Each plan starts from the previous plan's commanded (p, v, a) at the tick's time, so the
   setpoint stream stays continuous (the first plan starts from the measured state).
@@ -59,6 +64,7 @@ class TickReason(str, Enum):
     COMMIT = "commit"  # inside `commit_within_m`: the current trajectory flown through the gate unchanged
     SEARCH = "search"  # not seen for `coast_s` (or never): `safe`, yawing toward the estimate
     FAULT = "fault"  # perception reported a fault (non-finite output): `safe`
+    UNFAMILIAR = "unfamiliar"  # the frame is unlike the training frames (ν ≥ `unfamiliar_nu`): `safe`
     DONE = "done"  # every gate passed: `safe` (hover)
 
 
@@ -92,6 +98,7 @@ class PipelineConfig:
     revert_margin_m: float = 0.5  # the passed gate seen this far ahead of the drone: the pass did not happen
     confirm_beyond_m: float = 1.5  # the last gate counts once the drone is this far beyond its estimated plane
     revert_within_m: float = 4.0  # while confirming, a gate seen ahead this close to the estimate is that gate
+    unfamiliar_nu: float = 4.0  # ν at or above this: the pose is not used and the drone holds (module docstring)
     filter: FilterConfig = field(default_factory=FilterConfig)
 
 
@@ -253,6 +260,7 @@ class Pipeline:
             self.filter.predict(max(0.0, t_s - self._last_t))
         self._last_t = t_s
         fault = est is not None and est.fault is not None
+        unfamiliar = est is not None and est.novelty is not None and est.novelty >= self.config.unfamiliar_nu
         if self.done:
             return self._emit(t_s, start, Strategy.SAFE, None, None, est, self._feats(state, rot, est),
                               TickReason.DONE)
@@ -265,7 +273,7 @@ class Pipeline:
             self._out = replace(self._out, estimate=est, features=self._feats(state, rot, est),
                                 reason=TickReason.COMMIT)
             return self._out
-        if est is not None and est.gate_visible:
+        if est is not None and est.gate_visible and not unfamiliar:
             var = est.var if est.var is not None else WARMUP_VARIANCE
             m = measurement(est.pose, var, state.pos_ned_m, rot, self.config.filter.min_var)
             stale = (self._passed is not None and float(np.linalg.norm(m.pos_ned_m - self._passed))
@@ -293,6 +301,8 @@ class Pipeline:
         visible_recently = visible_recently or self._confirming is not None  # the gate is behind: fly on
         if fault:
             return self._emit(t_s, start, Strategy.SAFE, None, probs, est, feats, TickReason.FAULT)
+        if unfamiliar:
+            return self._emit(t_s, start, Strategy.SAFE, None, probs, est, feats, TickReason.UNFAMILIAR)
         if not visible_recently:
             return self._emit(t_s, start, Strategy.SAFE, None, probs, est, feats, TickReason.SEARCH)
         reason = TickReason.TRACK if self._last_seen_t == t_s else TickReason.COAST

@@ -4,6 +4,7 @@ It listens to the flight log (`FlightLog.listen`) and says, in a few words each:
 - ready and waiting for the start trigger (and which);
 - armed and climbing; racing, gate k of n;
 - a safe hover and why; landing and why; landed; the end of the program;
+- a hold because the scene looks unlike anything DroNet was trained on, and its end;
 - every safety event (a stale link, a rejected frame, the watchdog, a limited setpoint, a signal).
 
 Severity is MAVLink's MAV_SEVERITY, used as QGroundControl uses it: it speaks NOTICE and above aloud and
@@ -82,6 +83,7 @@ class Announcer:
         self._dropped = 0
         self._next_id = 1
         self._gate: int | None = None
+        self._unfamiliar = False  # the last race tick held because the scene looked unfamiliar
         self._lock = threading.Lock()  # the log is written from the event loop and the watchdog thread
         self.said: list[tuple[Severity, str]] = []
 
@@ -98,6 +100,14 @@ class Announcer:
                 self._gate = gate
                 if gate < self.gates_total:
                     self.say(Severity.INFO, f"gate {gate + 1} of {self.gates_total}")
+            unfamiliar = rec.get("reason") == "unfamiliar"
+            if unfamiliar and not self._unfamiliar:
+                nu = rec.get("novelty")
+                self.say(Severity.WARNING, "unfamiliar scene, holding" + (f" (nu {nu:.1f})"
+                                                                          if isinstance(nu, float) else ""))
+            elif self._unfamiliar and not unfamiliar:
+                self.say(Severity.NOTICE, "scene familiar again, flying on")
+            self._unfamiliar = unfamiliar
         elif kind == "safety":
             event = str(rec.get("event", ""))
             severity, words = SAFETY_WORDS.get(event, (Severity.WARNING, event.replace("_", " ")))
