@@ -89,3 +89,41 @@ def test_fine_tuning_refuses_to_overwrite_its_start(recorded_flight: Path, tmp_p
     assert main(["train", "dronet", "--init", str(w / "dronet.pt"), "--data", str(out), "--out", str(w),
                  "--quiet"]) == 2
     assert "choose another --out" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_the_whole_loop_on_a_recording_in_the_held_out_style(tmp_path: Path,
+                                                             capsys: pytest.CaptureFixture[str]) -> None:
+    """Record a flight rendered in the style DroNet never trained on, label it from telemetry and the survey,
+    fine-tune from the shipped DroNet and fit its novelty statistics: the steps a user takes on a new course."""
+    from models.nets.dronet import load_dronet
+    from models.runtime.novelty import load_novelty
+    from models.runtime.version import file_sha256
+
+    rec = tmp_path / "rec"
+    main(["sim", "--planner", "min-jerk-stop", "--style", "shapes", "--track", "paper", "--seed", "1000003",
+          "--noise", "none", "--record", str(rec), "--quiet"])  # the flight may hold; the recording is the point
+    course = tmp_path / "survey.json"
+    save_track(load_course("paper"), course)
+    data = tmp_path / "labelled"
+    assert main(["label", "recording", str(rec / "flight.rec"), "--course", str(course), "--out", str(data),
+                 "--quiet"]) == 0
+    train = load_frames(data / "dronet_train")
+    assert len(train) >= 24 and (train.labels["vis"] <= 1).sum() >= 12  # however short the flight was
+    assert np.all(train.labels["gate_pixels_any"] >= train.labels["pixels"])
+    ft = tmp_path / "ft"
+    assert main(["train", "dronet", "--init", "models/weights/dronet.pt", "--data", str(data), "--out", str(ft),
+                 "--max-steps", "3", "--quiet"]) == 0
+    load_dronet(ft / "dronet.pt")
+    assert main(["train", "novelty", "--data", str(data), "--dronet", str(ft / "dronet.pt"), "--out", str(ft),
+                 "--quiet"]) == 0
+    load_novelty(ft / "novelty.npz", file_sha256(ft / "dronet.pt"))
+    # CovNet relearns the new DroNet's errors from the recording alone (no simulated sequences)
+    assert main(["train", "covnet", "--data", str(tmp_path / "no-sim-data"), "--recorded", str(data), "--dronet",
+                 str(ft / "dronet.pt"), "--out", str(ft), "--max-steps", "3", "--quiet"]) == 0
+    shutil.copy(ft / "covnet_nll.pt", ft / "covnet.pt")
+    capsys.readouterr()
+    main(["sim", "--planner", "min-jerk", "--style", "shapes", "--track", "paper", "--seed", "1000002", "--noise",
+          "none", "--perception-backend", "torch", "--weights", str(ft), "--quiet", "--json"])
+    flown = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert flown["planner"] == "min-jerk" and flown["track"] == "paper"  # it flew on the fine-tuned networks

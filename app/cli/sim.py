@@ -14,6 +14,12 @@ from app.cli.common import MAX_SEED, NOISE, PILOTS, UserError, emit, float_in, i
 def _cmd_sim(args: argparse.Namespace) -> int:
     if args.record and args.planner == "scripted":
         raise UserError("--record records UDS's flight program; the scripted pilot is not it: choose --planner")
+    from sim_bridge.world.scene import STYLE_FAMILIES
+
+    if args.style not in STYLE_FAMILIES:
+        raise UserError(f"--style {args.style!r}: choose one of {', '.join(STYLE_FAMILIES)}")
+    if args.style != "classic" and (args.transport == "mavlink" or args.planner == "scripted"):
+        raise UserError("--style: a UDS planner on --transport lockstep only")
     if args.planner != "scripted" and args.transport == "mavlink":
         return _sim_mavlink(args)
     if args.planner != "scripted":
@@ -27,7 +33,8 @@ def _cmd_sim(args: argparse.Namespace) -> int:
         perception = load_perception(args.perception_backend, weights_dir=args.weights)
         rec = Path(args.record) if args.record else None
         result = run_lockstep(course, args.planner, perception,
-                              RunConfig(seed=args.seed, noise=args.noise, use_filter=not args.no_filter),
+                              RunConfig(seed=args.seed, noise=args.noise, use_filter=not args.no_filter,
+                                        style=args.style),
                               verbose=not args.quiet, switcher_path=args.switcher or weights_switcher(args),
                               log_path=None if rec is None else str(rec / "flight.jsonl"),
                               record_dir=None if rec is None else rec / "flight.rec")
@@ -106,6 +113,9 @@ def add_commands(sub: Any) -> None:
     s.add_argument("--seed", type=int_in(0, MAX_SEED), default=1_000_000)
     s.add_argument("--noise", choices=NOISE, default="paper")
     s.add_argument("--transport", choices=("lockstep", "mavlink"), default="lockstep")
+    s.add_argument("--style", default="classic", metavar="FAMILY",
+                   help="lockstep: the renderer's style family: classic (default), backdrop, clutter, dim or shapes "
+                   "(shapes is kept out of DroNet's training)")
     s.add_argument("--perception-backend", choices=("onnx", "torch"), default="onnx")
     s.add_argument("--weights", metavar="DIR", default=None,
                    help="learned planners: dronet, covnet (.onnx or .pt by backend) and switcher.npz from DIR "

@@ -33,6 +33,7 @@ class RunConfig:
     noise: str = "paper"
     use_filter: bool = True
     time_limit_s: float = 90.0
+    style: str = "classic"  # the renderer's style family
 
 
 def make_selector(planner: str, switcher_path: str | None = None) -> Selector:
@@ -78,7 +79,8 @@ def run_lockstep(track: Track, planner: str, perception: Perception, cfg: RunCon
         result = fly_lockstep(track, flight_config(planner, cfg), perception, sel, cfg.seed, cfg.noise,
                               log=log, stop_at_landing=stop_at_landing, on_step=_Printer() if verbose else None,
                               window_ticks=DECISION_TICKS if on_window is not None else 0,
-                              on_window=on_window, record_dir=record_dir, switcher_path=switcher_path)
+                              on_window=on_window, record_dir=record_dir, switcher_path=switcher_path,
+                              style=cfg.style)
     finally:
         if log is not None:
             log.close()

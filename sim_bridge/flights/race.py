@@ -93,16 +93,18 @@ def fly_lockstep(track: Track, cfg: FlyConfig, perception: Perception, selector:
                  on_step: Callable[[LockstepSim], None] | None = None, window_ticks: int = 0,
                  on_window: Callable[[LockstepFlight], None] | None = None,
                  on_tick: Callable[[float, TickOutput], None] | None = None,
-                 record_dir: Path | None = None, switcher_path: str | None = None) -> SimResult:
+                 record_dir: Path | None = None, switcher_path: str | None = None,
+                 style: str = "classic") -> SimResult:
     """One race: `Flight` on the simulator's clock (`sim_bridge.world.lockstep_loop`). `log` receives the flight
     log (kept in memory when None); `on_step(sim)` whenever the loop is idle; `on_tick(t, out)` after each
-    perception tick; `record_dir`: write a recording there (`uds replay`). With `on_window`, the flight
+    perception tick; `record_dir`: write a recording there (`uds replay`); `style`: the renderer's style
+    family. With `on_window`, the flight
     pauses every `window_ticks` perception ticks (and once before the first) and `on_window(flight)` may
     branch it or change its selector: the oracle and the label generation fly this way."""
     t_wall = time.perf_counter()
     log = log or FlightLog(None)
     sim = LockstepSim(LockstepConfig(track, seed=seed, noise=noise, camera_hz=cfg.planner.tick_hz,
-                                     time_limit_s=cfg.mission.time_limit_s + 30.0))
+                                     time_limit_s=cfg.mission.time_limit_s + 30.0, style=style))
     core = build_core(cfg, track, perception, selector, log, priors=approximate_gates(track, seed))
     truth: list[np.ndarray] = []
     trace = Trace()

@@ -43,6 +43,7 @@ class LockstepConfig:
     distractors: int = 6
     render: bool = True
     with_visibility: bool = False
+    style: str = "classic"  # the renderer's style family (`sim_bridge.world.scene.STYLE_FAMILIES`)
 
 
 class LockstepSim:
@@ -51,7 +52,7 @@ class LockstepSim:
         self.vehicle = SimVehicle(cfg.track, seed=cfg.seed, physics_hz=cfg.physics_hz, wind=cfg.wind,
                                   time_limit_s=cfg.time_limit_s)
         self.camera = SimCamera(self.vehicle, cfg.seed, cfg.noise, cfg.camera, cfg.distractors,
-                                cfg.with_visibility) if cfg.render else None
+                                cfg.with_visibility, family=cfg.style) if cfg.render else None
         self._frame_period_s = 1.0 / cfg.camera_hz
         self._next_frame_t_s = 0.0
         self._latest: SimFrame | None = None
