@@ -227,7 +227,8 @@ def test_eval_perception_json_has_the_contract_keys(tiny: tuple[Path, Path], tmp
     rc = main(["eval", "perception", "--data", str(data), "--dronet", str(out / "dronet.pt"), "--covnet",
                str(out / "covnet.pt"), "--workers", "1", "--quiet", "--json", "--out", str(tmp_path),
                "--figure", str(tmp_path / "noise.png"), "--cards", str(tmp_path / "cards"),
-               "--compare-covnet", str(out / "covnet_nll.pt"), "--held-out", str(shapes)])
+               "--compare-covnet", str(out / "covnet_nll.pt"), "--held-out", str(shapes),
+               "--compare-dronet", str(out / "dronet.pt")])
     assert rc == 0
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert res["frames"] == 24
@@ -240,6 +241,7 @@ def test_eval_perception_json_has_the_contract_keys(tiny: tuple[Path, Path], tmp
     assert vis["empty_frames"] + vis["other_gate_frames"] + vis["gate_frames"] == 24
     assert set(res["dronet"]["held_out"]["by_style"]) == {"shapes"}
     assert res["dronet"]["held_out"]["all"]["frames"] == 24
+    assert res["dronet_other"]["dronet"]["by_style"] == res["dronet"]["by_style"]  # the same DroNet, compared
     assert set(res["goals"]) == set(GOALS)
     assert all(g["met"] in (True, False, None) for g in res["goals"].values())
     in_dist = res["goals"]["r_mae_clean_2_10m_in_distribution_m"]

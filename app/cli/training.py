@@ -199,7 +199,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     bench = json.loads(Path(args.bench_json).read_text()) if args.bench_json else None
     result = eval_perception(args.data or "data/perception", args.dronet, args.covnet, figure=args.figure,
                              workers=args.workers, progress=not args.quiet, compare_covnet=args.compare_covnet,
-                             held_out=args.held_out, bench=bench)
+                             held_out=args.held_out, bench=bench, compare_dronet=args.compare_dronet)
     if args.cards:
         from models.training.cards import write_cards
 
@@ -327,6 +327,8 @@ def add_commands(sub: Any) -> None:
     e.add_argument("--card", default=None, metavar="DIR", help="switcher: write switcher.md + .card.json here")
     e.add_argument("--bench-json", default=None, metavar="FILE", help="perception: `uds bench perception` JSON "
                    "for the cards' speed and memory figures")
+    e.add_argument("--compare-dronet", default=None, metavar="PT", help="perception: also score this DroNet on "
+                   "the same frames (e.g. the one it was continued from) and report it as dronet_other")
     e.add_argument("--held-out", default=None, metavar="DATA", help="perception: also score DroNet on "
                    "DATA/dronet_test, frames of a style family kept out of training (uds data perception "
                    "--styles shapes --split test --out DATA)")

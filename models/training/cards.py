@@ -34,7 +34,8 @@ REPRODUCE_COVNET = [
 EVAL = ["uds bench perception --seconds 5 --out models/cards/bench",
         "uds eval perception --json --out models/cards/eval --figure models/cards/noise_levels.png "
         "--cards models/weights --bench-json models/cards/bench/result.json "
-        "--compare-covnet models/weights/covnet_mse.pt --held-out data/perception_shapes"]
+        "--compare-covnet models/weights/covnet_mse.pt --held-out data/perception_shapes "
+        "--compare-dronet models/weights/classic/dronet.pt"]
 
 
 def _mae_row(name: str, m: dict[str, Any], frames: int | None = None) -> str:
@@ -152,6 +153,10 @@ def write_cards(result: dict[str, Any], out_dir: Path, bench: dict[str, Any] | N
                   f"{vis['other_gate_said_gate']} of those. It says *gate* on {vis['gate_said_gate']} "
                   "of the frames showing the next gate (goal ≥ 0.99)."]
     lines += _style_lines(dr)
+    other = result.get("dronet_other")
+    if other:
+        lines += ["", f"The same figures for `{other['weights']}` (the DroNet this one continued from):",
+                  *_style_lines(other["dronet"])[3:]]
     goals = result.get("goals") or {}
     if goals:
         lines += ["", "## Goals", "", "| goal | measured | target | met |", "| --- | --- | --- | --- |",

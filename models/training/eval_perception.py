@@ -177,7 +177,7 @@ def _round(v: float | None, nd: int = 4) -> float | None:
 def eval_perception(data_dir: str | Path, dronet_path: str | Path, covnet_path: str | Path,
                     figure: str | Path | None = None, workers: int = 2, progress: bool = True,
                     compare_covnet: str | Path | None = None, held_out: str | Path | None = None,
-                    bench: dict[str, Any] | None = None) -> PerceptionEval:
+                    bench: dict[str, Any] | None = None, compare_dronet: str | Path | None = None) -> PerceptionEval:
     import torch
 
     torch.set_num_threads(2)
@@ -185,6 +185,10 @@ def eval_perception(data_dir: str | Path, dronet_path: str | Path, covnet_path: 
     dronet, norm = eval_dronet(dronet_path, data, held_out)
     covnet, extra = eval_covnet(covnet_path, dronet_path, data, norm, workers, progress)
     other_part = None
+    dronet_other = None
+    if compare_dronet is not None:
+        other_d, _ = eval_dronet(compare_dronet, data, held_out)
+        dronet_other = {"weights": str(compare_dronet), "dronet": other_d}
     if compare_covnet is not None:
         other, _ = eval_covnet(compare_covnet, dronet_path, data, norm, workers, progress)
         other_part = {"weights": str(compare_covnet), "covnet": other}
@@ -197,4 +201,4 @@ def eval_perception(data_dir: str | Path, dronet_path: str | Path, covnet_path: 
     return PerceptionEval(frames=dronet["frames"], dronet=dronet, covnet=covnet,
                           weights={"dronet": str(dronet_path), "covnet": str(covnet_path)},
                           variables=tuple(POSE_NAMES), covnet_other=other_part, figure=fig_path,
-                          goals=perception_goals(dronet, dronet["held_out"], bench))
+                          goals=perception_goals(dronet, dronet["held_out"], bench), dronet_other=dronet_other)

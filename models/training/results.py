@@ -142,3 +142,4 @@ class PerceptionEval(Result):
     figure: str | None = None
     cards: tuple[str, ...] | None = None
     goals: dict[str, Any] | None = None  # each goal: value, goal, met (None: not measured)
+    dronet_other: dict[str, Any] | None = None  # --compare-dronet: another DroNet on the same frames

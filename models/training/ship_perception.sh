@@ -1,13 +1,33 @@
 #!/bin/bash
-# Usage: models/training/ship_perception.sh nll mse   — ship CovNet (loss $1), export ONNX, bench, evaluate on the test splits and write the model cards.
+# Usage: models/training/ship_perception.sh [train] nll mse
+#   train: first the data and the training (~75 min on 2 vCPU): DroNet continued from the classic-style
+#          DroNet (models/weights/classic/dronet.pt, 15 epochs on the classic style alone) on every training
+#          style family, CovNet on it with both losses, the novelty statistics;
+#   then:  ship CovNet (loss $1), export ONNX, bench, evaluate on the test splits and the held-out family,
+#          write the model cards.
 set -e
 cd "$(dirname "$0")/../.."
 B=.venv/bin
+if [ "$1" = train ]; then
+  shift
+  $B/uds data perception --product dronet --split all --styles training --out data/perception
+  $B/uds data perception --product dronet --split test --styles shapes --out data/perception_shapes
+  $B/uds data perception --product covnet --split train --sequences 8000 --styles training --out data/perception
+  $B/uds data perception --product covnet --split val --sequences 1000 --styles training --out data/perception
+  $B/uds data perception --product covnet --split test --sequences 2000 --styles training --out data/perception
+  $B/uds train dronet --data data/perception --out models/weights --init models/weights/classic/dronet.pt \
+     --epochs 6 --lr 5e-4 --seed 0
+  $B/uds train covnet --data data/perception --out models/weights --dronet models/weights/dronet.pt --loss nll
+  $B/uds train covnet --data data/perception --out models/weights --dronet models/weights/dronet.pt --loss mse
+  $B/uds train novelty --data data/perception --held-out data/perception_shapes --card models/weights/novelty.md
+fi
 LOSS=$1; OTHER=$2
 cp models/weights/covnet_$LOSS.pt models/weights/covnet.pt
 $B/uds export onnx
 mkdir -p models/cards
 $B/uds bench perception --seconds 5 --out models/cards/bench
 $B/uds eval perception --json --out models/cards/eval --figure models/cards/noise_levels.png --cards models/weights \
-   --bench-json models/cards/bench/result.json --compare-covnet models/weights/covnet_$OTHER.pt
+   --bench-json models/cards/bench/result.json --compare-covnet models/weights/covnet_$OTHER.pt \
+   --held-out data/perception_shapes --compare-dronet models/weights/classic/dronet.pt
+$B/python -m models.training.bench_fine_tune --out models/cards/fine_tune
 echo FINISH_DONE
