@@ -23,9 +23,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from app.core.pipeline import PipelineConfig
 from app.core.results import Result
 from models.runtime.novelty import FEATURE_DIM, NOVELTY_FILE, fit_novelty
 from models.runtime.version import file_sha256
+
+UNFAMILIAR_NU = PipelineConfig().unfamiliar_nu  # the flight holds at or above this ν
 
 BATCH = 200
 
@@ -155,6 +158,10 @@ def fit_and_measure(data_dir: str | Path, dronet_pt: str | Path, out_dir: str | 
             else _share(nu[big] >= 3.0 * reference),
             "auroc_disturbed_by_stage": {name: None if m is None else _round(auroc(disturbed, m.d2_batch(f)))
                                          for name, m, f in zip(STAGES, others, stages, strict=True)},
+            # the flight's hold rule (`app.core.pipeline`, ν ≥ unfamiliar_nu): how often it holds, what it catches
+            "held_clean": _share(nu[~disturbed] >= UNFAMILIAR_NU),
+            "held_disturbed": _share(nu[disturbed] >= UNFAMILIAR_NU),
+            "held_r_err_over_1m": _share(nu[big] >= UNFAMILIAR_NU),
             "flagged_r_err_over_1m_by_stage": {
                 name: None if m is None else _share(m.d2_batch(f)[big] > m.d2_ref)
                 for name, m, f in zip(STAGES, others, stages, strict=True)},
@@ -203,10 +210,10 @@ def write_card(result: dict[str, Any], path: str | Path, command: str, bench: Pa
 
 Frames of the `shapes` family (random shapes behind floating gates of any hue; never trained on), on the
 test split's seeds. DroNet's r error there: {ho['r_mae_seen_m']} m mean (gate seen), against
-{sp['test']['r_mae_seen_m']} m on the classic test frames; {ho['r_err_over_1m']:,} frames err by more than 1 m.
+{sp['test']['r_mae_seen_m']} m on the test frames of the training styles; {ho['r_err_over_1m']:,} frames err by more than 1 m.
 Of those, {_pct(ho['flagged_r_err_over_1m'])} have ν > 1 and {_pct(ho['flag_3x_clean_mean_r_err_over_1m'])}
-have ν ≥ 3× its mean on clean classic test frames (the goal is all of them). On the held-out style's clean
-frames ν > 1 on {_pct(ho['flagged_clean'])} (classic test: {_pct(sp['test']['flagged_clean'])}).
+have ν ≥ 3× its mean on the clean test frames of the training styles (the goal is all of them). On the held-out style's clean
+frames ν > 1 on {_pct(ho['flagged_clean'])} (training styles' test frames: {_pct(sp['test']['flagged_clean'])}).
 """
     md = f"""# Novelty statistics — `models/weights/novelty.npz`
 
@@ -240,6 +247,9 @@ spaced, at most 20,000; the shrinkage λ = 0.05 was chosen on the validation spl
 {row('… of those with ν > 1 (variances raised)', 'flagged_r_err_over_1m', _pct)}
 {row('… mean factor max(1, ν) on those', 'var_ratio_r_err_over_1m')}
 {row('median ν, clean frames', 'nu_median_clean')}
+{row(f'clean frames the flight holds on (ν ≥ {UNFAMILIAR_NU:g})', 'held_clean', _pct)}
+{row(f'disturbed frames it holds on (ν ≥ {UNFAMILIAR_NU:g})', 'held_disturbed', _pct)}
+{row(f'r error > 1 m frames it holds on (ν ≥ {UNFAMILIAR_NU:g})', 'held_r_err_over_1m', _pct)}
 {held_out_text}
 ## Which features
 
