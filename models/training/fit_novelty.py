@@ -210,9 +210,10 @@ def write_card(result: dict[str, Any], path: str | Path, command: str, bench: Pa
 
 Frames of the `shapes` family (random shapes behind floating gates of any hue; never trained on), on the
 test split's seeds. DroNet's r error there: {ho['r_mae_seen_m']} m mean (gate seen), against
-{sp['test']['r_mae_seen_m']} m on the test frames of the training styles; {ho['r_err_over_1m']:,} frames err by more than 1 m.
-Of those, {_pct(ho['flagged_r_err_over_1m'])} have ν > 1 and {_pct(ho['flag_3x_clean_mean_r_err_over_1m'])}
-have ν ≥ 3× its mean on the clean test frames of the training styles (the goal is all of them). On the held-out style's clean
+{sp['test']['r_mae_seen_m']} m on the test frames of the training styles; {ho['r_err_over_1m']:,} frames err
+by more than 1 m. Of those, {_pct(ho['flagged_r_err_over_1m'])} have ν > 1 and
+{_pct(ho['flag_3x_clean_mean_r_err_over_1m'])} have ν ≥ 3× its mean on the clean test frames of the training
+styles (the goal is all of them). On the held-out style's clean
 frames ν > 1 on {_pct(ho['flagged_clean'])} (training styles' test frames: {_pct(sp['test']['flagged_clean'])}).
 """
     md = f"""# Novelty statistics — `models/weights/novelty.npz`
