@@ -22,15 +22,18 @@ UDS = [sys.executable, "-m", "app"]
 PARSED_ONLY = {
     "make test",
     "uds bench race --noise paper --jobs 2 --out models/cards/race/paper",
-    "uds data perception --product dronet --split all --out data/perception",
-    "uds train dronet --data data/perception --out models/weights --epochs 15 --seed 0",
+    "uds data perception --product dronet --split all --styles training --out data/perception",
+    "uds train dronet --data data/perception --out models/weights --init models/weights/classic/dronet.pt "
+    "--epochs 3 --lr 5e-4 --fp32",
     "uds data planner --flights 400 --seed0 900000 --out data/planner",
     "uds train switcher --data data/planner --out models/weights",
     "uds train novelty --data data/perception",
     # fine-tuning on a user's recorded flight (`tests/test_label_recording.py` runs the labelling and a
     # fine-tuning step on a simulated recording)
     "uds train dronet --init models/weights/dronet.pt --data data/field --out weights/field",
-    "uds train covnet --data data/perception --dronet weights/field/dronet.pt --out weights/field",
+    "uds label recording second-flight.rec --course survey.json --out data/field2",
+    "uds train covnet --data data/perception --recorded data/field2 --dronet weights/field/dronet.pt "
+    "--out weights/field",
     "cp weights/field/covnet_nll.pt weights/field/covnet.pt",
     "uds export onnx --dronet weights/field/dronet.pt --covnet weights/field/covnet.pt --out-dir weights/field",
     "uds train novelty --data data/field --dronet weights/field/dronet.pt --out weights/field",

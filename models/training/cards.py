@@ -21,7 +21,7 @@ REPRODUCE_DRONET = [
     "uds data perception --product dronet --split all --styles training --out data/perception",
     "uds data perception --product dronet --split test --styles shapes --out data/perception_shapes",
     "uds train dronet --data data/perception --out models/weights --init models/weights/classic/dronet.pt "
-    "--epochs 4 --lr 5e-4 --seed 0 --fp32",
+    "--epochs 3 --lr 5e-4 --seed 0 --fp32",
 ]
 REPRODUCE_COVNET = [
     "uds data perception --product covnet --split train --sequences 8000 --styles training --out data/perception",

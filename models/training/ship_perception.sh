@@ -16,7 +16,7 @@ if [ "$1" = train ]; then
   $B/uds data perception --product covnet --split val --sequences 1000 --styles training --out data/perception
   $B/uds data perception --product covnet --split test --sequences 2000 --styles training --out data/perception
   $B/uds train dronet --data data/perception --out models/weights --init models/weights/classic/dronet.pt \
-     --epochs 4 --lr 5e-4 --seed 0 --fp32  # fp32: bf16 autocast was 6x slower on this CPU (no bf16 units)
+     --epochs 3 --lr 5e-4 --seed 0 --fp32  # fp32: bf16 autocast was 6x slower on this CPU (no bf16 units)
   $B/uds train covnet --data data/perception --out models/weights --dronet models/weights/dronet.pt --loss nll
   $B/uds train covnet --data data/perception --out models/weights --dronet models/weights/dronet.pt --loss mse
   $B/uds train novelty --data data/perception --held-out data/perception_shapes --card models/weights/novelty.md
