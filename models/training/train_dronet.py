@@ -59,7 +59,7 @@ class DronetTrainConfig:
     no_gate_weight: float = 3.0  # BCE weight of frames without the next gate: few, and the costly miss
     threads: int = 2
     flip: bool = True
-    bf16: bool = True  # bf16 autocast for the conv trunk (AMX/AVX-512 BF16: ~1.5× faster here); head in fp32
+    bf16: bool = True  # bf16 autocast for the conv trunk where the CPU has bf16 units (~1.5× faster); head in fp32
     max_steps: int | None = None
     max_train_frames: int | None = None
     eval_batch: int = 200
@@ -169,6 +169,15 @@ def evaluate(model: DroNet, norm: PoseNorm, fs: FrameSet, batch: int = 200) -> d
     }
 
 
+def bf16_fast() -> bool:
+    """Whether this CPU has bf16 units (AVX-512 BF16 or AMX): without them bf16 autocast is emulated, several
+    times slower than float32, so training runs in float32 there."""
+    try:
+        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):
+        return False
+
+
 def _schedule(step: int, total: int, warmup: int) -> float:
     if step < warmup:
         return (step + 1) / warmup
@@ -197,6 +206,7 @@ def train_dronet(data_dir: Path, out_dir: Path, cfg: DronetTrainConfig = DronetT
 
         model, norm, _ = load_dronet(init)
     model = model.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
+    use_bf16 = cfg.bf16 and bf16_fast()
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.peak_lr, weight_decay=cfg.weight_decay)
     steps_per_epoch = max(1, n_train // cfg.batch)
     total = steps_per_epoch * cfg.epochs if cfg.max_steps is None else min(cfg.max_steps, steps_per_epoch * cfg.epochs)
@@ -243,7 +253,7 @@ def train_dronet(data_dir: Path, out_dir: Path, cfg: DronetTrainConfig = DronetT
             y = (pose - mean_t) / std_t
             reg = torch.from_numpy(reg_all[idx]).float()
             vis_t = torch.from_numpy(vis_all[idx]).float()
-            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=use_bf16):
                 out = model(x)
             # Eq. 6 on the frames that show the gate: (1/N) Σ ||y − ŷ||²
             mse = (((out[:, :4] - y) ** 2).sum(dim=1) * reg).sum() / reg.sum().clamp(min=1.0)
@@ -277,7 +287,8 @@ def train_dronet(data_dir: Path, out_dir: Path, cfg: DronetTrainConfig = DronetT
               f"val MAE r {m['r_m']} m, θ {m['theta_deg']}°, ψ {m['psi_deg']}°, φ {m['phi_deg']}°, "
               f"vis acc {metrics['vis_accuracy']:.3f}, {entry['images_per_s']} img/s", flush=True)
         train_wall = wall_before + time.perf_counter() - t_start
-        extra = {"norm": asdict(norm), "train_config": {**asdict(cfg), "init": None if init is None else str(init)},
+        extra = {"norm": asdict(norm), "train_config": {**asdict(cfg), "init": None if init is None else str(init),
+                                                        "bf16_used": use_bf16},
                  "metrics": metrics, "epoch": epoch,
                  "step": step, "train_wall_s": train_wall, "data": {"train_frames": n_train, "val_frames": len(val),
                                                                     "train_meta": train.meta["config"]},
