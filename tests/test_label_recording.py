@@ -101,7 +101,7 @@ def test_the_whole_loop_on_a_recording_in_the_held_out_style(tmp_path: Path,
     from models.runtime.version import file_sha256
 
     rec = tmp_path / "rec"
-    main(["sim", "--planner", "min-jerk-stop", "--style", "shapes", "--track", "paper", "--seed", "1000003",
+    main(["sim", "--planner", "min-vel", "--style", "shapes", "--track", "paper", "--seed", "1000001",
           "--noise", "none", "--record", str(rec), "--quiet"])  # the flight may hold; the recording is the point
     course = tmp_path / "survey.json"
     save_track(load_course("paper"), course)
