@@ -153,7 +153,7 @@ def test_labels_restricted_to_two_classes_match_the_full_run(tmp_path: Path,
                                                              capsys: pytest.CaptureFixture[str]) -> None:
     # Each class is rolled out from its own copy of the snapshot, so labelling only min-acc and min-jerk
     # gives the very same numbers for them as labelling all five (and 2.5x fewer rollouts).
-    common = ["data", "planner", "--flights", "1", "--seed0", "900200", "--flight-limit", "4", "--horizon", "0.6",
+    common = ["data", "planner", "--flights", "1", "--seed0", "900201", "--flight-limit", "4", "--horizon", "0.6",
               "--workers", "1", "--quiet"]
     assert main([*common, "--out", str(tmp_path / "all")]) == 0
     assert main([*common, "--classes", "min-acc,min-jerk", "--out", str(tmp_path / "two")]) == 0
