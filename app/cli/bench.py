@@ -35,7 +35,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                 raise UserError(f"unknown planner {p!r}; valid: {', '.join(PLANNERS)}")
         rresult = run_bench_race(args.flights, planners, seed0=args.seed0, noise=args.noise, jobs=args.jobs,
                                  use_filter=not args.no_filter, progress=not args.quiet,
-                                 switcher=args.switcher)
+                                 switcher=args.switcher, unfamiliar_nu=args.unfamiliar_nu)
         rjson = rresult.to_json()
         print(table_md(rjson), end="", flush=True)
         if args.out:
@@ -98,6 +98,8 @@ def add_commands(sub: Any) -> None:
                    help="perception: inference threads to compare, e.g. 1..4 (default 1,2)")
     b.add_argument("--noise", choices=NOISE, default="paper", help="race: disturbance preset")
     b.add_argument("--no-filter", action="store_true", help="race: plan on raw DroNet measurements")
+    b.add_argument("--unfamiliar-nu", type=float_in(1.0, 1e9), default=4.0, metavar="NU",
+                   help="race: hold on frames whose novelty is at least NU (1e9: never; default 4)")
     b.add_argument("--switcher", default=None, help="race: switcher checkpoint for uds/threshold (default: shipped)")
     b.add_argument("--quiet", action="store_true")
     outputs(b)

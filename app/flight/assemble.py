@@ -126,7 +126,8 @@ def build_core(cfg: FlyConfig, course: Course, perception: Perception, selector:
     gates = priors if priors is not None else \
         [(g.pos, float(g.yaw_rad)) for g in course.gates] * cfg.course.laps  # laps: the gates again, in order
     perception.reset()
-    pipe = Pipeline(perception, selector, gates, PipelineConfig(use_filter=cfg.planner.use_filter))
+    pipe = Pipeline(perception, selector, gates, PipelineConfig(use_filter=cfg.planner.use_filter,
+                                                                unfamiliar_nu=cfg.planner.unfamiliar_nu))
     return FlightCore(pipe, mission_rules(cfg), limits_for(cfg.safety, course), log,
                       camera_loss_s=cfg.safety.camera_loss_s, freshness=freshness_rules(cfg.safety),
                       abort_switch=StartTrigger.parse(cfg.mission.start))

@@ -90,13 +90,14 @@ def _init(backend: str) -> None:
     _WORKER["perception"] = load_perception(backend, threads=1)
 
 
-def _job(args: tuple[int, str, str, bool, str | None]) -> dict[str, Any]:
+def _job(args: tuple[int, str, str, bool, str | None, float]) -> dict[str, Any]:
     from sim_bridge.flights.lockstep_runner import RunConfig, run_lockstep
     from sim_bridge.world.tracks import load_track
 
-    seed, planner, noise, use_filter, switcher = args
+    seed, planner, noise, use_filter, switcher, unfamiliar_nu = args
     r = run_lockstep(load_track(f"random:{seed}"), planner, _WORKER["perception"],
-                     RunConfig(seed=seed, noise=noise, use_filter=use_filter), switcher_path=switcher,
+                     RunConfig(seed=seed, noise=noise, use_filter=use_filter, unfamiliar_nu=unfamiliar_nu),
+                     switcher_path=switcher,
                      stop_at_landing=True)  # PX4's descent adds nothing to the score
     return {**r.to_json(with_trace=True), "seed": seed, "planner": planner}
 
@@ -142,6 +143,7 @@ class RaceBench(Result):
     methods: dict[str, dict[str, Any]]
     runs: list[dict[str, Any]]  # planner, seed, success, lap_time_s, gates_passed, crash, mean_speed_m_s, anatomy
     traces: list[dict[str, Any]] = field(default_factory=list, repr=False)
+    unfamiliar_nu: float = 4.0  # the hold on unfamiliar frames the flights flew with
 
     def to_json(self) -> dict[str, Any]:
         return {f.name: plain(getattr(self, f.name)) for f in fields(self) if f.name != "traces"}
@@ -152,7 +154,7 @@ VALIDATION_SEED0 = 990_000  # [990,000, 1,000,000): validation races; from 1,000
 
 def run_bench_race(flights: int, planners: list[str], seed0: int = 1_000_000, noise: str = "paper",
                    jobs: int = 2, use_filter: bool = True, backend: str = "onnx",
-                   progress: bool = True, switcher: str | None = None) -> RaceBench:
+                   progress: bool = True, switcher: str | None = None, unfamiliar_nu: float = 4.0) -> RaceBench:
     """Fly `flights` seeds × `planners` and summarize. The result's `traces` (per flight: planner, seed,
     success, crash and the per-tick trace) is for the plots only."""
     from tqdm import tqdm
@@ -161,7 +163,7 @@ def run_bench_race(flights: int, planners: list[str], seed0: int = 1_000_000, no
         raise ValueError("race seeds are the validation races 990,000–999,999 or the benchmark's from 1,000,000 "
                          "(training data uses the seeds below)")
     t0 = time.perf_counter()
-    work = [(seed0 + k, p, noise, use_filter, switcher) for k in range(flights) for p in planners]
+    work = [(seed0 + k, p, noise, use_filter, switcher, unfamiliar_nu) for k in range(flights) for p in planners]
     runs: list[dict[str, Any]] = []
     ctx = mp.get_context("spawn")
     with ctx.Pool(jobs, initializer=_init, initargs=(backend,)) as pool:
@@ -178,7 +180,7 @@ def run_bench_race(flights: int, planners: list[str], seed0: int = 1_000_000, no
     agile = agile_share_by_sigma({p: [r["trace"] for r in by[p] if r.get("trace")] for p in planners})
     methods = {p: {**summarize(by[p]), "agile_share_sigma_quartiles": agile[p]} for p in planners}
     return RaceBench(
-        flights=flights, noise=noise, seed0=seed0, filter=use_filter, switcher=switcher,
+        flights=flights, noise=noise, seed0=seed0, filter=use_filter, switcher=switcher, unfamiliar_nu=unfamiliar_nu,
         wall_time_s=round(time.perf_counter() - t0, 1), methods=methods,
         runs=[{k: r.get(k) for k in ("planner", "seed", "success", "lap_time_s", "gates_passed", "crash",
                                      "mean_speed_m_s", "anatomy")} for r in runs],
@@ -199,7 +201,9 @@ def table_md(result: dict[str, Any]) -> str:
     """The benchmark (its JSON, as result.json holds it) as Markdown: every method beside the paper's race
     table, then the switching methods' planner share beside the paper's UDS."""
     lines = [f"Race benchmark: {result['flights']} paired flights per method, noise `{result['noise']}`, seeds "
-             f"{result['seed0']}…, filter {'on' if result['filter'] else 'off'}, wall time "
+             f"{result['seed0']}…, filter {'on' if result['filter'] else 'off'}, "
+             + ("no hold on unfamiliar frames" if result.get("unfamiliar_nu", 4.0) >= 1e9
+                else f"hold at novelty ≥ {result.get('unfamiliar_nu', 4.0):g}") + ", wall time "
              f"{result.get('wall_time_s', '—')} s", "",
              "| method | success | 95 % CI | paper success | lap time (s) | paper lap time (s) | mean speed (m/s) "
              "| agile share, low σ²_sum | agile share, high σ²_sum | crashes | crash causes |",

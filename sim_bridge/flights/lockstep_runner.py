@@ -34,6 +34,7 @@ class RunConfig:
     use_filter: bool = True
     time_limit_s: float = 90.0
     style: str = "classic"  # the renderer's style family
+    unfamiliar_nu: float = 4.0  # the flight's hold on unfamiliar frames ([planner] unfamiliar_nu; 1e9: off)
 
 
 def make_selector(planner: str, switcher_path: str | None = None) -> Selector:
@@ -47,7 +48,7 @@ def make_selector(planner: str, switcher_path: str | None = None) -> Selector:
 def flight_config(planner: str, cfg: RunConfig) -> FlyConfig:
     """The flight program's configuration for a simulated race (everything else at its defaults)."""
     return parse_config({"planner": {"name": planner if planner in SELECTORS else "min-vel",
-                                     "use_filter": cfg.use_filter},
+                                     "use_filter": cfg.use_filter, "unfamiliar_nu": cfg.unfamiliar_nu},
                          "mission": {"time_limit_s": cfg.time_limit_s}})
 
 
