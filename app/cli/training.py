@@ -103,7 +103,13 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
             card = Path(args.card)
             card.with_suffix(".card.json").write_text(json.dumps(nres.to_json(), indent=4) + "\n")
-            steps = [f"uds data perception --product dronet --split all --out {args.data}"]
+            meta = json.loads((Path(args.data) / "dronet_train" / "meta.json").read_text())
+            styles = meta.get("config", {}).get("styles") or ["classic"]
+            from sim_bridge.world.scene import TRAINING_FAMILIES
+
+            flag = "" if styles == ["classic"] else \
+                " --styles " + ("training" if tuple(styles) == tuple(TRAINING_FAMILIES) else ",".join(styles))
+            steps = [f"uds data perception --product dronet --split all{flag} --out {args.data}"]
             if args.held_out:
                 steps.append(f"uds data perception --product dronet --split test --styles shapes --out {args.held_out}")
             steps.append(f"uds train novelty --data {args.data}" + (f" --held-out {args.held_out}" if args.held_out
