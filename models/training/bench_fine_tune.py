@@ -24,6 +24,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from models.training.dataset import GenConfig, generate, load_frames
 from models.training.eval_styles import predict_with_novelty, style_block
 
@@ -38,8 +40,6 @@ def _score(weights: Path, folder: Path) -> dict[str, Any]:
     model, norm, _ = load_dronet(weights)
     fs = load_frames(folder)
     pose, prob, _ = predict_with_novelty(model, norm, fs, None)
-    import numpy as np
-
     return style_block(fs, pose, prob, None, None, np.full(len(fs), "all"))["all"]
 
 
