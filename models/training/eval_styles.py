@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 
 from models.training.dataset import FrameSet
 from models.training.flights import family_of
-from models.training.train_dronet import clean_mask, mae_dict, masks, pose_errors
+from models.training.train_dronet import clean_mask, mae_dict, masks, pose_errors, predict_features
 
 BATCH = 200
 # The goals, with the comparison each is held to (≤ for errors and times, ≥ for shares).
@@ -49,19 +49,8 @@ def styles_of(fs: FrameSet) -> NDArray[np.str_]:
 def predict_with_novelty(model: Any, norm: Any, fs: FrameSet, novelty: Any | None
                          ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64] | None]:
     """(poses (N, 4) physical, P(gate) (N,), ν (N,) or None) in one DroNet pass per batch."""
-    import torch
-
-    model.eval()
-    poses, probs, feats = [], [], []
-    for k in range(0, len(fs), BATCH):
-        x = torch.from_numpy(np.array(fs.images[k:k + BATCH])).permute(0, 3, 1, 2).float()
-        with torch.inference_mode():
-            out, means = model.forward_stages(x.contiguous(memory_format=torch.channels_last))
-        poses.append(norm.denormalise(out[:, :4]).double().numpy())
-        probs.append(torch.sigmoid(out[:, 4]).double().numpy())
-        feats.append(means[0].double().numpy())
-    nu = None if novelty is None else novelty.d2_batch(np.concatenate(feats)) / novelty.d2_ref
-    return np.concatenate(poses), np.concatenate(probs), nu
+    pose, prob, feats = predict_features(model, norm, fs, BATCH)
+    return pose, prob, None if novelty is None else novelty.d2_batch(feats) / novelty.d2_ref
 
 
 def _share(mask: NDArray[np.bool_]) -> float | None:

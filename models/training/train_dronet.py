@@ -129,19 +129,29 @@ def mae_dict(err: NDArray[np.float64]) -> dict[str, float | None]:
 
 
 @torch.no_grad()
+def predict_features(model: DroNet, norm: PoseNorm, fs: FrameSet, batch: int = 200,
+                     indices: NDArray[np.int64] | None = None
+                     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """(poses (N, 4) in physical units, visibility probabilities (N,), first-stage features (N, 32) — what
+    the novelty score reads) for the frames of fs, in one DroNet pass per batch."""
+    model.eval()
+    idx_all = np.arange(len(fs)) if indices is None else indices
+    poses, probs, feats = [], [], []
+    for k in range(0, len(idx_all), batch):
+        idx = idx_all[k:k + batch]
+        x = torch.from_numpy(np.array(fs.images[idx])).permute(0, 3, 1, 2).float()
+        out, means = model.forward_stages(x.contiguous(memory_format=torch.channels_last))
+        poses.append(norm.denormalise(out[:, :4]).double().numpy())
+        probs.append(torch.sigmoid(out[:, 4]).double().numpy())
+        feats.append(means[0].double().numpy())
+    return np.concatenate(poses), np.concatenate(probs), np.concatenate(feats)
+
+
 def predict(model: DroNet, norm: PoseNorm, fs: FrameSet, batch: int = 200,
             indices: NDArray[np.int64] | None = None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """(poses (N, 4) in physical units, visibility probabilities (N,)) for the frames of fs."""
-    model.eval()
-    idx_all = np.arange(len(fs)) if indices is None else indices
-    poses, probs = [], []
-    for k in range(0, len(idx_all), batch):
-        idx = idx_all[k:k + batch]
-        x = torch.from_numpy(np.ascontiguousarray(fs.images[idx])).permute(0, 3, 1, 2).float()
-        out = model(x.contiguous(memory_format=torch.channels_last))
-        poses.append(norm.denormalise(out[:, :4]).double().numpy())
-        probs.append(torch.sigmoid(out[:, 4]).double().numpy())
-    return np.concatenate(poses), np.concatenate(probs)
+    pose, prob, _ = predict_features(model, norm, fs, batch, indices)
+    return pose, prob
 
 
 def evaluate(model: DroNet, norm: PoseNorm, fs: FrameSet, batch: int = 200) -> dict[str, Any]:
