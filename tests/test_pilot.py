@@ -87,7 +87,7 @@ def test_an_unfamiliar_scene_is_said_once_when_it_starts_and_once_when_it_ends()
     a = Announcer(Heard(), gates_total=3)
     a({"kind": "mission", "to": "race", "reason": "climbed"})
     for reason, nu in (("track", 0.4), ("unfamiliar", 6.25), ("unfamiliar", 7.0), ("track", 0.5)):
-        a({"kind": "tick", "phase": "race", "target_gate": 0, "reason": reason, "novelty": nu})
+        a({"kind": "tick", "phase": "race", "target_gate": 0, "reason": reason, "unfamiliarity": nu})
     assert a.said[1:] == [(Severity.WARNING, "unfamiliar scene, holding (nu 6.2)"),
                           (Severity.NOTICE, "scene familiar again, flying on")]
 

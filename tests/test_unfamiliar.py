@@ -1,8 +1,8 @@
-"""An unfamiliar scene flies safe: frames with a high novelty score hold the drone and leave the gate estimate alone.
+"""An unfamiliar scene flies safe: frames with a high unfamiliarity hold the drone and leave the gate estimate alone.
 
 A scripted perception stands in for the networks (the subject is the pipeline's rule): it reports the real
 gate, except on the frames it marks unfamiliar, where it reports a gate 4 m to the side, confidently, and a
-high ν. The drone tracks the setpoints exactly, so the test is deterministic.
+high ν_all. The drone tracks the setpoints exactly, so the test is deterministic.
 """
 
 from __future__ import annotations
@@ -20,8 +20,9 @@ VAR = (0.01, 1e-4, 1e-4, 1e-4)
 
 
 class Scripted:
-    def __init__(self, unfamiliar_ticks: range) -> None:
+    def __init__(self, unfamiliar_ticks: range, disturbed_only: bool = False) -> None:
         self.unfamiliar_ticks, self.k = unfamiliar_ticks, -1
+        self.disturbed_only = disturbed_only  # ν high (unlike clean frames), ν_all low (like trained ones)
         self.state: VehicleState | None = None
 
     def reset(self) -> None:
@@ -33,12 +34,14 @@ class Scripted:
         odd = self.k in self.unfamiliar_ticks
         gate = GATE + (np.array([0.0, 4.0, 0.0]) if odd else 0.0)
         pose = gate_pose_body(self.state.pos_ned_m, np.eye(3), gate, 0.0)
-        return PerceptionEstimate(pose, 0.99, VAR, False, novelty=9.0 if odd else 0.5)
+        return PerceptionEstimate(pose, 0.99, VAR, False, novelty=9.0 if odd else 0.5,
+                                  unfamiliarity=(0.8 if self.disturbed_only else 9.0) if odd else 0.3)
 
 
-def _fly(unfamiliar: range, config: PipelineConfig | None = None) -> tuple[list[TickReason], list[float]]:
+def _fly(unfamiliar: range, config: PipelineConfig | None = None,
+         disturbed_only: bool = False) -> tuple[list[TickReason], list[float]]:
     config = config or PipelineConfig()
-    perception = Scripted(unfamiliar)
+    perception = Scripted(unfamiliar, disturbed_only)
     pipe = Pipeline(perception, FixedSelector(Strategy.MIN_JERK), [(GATE, 0.0)], config)  # type: ignore[arg-type]
     pos, vel = np.array([0.0, 0.0, -2.0]), np.zeros(3)
     reasons, gate_east = [], []
@@ -67,3 +70,10 @@ def test_the_rule_follows_its_threshold() -> None:
     reasons, gate_east = _fly(range(10, 20), PipelineConfig(unfamiliar_nu=10.0))
     assert TickReason.UNFAMILIAR not in reasons
     assert max(abs(e) for e in gate_east) > 1.0  # without the rule the wrong poses pull the estimate away
+
+
+def test_a_frame_unlike_clean_ones_but_like_the_trained_disturbances_does_not_hold() -> None:
+    """ν (fitted to clean frames) is high on a disturbed frame; the hold reads ν_all, fitted to every
+    training frame, which a trained disturbance leaves low."""
+    reasons, _ = _fly(range(10, 20), disturbed_only=True)
+    assert TickReason.UNFAMILIAR not in reasons

@@ -28,11 +28,11 @@ Rules the paper leaves open (decided as a user flying a real drone would expect)
   estimate is flown for `coast_s`; after that, or when the target has never been seen, the strategy is
   `safe` (brake to a hover) with yaw toward the filter's estimate (the prior until a measurement arrives),
   so the camera turns to find the gate. A perception fault (NaN) is treated the same way.
-- **An unfamiliar scene flies safe.** DroNet's novelty score ν (1 = the 99th percentile of clean training
-  frames) at or above `unfamiliar_nu` says the frame looks like nothing it was trained on, so its pose is
-  likely wrong however confident CovNet is: the pose is not used, and the strategy is `safe` (brake to a
-  hover, yaw toward the estimate) until the frames look familiar again. Outside the committed last metres;
-  without novelty statistics ν is absent and the rule is off.
+- **An unfamiliar scene flies safe.** DroNet's unfamiliarity score ν_all (1 = the 99th percentile of all
+  training frames, disturbed ones included) at or above `unfamiliar_nu` says the frame looks like nothing it
+  was trained on, so its pose is likely wrong however confident CovNet is: the pose is not used, and the
+  strategy is `safe` (brake to a hover, yaw toward the estimate) until the frames look familiar again.
+  Outside the committed last metres; without novelty statistics the score is absent and the rule is off.
 - **Warming up.** Until CovNet has 12 predictions the features carry `WARMUP_VARIANCE` (maximal uncertainty).
 - **Continuity.** Each plan starts from the previous plan's commanded (p, v, a) at the tick's time, so the
   setpoint stream stays continuous (the first plan starts from the measured state).
@@ -64,11 +64,14 @@ class TickReason(str, Enum):
     COMMIT = "commit"  # inside `commit_within_m`: the current trajectory flown through the gate unchanged
     SEARCH = "search"  # not seen for `coast_s` (or never): `safe`, yawing toward the estimate
     FAULT = "fault"  # perception reported a fault (non-finite output): `safe`
-    UNFAMILIAR = "unfamiliar"  # the frame is unlike the training frames (ν ≥ `unfamiliar_nu`): `safe`
+    UNFAMILIAR = "unfamiliar"  # the frame is unlike the training frames (ν_all ≥ `unfamiliar_nu`): `safe`
     DONE = "done"  # every gate passed: `safe` (hover)
 
 
 CONFIRM_TOL_M = 0.3
+# ν_all at or above this holds (chosen on the validation split: the smallest of 1.5, 2, 3, 4 at which none
+# of its frames, clean or disturbed, is held; the novelty card gives each)
+UNFAMILIAR_NU = 2.0
 
 
 def passage_dir(gate_yaw_rad: float) -> FloatArray:
@@ -98,7 +101,7 @@ class PipelineConfig:
     revert_margin_m: float = 0.5  # the passed gate seen this far ahead of the drone: the pass did not happen
     confirm_beyond_m: float = 1.5  # the last gate counts once the drone is this far beyond its estimated plane
     revert_within_m: float = 4.0  # while confirming, a gate seen ahead this close to the estimate is that gate
-    unfamiliar_nu: float = 4.0  # ν at or above this: the pose is not used and the drone holds (module docstring)
+    unfamiliar_nu: float = UNFAMILIAR_NU  # ν_all at or above this: the pose is unused, the drone holds (docstring)
     filter: FilterConfig = field(default_factory=FilterConfig)
 
 
@@ -260,7 +263,8 @@ class Pipeline:
             self.filter.predict(max(0.0, t_s - self._last_t))
         self._last_t = t_s
         fault = est is not None and est.fault is not None
-        unfamiliar = est is not None and est.novelty is not None and est.novelty >= self.config.unfamiliar_nu
+        unfamiliar = est is not None and est.unfamiliarity is not None \
+            and est.unfamiliarity >= self.config.unfamiliar_nu
         if self.done:
             return self._emit(t_s, start, Strategy.SAFE, None, None, est, self._feats(state, rot, est),
                               TickReason.DONE)

@@ -102,7 +102,7 @@ class Announcer:
                     self.say(Severity.INFO, f"gate {gate + 1} of {self.gates_total}")
             unfamiliar = rec.get("reason") == "unfamiliar"
             if unfamiliar and not self._unfamiliar:
-                nu = rec.get("novelty")
+                nu = rec.get("unfamiliarity")
                 self.say(Severity.WARNING, "unfamiliar scene, holding" + (f" (nu {nu:.1f})"
                                                                           if isinstance(nu, float) else ""))
             elif self._unfamiliar and not unfamiliar:

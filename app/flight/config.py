@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from app.core.files import UserFileError, excerpt, read_user_file, shown_path
+from app.core.pipeline import UNFAMILIAR_NU
 from app.core.planners import SELECTORS
 from app.core.safety import GeofenceKind
 from app.flight.signals import StartTrigger
@@ -106,8 +107,8 @@ class CourseConfig:
 class PlannerConfig:
     name: str = field(default="uds", metadata=_choice(*SELECTORS))
     use_filter: bool = True
-    # novelty ν at or above this: the frame is unfamiliar, its pose unused, the drone holds (1e9: never)
-    unfamiliar_nu: float = field(default=4.0, metadata=_rng(1.0, 1e9))
+    # unfamiliarity ν_all at or above this: the frame is unfamiliar, its pose unused, the drone holds (1e9: never)
+    unfamiliar_nu: float = field(default=UNFAMILIAR_NU, metadata=_rng(1.0, 1e9))
     tick_hz: float = field(default=15.0, metadata=_rng(1.0, 60.0))  # perception + planning
     setpoint_hz: float = field(default=50.0, metadata=_rng(10.0, 250.0))  # setpoint streamer
 

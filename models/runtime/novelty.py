@@ -12,6 +12,12 @@ epistemic: how far the frame's features lie from the features of clean training 
 ν ≤ 1 on 99 % of clean training frames. The variances the flight uses are CovNet's times max(1, ν), so
 in distribution they are CovNet's unchanged, and an unfamiliar frame raises them.
 
+A second statistic, the same formula fitted to *all* training frames, disturbed ones included, decides
+the flight's hold on unfamiliar scenes (`unfamiliarity`, ν_all = d²_all / d²_all,ref). Fitted to clean
+frames only, ν also rises on the training set's own disturbances (motion blur, noise, dropouts), which
+DroNet and CovNet were trained on and fly through; holding on those braked the drone to a hover for most
+of a noisy race. ν_all is large only for a look unlike every training frame.
+
 Why the first stage and not the penultimate features: on the validation frames the first stage's 32
 channel means separate disturbed from clean frames far better than the penultimate 128 do (the model card,
 `models/weights/novelty.md`, gives both, from `uds train novelty`). The disturbances that break DroNet are
@@ -25,6 +31,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -48,6 +55,11 @@ class NoveltyModel:
     dronet_sha256: str
     fit_frames: int
     shrinkage: float = SHRINKAGE
+    hold: NoveltyModel | None = None  # fitted to all training frames, disturbed ones included: the hold's
+
+    def unfamiliarity(self, features: NDArray[np.floating]) -> float:
+        """ν_all, the hold's statistic: ≤ 1 on 99 % of all training frames (ν when `hold` is absent)."""
+        return (self if self.hold is None else self.hold).score(features)
 
     def d2(self, features: NDArray[np.floating]) -> float:
         """d² = zᵀ P z for one feature vector (d,)."""
@@ -66,10 +78,17 @@ class NoveltyModel:
         p = Path(path)
         p.parent.mkdir(parents=True, exist_ok=True)
         tmp = p.with_name(p.name + ".tmp.npz")
-        meta = {"layer": NOVELTY_LAYER, "dronet_sha256": self.dronet_sha256, "fit_frames": self.fit_frames,
-                "shrinkage": self.shrinkage}
-        np.savez(tmp, mean=self.mean, scale=self.scale, precision=self.precision, d2_ref=np.float64(self.d2_ref),
-                 meta_json=meta_member(meta))
+        meta: dict[str, object] = {"layer": NOVELTY_LAYER, "dronet_sha256": self.dronet_sha256,
+                                   "fit_frames": self.fit_frames, "shrinkage": self.shrinkage}
+        extra: dict[str, Any] = {}
+        if self.hold is not None:
+            h = self.hold
+            meta["hold_fit_frames"] = h.fit_frames
+            extra = {"hold_mean": h.mean, "hold_scale": h.scale, "hold_precision": h.precision,
+                     "hold_d2_ref": np.float64(h.d2_ref)}
+        arrays: dict[str, Any] = {"mean": self.mean, "scale": self.scale, "precision": self.precision,
+                                  "d2_ref": np.float64(self.d2_ref), "meta_json": meta_member(meta), **extra}
+        np.savez(tmp, **arrays)
         tmp.replace(p)
         return p
 
@@ -95,21 +114,29 @@ def load_novelty(path: str | Path, dronet_sha256: str) -> NoveltyModel:
     p = Path(path)
     check_weights_file(p, "novelty statistics (make them with `uds train novelty`)")
     data, meta = read_npz(p, "novelty file")
-    try:
-        mean, scale = np.asarray(data["mean"], np.float64), np.asarray(data["scale"], np.float64)
-        precision = np.asarray(data["precision"], np.float64)
-        d2_ref, sha = float(data["d2_ref"]), str(meta["dronet_sha256"])
-        fit_frames, shrinkage = int(meta["fit_frames"]), float(meta["shrinkage"])
+
+    def part(prefix: str) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], float] | None:
+        mean, scale = np.asarray(data[prefix + "mean"], np.float64), np.asarray(data[prefix + "scale"], np.float64)
+        precision = np.asarray(data[prefix + "precision"], np.float64)
+        d2_ref = float(data[prefix + "d2_ref"])
         d = mean.shape[0]
         ok = (mean.shape == scale.shape == (d,) and precision.shape == (d, d) and d == FEATURE_DIM
-              and meta.get("layer") == NOVELTY_LAYER and d2_ref > 0.0 and np.all(scale > 0.0)
-              and all(np.all(np.isfinite(a)) for a in (mean, scale, precision)) and np.isfinite(d2_ref)
-              and np.allclose(precision, precision.T))
+              and d2_ref > 0.0 and np.all(scale > 0.0) and np.isfinite(d2_ref)
+              and all(np.all(np.isfinite(a)) for a in (mean, scale, precision)) and np.allclose(precision, precision.T))
+        return (mean, scale, precision, d2_ref) if ok else None
+
+    try:
+        sha = str(meta["dronet_sha256"])
+        fit_frames, shrinkage = int(meta["fit_frames"]), float(meta["shrinkage"])
+        main = part("")
+        hold = part("hold_") if "hold_mean" in data else None
+        ok = main is not None and meta.get("layer") == NOVELTY_LAYER and ("hold_mean" not in data or hold is not None)
     except (TypeError, ValueError, IndexError, KeyError, AttributeError):
-        ok = False
-    if not ok:
+        ok, main, hold = False, None, None
+    if not ok or main is None:
         raise ModelLoadError(f"{p}: novelty statistics malformed (expected {FEATURE_DIM} features of "
                              f"{NOVELTY_LAYER}, finite, positive scale and reference)")
     if sha != dronet_sha256:
         raise ModelLoadError(f"{p}: fitted to another DroNet (sha256 {sha[:12]}… vs {dronet_sha256[:12]}…)")
-    return NoveltyModel(mean, scale, precision, d2_ref, sha, fit_frames, shrinkage)
+    hold_model = None if hold is None else NoveltyModel(*hold, sha, int(meta.get("hold_fit_frames", 0)), shrinkage)
+    return NoveltyModel(*main, sha, fit_frames, shrinkage, hold_model)

@@ -74,6 +74,7 @@ class PerceptionEstimate:
     warming_up: bool
     fault: str | None = None  # set when a network returned non-finite numbers; nothing else is valid then
     novelty: float | None = None  # ν = d²/d²_ref of this frame; None without novelty statistics
+    unfamiliarity: float | None = None  # ν_all, the hold's statistic (≤ 1 on 99 % of all training frames)
 
     @property
     def gate_visible(self) -> bool:
@@ -270,20 +271,22 @@ class Perception:
                                           "DroNet returned non-finite output")
             pose_n = np.asarray(out[:4], np.float32)
             nu = None if self.novelty is None or len(out) <= 5 else self.novelty.score(out[5:])
+            nu_all = None if self.novelty is None or len(out) <= 5 else self.novelty.unfamiliarity(out[5:])
             self._buffer.append(pose_n)
             pose = pose_n * self._std + self._mean
             gate_prob = float(1.0 / (1.0 + math.exp(-float(np.clip(out[4], -60.0, 60.0)))))
             pose_t = (float(pose[0]), float(pose[1]), float(pose[2]), float(pose[3]))
             if len(self._buffer) < SEQ_LEN:
-                return PerceptionEstimate(pose_t, gate_prob, None, True, novelty=nu)
+                return PerceptionEstimate(pose_t, gate_prob, None, True, novelty=nu, unfamiliarity=nu_all)
             var_n = self.backend.covnet(np.stack(self._buffer))
             if not np.all(np.isfinite(var_n)) or np.any(var_n <= 0):
-                return PerceptionEstimate(pose_t, gate_prob, None, False, "CovNet returned non-finite output", nu)
+                return PerceptionEstimate(pose_t, gate_prob, None, False, "CovNet returned non-finite output", nu,
+                                          nu_all)
             var = var_n * self._std**2  # σ²_phys = σ²_norm · std²
             if nu is not None and nu > 1.0:
                 var = var * np.float32(nu)  # σ² · max(1, ν): the frame is unlike the training world
             return PerceptionEstimate(pose_t, gate_prob, (float(var[0]), float(var[1]), float(var[2]),
-                                                          float(var[3])), False, novelty=nu)
+                                                          float(var[3])), False, novelty=nu, unfamiliarity=nu_all)
 
 
 BACKENDS = ("onnx", "torch")

@@ -16,7 +16,7 @@ The fit set is the clean frames (no disturbance) of DATA/dronet_train, at most `
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +28,8 @@ from app.core.results import Result
 from models.runtime.novelty import FEATURE_DIM, NOVELTY_FILE, fit_novelty
 from models.runtime.version import file_sha256
 
-UNFAMILIAR_NU = PipelineConfig().unfamiliar_nu  # the flight holds at or above this ν
+UNFAMILIAR_NU = PipelineConfig().unfamiliar_nu  # the flight holds at or above this ν_all
+HOLD_THRESHOLDS = (1.5, 2.0, 3.0, 4.0)  # the hold's threshold is chosen on the validation split among these
 
 BATCH = 200
 
@@ -41,6 +42,8 @@ class NoveltyFitResult(Result):
     d2_ref: float
     wall_s: float
     splits: dict[str, dict[str, Any]]  # the figures above, per split
+    hold_fit_frames: int = 0  # the hold's statistic: every training frame, disturbed ones too
+    hold_d2_ref: float = 0.0
 
 
 STAGES = ("first stage (conv + pool)", "block 1", "block 2", "block 3", "penultimate (BN-ReLU)")
@@ -116,7 +119,11 @@ def fit_and_measure(data_dir: str | Path, dronet_pt: str | Path, out_dir: str | 
         raise ValueError(f"{data_dir}/dronet_train: {len(clean)} clean frames; the novelty fit needs more than "
                          f"{FEATURE_DIM}")
     train_stages, _ = _features(dronet, train.images[np.sort(clean)], norm)
-    model = fit_novelty(train_stages[0], sha)
+    # the hold's statistic: every training frame (disturbed ones too), evenly spaced, as many as above
+    every = np.linspace(0, len(train) - 1, min(len(train), max_frames)).round().astype(np.int64)
+    every = np.unique(every)
+    all_stages, _ = _features(dronet, train.images[every], norm)
+    model = replace(fit_novelty(train_stages[0], sha), hold=fit_novelty(all_stages[0], sha))
     # every stage, to compare (stage 0 is `model`); a stage wider than the fit set has frames is left out
     others = [fit_novelty(f, sha) if len(f) > f.shape[1] else None for f in train_stages]
     path = model.save(Path(out_dir) / NOVELTY_FILE)
@@ -133,6 +140,8 @@ def fit_and_measure(data_dir: str | Path, dronet_pt: str | Path, out_dir: str | 
         fs = load_frames(folder)
         stages, pose = _features(dronet, fs.images, norm)
         nu = model.d2_batch(stages[0]) / model.d2_ref
+        assert model.hold is not None
+        nu_all = model.hold.d2_batch(stages[0]) / model.hold.d2_ref
         disturbed = np.any(np.asarray(fs.labels["levels"]) != 0, axis=1)
         seen = np.asarray(fs.labels["vis"]) <= 1
         err_r = np.abs(pose[:, 0] - np.asarray(fs.labels["pose"])[:, 0])
@@ -158,16 +167,25 @@ def fit_and_measure(data_dir: str | Path, dronet_pt: str | Path, out_dir: str | 
             else _share(nu[big] >= 3.0 * reference),
             "auroc_disturbed_by_stage": {name: None if m is None else _round(auroc(disturbed, m.d2_batch(f)))
                                          for name, m, f in zip(STAGES, others, stages, strict=True)},
-            # the flight's hold rule (`app.core.pipeline`, ν ≥ unfamiliar_nu): how often it holds, what it catches
-            "held_clean": _share(nu[~disturbed] >= UNFAMILIAR_NU),
-            "held_disturbed": _share(nu[disturbed] >= UNFAMILIAR_NU),
-            "held_r_err_over_1m": _share(nu[big] >= UNFAMILIAR_NU),
+            # the flight's hold rule (`app.core.pipeline`, ν_all ≥ unfamiliar_nu): how often it holds, what it
+            # catches; and at other thresholds, and for ν (the clean frames' statistic) in its place
+            "held_clean": _share(nu_all[~disturbed] >= UNFAMILIAR_NU),
+            "held_disturbed": _share(nu_all[disturbed] >= UNFAMILIAR_NU),
+            "held_r_err_over_1m": _share(nu_all[big] >= UNFAMILIAR_NU),
+            "held_by_threshold": {f"{t:g}": {"clean": _share(nu_all[~disturbed] >= t),
+                                             "disturbed": _share(nu_all[disturbed] >= t),
+                                             "r_err_over_1m": _share(nu_all[big] >= t)} for t in HOLD_THRESHOLDS},
+            "held_by_threshold_clean_statistic": {
+                f"{t:g}": {"clean": _share(nu[~disturbed] >= t), "disturbed": _share(nu[disturbed] >= t),
+                           "r_err_over_1m": _share(nu[big] >= t)} for t in HOLD_THRESHOLDS},
+            "nu_all_mean_clean": round(float(np.mean(nu_all[~disturbed])), 4) if (~disturbed).any() else None,
             "flagged_r_err_over_1m_by_stage": {
                 name: None if m is None else _share(m.d2_batch(f)[big] > m.d2_ref)
                 for name, m, f in zip(STAGES, others, stages, strict=True)},
         }
     return NoveltyFitResult(str(path), sha, model.fit_frames, round(model.d2_ref, 4),
-                            round(time.perf_counter() - t0, 1), splits)
+                            round(time.perf_counter() - t0, 1), splits, model.hold.fit_frames,
+                            round(model.hold.d2_ref, 4))
 
 
 def _pct(x: float | None) -> str:
@@ -216,6 +234,15 @@ by more than 1 m. Of those, {_pct(ho['flagged_r_err_over_1m'])} have ν > 1 and
 styles (the goal is all of them). On the held-out style's clean
 frames ν > 1 on {_pct(ho['flagged_clean'])} (training styles' test frames: {_pct(sp['test']['flagged_clean'])}).
 """
+    hold_rows = []
+    for n in names:
+        for stat, key in (("ν_all", "held_by_threshold"), ("ν", "held_by_threshold_clean_statistic")):
+            by = sp[n].get(key) or {}
+            for t, v in by.items():
+                hold_rows.append(f"| {head[n]} | {stat} ≥ {t} | {_pct(v['clean'])} | {_pct(v['disturbed'])} "
+                                 f"| {_pct(v['r_err_over_1m'])} |")
+    hold_table = ("| split | rule | clean frames | disturbed frames | r error > 1 m |\n"
+                  "| --- | --- | --- | --- | --- |\n" + "\n".join(hold_rows))
     md = f"""# Novelty statistics — `models/weights/novelty.npz`
 
 How unfamiliar a frame looks to DroNet: a Mahalanobis distance on the channel means of DroNet's first
@@ -248,10 +275,21 @@ spaced, at most 20,000; the shrinkage λ = 0.05 was chosen on the validation spl
 {row('… of those with ν > 1 (variances raised)', 'flagged_r_err_over_1m', _pct)}
 {row('… mean factor max(1, ν) on those', 'var_ratio_r_err_over_1m')}
 {row('median ν, clean frames', 'nu_median_clean')}
-{row(f'clean frames the flight holds on (ν ≥ {UNFAMILIAR_NU:g})', 'held_clean', _pct)}
-{row(f'disturbed frames it holds on (ν ≥ {UNFAMILIAR_NU:g})', 'held_disturbed', _pct)}
-{row(f'r error > 1 m frames it holds on (ν ≥ {UNFAMILIAR_NU:g})', 'held_r_err_over_1m', _pct)}
+{row(f'clean frames the flight holds on (ν_all ≥ {UNFAMILIAR_NU:g})', 'held_clean', _pct)}
+{row(f'disturbed frames it holds on (ν_all ≥ {UNFAMILIAR_NU:g})', 'held_disturbed', _pct)}
+{row(f'r error > 1 m frames it holds on (ν_all ≥ {UNFAMILIAR_NU:g})', 'held_r_err_over_1m', _pct)}
 {held_out_text}
+## The hold on unfamiliar scenes
+
+The flight holds (flies `safe`, the frame's pose unused) when ν_all ≥ `[planner] unfamiliar_nu`
+(default {UNFAMILIAR_NU:g}). ν_all is the same distance fitted to {result.get('hold_fit_frames', 0):,} frames
+spread over the whole training split, disturbed ones included (d²_all,ref = {result.get('hold_d2_ref')}), so
+the disturbances DroNet and CovNet were trained on do not trigger it. The threshold is the smallest of
+{', '.join(f'{t:g}' for t in HOLD_THRESHOLDS)} at which no validation frame, clean or disturbed, is held.
+Share of frames held, per threshold: ν_all (the flight's), and ν (fitted to clean frames only) beside it.
+
+{hold_table}
+
 ## Which features
 
 The same statistics fitted to the channel means of each of DroNet's stages. The penultimate features,
@@ -269,6 +307,9 @@ One 32×32 product per tick, beside DroNet's pass (the features are a second par
 
 - Fitted to clean frames, ν also rises on the training set's own disturbances, which CovNet already
   knows: on those frames the variances are conservative (larger than the errors), not calibrated.
+- ν_all, fitted with the disturbances, rarely rises on the held-out style either: the first stage's
+  channel means do not tell that family from the training ones once disturbances are part of the fit. The
+  hold guards against a look far outside the training world, not against the held-out family.
 - A steady wrong estimate on a clean, familiar-looking frame is not flagged: ν measures the picture, not
   the answer (the hover-8 m clips of `uds bench dry-run`: r off by 3.8 m on clean frames, ν ≤ 1).
 """

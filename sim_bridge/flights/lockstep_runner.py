@@ -15,7 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from app.core.pipeline import FixedSelector, Selector
+from app.core.pipeline import UNFAMILIAR_NU, FixedSelector, Selector
 from app.core.planners import SELECTORS, Strategy
 from app.flight.assemble import make_selector as assemble_selector
 from app.flight.config import FlyConfig, parse_config
@@ -34,7 +34,7 @@ class RunConfig:
     use_filter: bool = True
     time_limit_s: float = 90.0
     style: str = "classic"  # the renderer's style family
-    unfamiliar_nu: float = 4.0  # the flight's hold on unfamiliar frames ([planner] unfamiliar_nu; 1e9: off)
+    unfamiliar_nu: float = UNFAMILIAR_NU  # the flight's hold on unfamiliar frames ([planner] unfamiliar_nu; 1e9: off)
 
 
 def make_selector(planner: str, switcher_path: str | None = None) -> Selector:
