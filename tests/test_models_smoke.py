@@ -16,15 +16,18 @@ from models.training.dataset import DataError, gen_config, generate, load_frames
 from models.training.flights import fly
 from models.training.train_covnet import CovnetTrainConfig, train_covnet
 from models.training.train_dronet import DronetTrainConfig, train_dronet
+from sim_bridge.jobs import ExecConfig
+
+ONE = ExecConfig(jobs=1)  # the data in this process
 
 
 @pytest.fixture(scope="module")
 def data_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("perception")
     for split in ("train", "val"):
-        generate(gen_config("dronet", split, 32, workers=1), root / f"dronet_{split}", progress=False)
-        generate(gen_config("covnet", split, 8 if split == "train" else 4, workers=1), root / f"covnet_{split}",
-                 progress=False)
+        generate(gen_config("dronet", split, 32), root / f"dronet_{split}", progress=False, jobs=ONE)
+        generate(gen_config("covnet", split, 8 if split == "train" else 4), root / f"covnet_{split}",
+                 progress=False, jobs=ONE)
     return root
 
 

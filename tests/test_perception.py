@@ -23,15 +23,18 @@ from models.runtime.perception import (
 )
 from models.training.dataset import gen_config, generate
 from models.training.eval_styles import GOALS
+from sim_bridge.jobs import ExecConfig
+
+ONE = ExecConfig(jobs=1)  # the data in this process
 
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     data = tmp_path_factory.mktemp("data")
     for split in ("train", "val", "test"):  # enough clean training frames for the novelty fit (> 64)
-        generate(gen_config("dronet", split, 240 if split == "train" else 24, workers=1), data / f"dronet_{split}",
-                 progress=False)
-        generate(gen_config("covnet", split, 4, workers=1), data / f"covnet_{split}", progress=False)
+        generate(gen_config("dronet", split, 240 if split == "train" else 24), data / f"dronet_{split}",
+                 progress=False, jobs=ONE)
+        generate(gen_config("covnet", split, 4), data / f"covnet_{split}", progress=False, jobs=ONE)
     out = tmp_path_factory.mktemp("weights")
     rc = main(["train", "perception", "--data", str(data), "--out", str(out), "--epochs", "1", "--covnet-epochs",
                "1", "--max-steps", "3", "--batch-size", "8", "--fp32", "--quiet"])
@@ -223,9 +226,9 @@ def test_eval_perception_json_has_the_contract_keys(tiny: tuple[Path, Path], tmp
                                                     capsys: pytest.CaptureFixture[str]) -> None:
     data, out = tiny
     shapes = tmp_path / "shapes"
-    generate(gen_config("dronet", "test", 24, workers=1, styles=("shapes",)), shapes / "dronet_test", progress=False)
+    generate(gen_config("dronet", "test", 24, styles=("shapes",)), shapes / "dronet_test", progress=False, jobs=ONE)
     rc = main(["eval", "perception", "--data", str(data), "--dronet", str(out / "dronet.pt"), "--covnet",
-               str(out / "covnet.pt"), "--workers", "1", "--quiet", "--json", "--out", str(tmp_path),
+               str(out / "covnet.pt"), "--jobs", "1", "--quiet", "--json", "--out", str(tmp_path),
                "--figure", str(tmp_path / "noise.png"), "--cards", str(tmp_path / "cards"),
                "--compare-covnet", str(out / "covnet_nll.pt"), "--held-out", str(shapes),
                "--compare-dronet", str(out / "dronet.pt")])
@@ -265,7 +268,7 @@ def test_novelty_fit_measures_the_held_out_style_and_writes_its_card(tiny: tuple
                                                                      tmp_path: Path) -> None:
     data, out = tiny
     shapes = tmp_path / "shapes"
-    generate(gen_config("dronet", "test", 24, workers=1, styles=("shapes",)), shapes / "dronet_test", progress=False)
+    generate(gen_config("dronet", "test", 24, styles=("shapes",)), shapes / "dronet_test", progress=False, jobs=ONE)
     card = tmp_path / "novelty.md"
     assert main(["train", "novelty", "--data", str(data), "--dronet", str(out / "dronet.pt"), "--out",
                  str(tmp_path), "--held-out", str(shapes), "--card", str(card), "--quiet"]) == 0

@@ -39,6 +39,14 @@ PARSED_ONLY = {
     "uds train novelty --data data/field --dronet weights/field/dronet.pt --out weights/field",
     "cp models/weights/switcher.npz weights/field/",
     "uds dry-run another-flight.mp4 --weights weights/field --out dry-run",
+    # on a Ray cluster (`tests/test_jobs_flights.py` runs label flights on a local Ray)
+    "ray start --head --port 6379",
+    "ray start --address HEAD_IP:6379",
+    "uds data planner --flights 500 --seed0 900000 --ray --out data/planner_r0",
+    "uds data planner --flights 300 --seed0 900500 --ray --behaviour models/cards/dagger/behaviour_r1.npz "
+    "--epsilon 0.25 --out data/planner_r1",
+    "ray job submit --address http://HEAD_IP:8265 -- uds data planner --flights 500 --seed0 900000 --ray "
+    "--out data/planner_r0",
 }
 RUN_LOCKSTEP = {
     "make sim",

@@ -87,7 +87,7 @@ def test_threshold_tuner_finds_the_regimes() -> None:
 @pytest.mark.slow
 def test_label_generation_and_training_smoke(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     data = tmp_path / "planner"
-    assert main(["data", "planner", "--flights", "2", "--flight-limit", "4", "--horizon", "0.6", "--workers", "1",
+    assert main(["data", "planner", "--flights", "2", "--flight-limit", "4", "--horizon", "0.6", "--jobs", "1",
                  "--out", str(data), "--quiet", "--json"]) == 0
     meta = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert meta["samples"] > 0 and sum(meta["class_counts"].values()) == meta["samples"]
@@ -125,7 +125,7 @@ def test_label_generation_and_training_smoke(tmp_path: Path, capsys: pytest.Capt
     assert set(w2.probs(probe).argmax(axis=1).tolist()) <= {1, 2}
     # On-policy data: the trained switcher flies while the labels are made.
     assert main(["data", "planner", "--flights", "1", "--seed0", "900100", "--flight-limit", "4", "--horizon",
-                 "0.6", "--workers", "1", "--behaviour", str(tmp_path / "r" / "switcher.npz"),
+                 "0.6", "--jobs", "1", "--behaviour", str(tmp_path / "r" / "switcher.npz"),
                  "--out", str(tmp_path / "onp"), "--quiet", "--json"]) == 0
     onp = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert onp["config"]["behaviour"] == str(tmp_path / "r" / "switcher.npz")
@@ -154,7 +154,7 @@ def test_labels_restricted_to_two_classes_match_the_full_run(tmp_path: Path,
     # Each class is rolled out from its own copy of the snapshot, so labelling only min-acc and min-jerk
     # gives the very same numbers for them as labelling all five (and 2.5x fewer rollouts).
     common = ["data", "planner", "--flights", "1", "--seed0", "900201", "--flight-limit", "4", "--horizon", "0.6",
-              "--workers", "1", "--quiet"]
+              "--jobs", "1", "--quiet"]
     assert main([*common, "--out", str(tmp_path / "all")]) == 0
     assert main([*common, "--classes", "min-acc,min-jerk", "--out", str(tmp_path / "two")]) == 0
     capsys.readouterr()

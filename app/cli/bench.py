@@ -4,11 +4,24 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import sys
 from pathlib import Path
 from typing import Any
 
-from app.cli.common import MAX_SEED, NOISE, PLANNERS, UserError, emit, float_in, int_in, outputs
+from app.cli.common import (
+    MAX_SEED,
+    NOISE,
+    PLANNERS,
+    UserError,
+    add_jobs_args,
+    emit,
+    exec_config,
+    float_in,
+    int_in,
+    outputs,
+)
+from app.core.pipeline import UNFAMILIAR_NU
 
 
 def _thread_counts(text: str) -> tuple[int, ...]:
@@ -33,16 +46,24 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         for p in planners:
             if p not in PLANNERS:
                 raise UserError(f"unknown planner {p!r}; valid: {', '.join(PLANNERS)}")
-        rresult = run_bench_race(args.flights, planners, seed0=args.seed0, noise=args.noise, jobs=args.jobs,
+        from sim_bridge.jobs import JOBS_DIR
+
+        store = None
+        if args.out:  # each finished flight is kept there, so a stopped benchmark resumes
+            store = Path(args.out) / JOBS_DIR
+            if args.fresh:
+                shutil.rmtree(store, ignore_errors=True)
+        rresult = run_bench_race(args.flights, planners, seed0=args.seed0, noise=args.noise, jobs=exec_config(args),
                                  use_filter=not args.no_filter, progress=not args.quiet,
-                                 switcher=args.switcher, unfamiliar_nu=args.unfamiliar_nu)
+                                 switcher=args.switcher, unfamiliar_nu=args.unfamiliar_nu, store=store)
         rjson = rresult.to_json()
         print(table_md(rjson), end="", flush=True)
         if args.out:
             write_outputs(rresult, Path(args.out))
         if args.json:  # the summary: the flights' rows are in --out's result.json
-            print(json.dumps({k: v for k, v in rjson.items() if k != "runs"}))
-        print(f"uds bench race: {len(rresult.runs)} flights in {rresult.wall_time_s} s", file=sys.stderr)
+            print(json.dumps({**{k: v for k, v in rjson.items() if k != "runs"}, **rresult.timing()}))
+        print(f"uds bench race: {len(rresult.runs)} flights in {rresult.wall_time_s} s on {rresult.executor}",
+              file=sys.stderr)
         return 0
     if args.what == "planner":
         from models.training.bench_planner import print_bench as print_planner
@@ -93,13 +114,14 @@ def add_commands(sub: Any) -> None:
                    help="runtime: the planner the timed flight uses")
     b.add_argument("--track", default="paper", help="runtime: the course of the timed flight")
     b.add_argument("--seed0", type=int_in(0, MAX_SEED - 100_000), default=1_000_000)
-    b.add_argument("--jobs", type=int_in(1, 256), default=2)
+    add_jobs_args(b, "race flights")
     b.add_argument("--threads", type=_thread_counts, default=(1, 2), metavar="N|A..B|A,B",
                    help="perception: inference threads to compare, e.g. 1..4 (default 1,2)")
     b.add_argument("--noise", choices=NOISE, default="paper", help="race: disturbance preset")
     b.add_argument("--no-filter", action="store_true", help="race: plan on raw DroNet measurements")
-    b.add_argument("--unfamiliar-nu", type=float_in(1.0, 1e9), default=4.0, metavar="NU",
-                   help="race: hold on frames whose novelty is at least NU (1e9: never; default 4)")
+    b.add_argument("--unfamiliar-nu", type=float_in(1.0, 1e9), default=UNFAMILIAR_NU, metavar="NU",
+                   help=f"race: hold on frames whose unfamiliarity is at least NU (1e9: never; default "
+                   f"{UNFAMILIAR_NU:g})")
     b.add_argument("--switcher", default=None, help="race: switcher checkpoint for uds/threshold (default: shipped)")
     b.add_argument("--quiet", action="store_true")
     outputs(b)

@@ -54,7 +54,7 @@ def outputs(sp: argparse.ArgumentParser) -> None:
 
 
 EXTRA_HINTS = {"train": "pip install torch==2.13.0 && pip install 'uds[train]' (torch first: the CPU wheel)",
-               "plots": "pip install 'uds[plots]'"}
+               "plots": "pip install 'uds[plots]'", "cluster": "pip install 'uds[cluster]'"}
 
 
 def need_extra(module: str, extra: str, what: str) -> None:
@@ -115,3 +115,29 @@ class Parser(argparse.ArgumentParser):
 
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} -h)\n")
+
+
+def add_jobs_args(sp: argparse.ArgumentParser, what: str = "flights", resumable: bool = True) -> None:
+    """`--jobs N` and `--ray [ADDRESS]`: where independent jobs run (`sim_bridge.jobs`)."""
+    from sim_bridge.jobs import LOCAL_RAY
+
+    sp.add_argument("--jobs", type=int_in(1, 4096), default=None, metavar="N",
+                    help=f"{what} at once: local worker processes (default 2), or Ray workers with --ray "
+                    "(default: every CPU of the cluster)")
+    sp.add_argument("--workers", dest="jobs", type=int_in(1, 4096), help=argparse.SUPPRESS)  # the old name
+    sp.add_argument("--ray", nargs="?", const=LOCAL_RAY, default=None, metavar="ADDRESS",
+                    help="run them as Ray tasks: on the cluster at ADDRESS (or `auto`); without one, on the cluster "
+                    "`ray start` made here, else on a local Ray started for the run (pip install 'uds[cluster]')")
+    if resumable:
+        sp.add_argument("--fresh", action="store_true", help="forget the jobs a stopped run finished and start over "
+                        "(by default a run started again skips them)")
+
+
+def exec_config(args: argparse.Namespace) -> Any:
+    """The `sim_bridge.jobs.ExecConfig` of `add_jobs_args`' flags; a one-line error when Ray is asked for
+    and missing."""
+    from sim_bridge.jobs import ExecConfig
+
+    if args.ray is not None:
+        need_extra("ray", "cluster", "--ray")
+    return ExecConfig(jobs=args.jobs, ray=args.ray)

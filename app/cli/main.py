@@ -26,10 +26,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from firmware_interface.camera import CameraError
+    from sim_bridge.jobs import JOB_ERRORS
 
     try:
         return int(args.func(args))
-    except (UserError, ValueError, OSError, CameraError) as exc:  # track, config and model errors are ValueErrors
+    except (UserError, ValueError, OSError, CameraError, *JOB_ERRORS) as exc:  # model errors are ValueErrors
         print(f"uds {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

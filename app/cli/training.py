@@ -11,7 +11,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from app.cli.common import emit, float_in, need_extra, outputs
+from app.cli.common import add_jobs_args, emit, exec_config, float_in, need_extra, outputs
 
 # ------------------------------------------------------------------------ handlers
 
@@ -43,12 +43,12 @@ def _cmd_data(args: argparse.Namespace) -> int:
     if args.what == "planner":
         from models.training.planner_data import PlannerDataConfig, generate_planner_data
 
-        pcfg = PlannerDataConfig(flights=args.flights, seed0=args.seed0, workers=args.workers,
+        pcfg = PlannerDataConfig(flights=args.flights, seed0=args.seed0,
                                  horizon_s=args.horizon, flight_limit_s=args.flight_limit,
                                  realizations=args.realizations, behaviour=args.behaviour, epsilon=args.epsilon,
                                  classes=_classes(args.label_classes))
         meta = generate_planner_data(pcfg, Path(args.out or "data/planner"), weights_dir=args.weights,
-                                     progress=not args.quiet)
+                                     progress=not args.quiet, jobs=exec_config(args), fresh=args.fresh)
         print(f"uds data planner: {meta.samples} samples from {meta.flights} flights in {meta.wall_time_s} s "
               f"({meta.samples_per_min} samples/min); class share {meta.class_share}", flush=True)
         emit(meta, args)
@@ -62,8 +62,9 @@ def _cmd_data(args: argparse.Namespace) -> int:
     for product in products:
         for split in splits:
             size = args.frames if product == "dronet" else args.sequences
-            cfg = gen_config(product, split, size, workers=args.workers, styles=_styles(args.styles))
-            part = generate(cfg, Path(args.out or "data/perception") / f"{product}_{split}", progress=not args.quiet)
+            cfg = gen_config(product, split, size, styles=_styles(args.styles))
+            part = generate(cfg, Path(args.out or "data/perception") / f"{product}_{split}", progress=not args.quiet,
+                            jobs=exec_config(args), fresh=args.fresh)
             parts[f"{product}_{split}"] = part
             print(f"uds data perception: {product} {split}: {part.frames} frames from {part.flights} flights "
                   f"in {part.wall_time_s} s ({part.frames_per_s} frames/s) -> {args.out or 'data/perception'}/"
@@ -204,7 +205,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
     bench = json.loads(Path(args.bench_json).read_text()) if args.bench_json else None
     result = eval_perception(args.data or "data/perception", args.dronet, args.covnet, figure=args.figure,
-                             workers=args.workers, progress=not args.quiet, compare_covnet=args.compare_covnet,
+                             workers=exec_config(args), progress=not args.quiet, compare_covnet=args.compare_covnet,
                              held_out=args.held_out, bench=bench, compare_dronet=args.compare_dronet)
     if args.cards:
         from models.training.cards import write_cards
@@ -251,7 +252,7 @@ def add_commands(sub: Any) -> None:
                    help="dronet: single frames with images; covnet: 12-frame sequences (ground truth only)")
     d.add_argument("--frames", type=int, default=None, help="DroNet frames (default 60000 train, 6000 val/test)")
     d.add_argument("--sequences", type=int, default=None, help="CovNet sequences (default 20000 train, 2000 val/test)")
-    d.add_argument("--workers", type=int, default=2)
+    add_jobs_args(d)
     d.add_argument("--flights", type=int, default=400, help="planner: flights to branch (seeds from --seed0)")
     d.add_argument("--seed0", type=int, default=900_000, help="planner: first flight seed (900,000-989,999)")
     d.add_argument("--horizon", type=float, default=2.0, help="planner: rollout horizon in seconds")
@@ -326,7 +327,7 @@ def add_commands(sub: Any) -> None:
     e.add_argument("--dronet", default="models/weights/dronet.pt")
     e.add_argument("--covnet", default="models/weights/covnet.pt")
     e.add_argument("--figure", default=None, metavar="PNG", help="write the noise-level figure here")
-    e.add_argument("--workers", type=int, default=2, help="processes that replay covnet_test flights (once)")
+    add_jobs_args(e, "perception: covnet_test flights replayed", resumable=False)
     e.add_argument("--compare-covnet", default=None, metavar="PT", help="perception: also score this CovNet "
                    "(e.g. the other loss) and report it as covnet_other")
     e.add_argument("--cards", default=None, metavar="DIR", help="perception: write the model cards here")

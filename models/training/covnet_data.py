@@ -10,8 +10,6 @@ Writes SEQ_DIR/predictions.npz: pred_pose (N, 4) physical units, vis_prob (N,), 
 
 from __future__ import annotations
 
-import multiprocessing as mp
-import os
 import sys
 import time
 from pathlib import Path
@@ -22,19 +20,22 @@ from numpy.typing import NDArray
 
 from models.runtime.version import file_sha256
 from models.training.dataset import DataError, SequenceSet, load_sequences
+from sim_bridge.jobs import ExecConfig, bundle_files, run_jobs, save_npz
 
 _WORKER: dict[str, Any] = {}
 
 
-def _init(dronet_path: str) -> None:
+def _init(payload: dict[str, bytes]) -> None:
+    """Once per worker: DroNet from the bytes the driver sent."""
     import cv2
     import torch
 
     from models.nets.dronet import load_dronet
+    from sim_bridge.jobs import materialise
 
     cv2.setNumThreads(1)
     torch.set_num_threads(1)  # one process per core
-    _WORKER["model"], _WORKER["norm"], _ = load_dronet(dronet_path)
+    _WORKER["model"], _WORKER["norm"], _ = load_dronet(materialise(payload) / "dronet.pt")
 
 
 def _label_flight(args: tuple[int, NDArray[np.int32], NDArray[np.float32], tuple[str, ...]]
@@ -71,7 +72,7 @@ def _label_flight(args: tuple[int, NDArray[np.int32], NDArray[np.float32], tuple
     return seed, np.concatenate(out_pose).astype(np.float32), np.concatenate(out_prob).astype(np.float32)
 
 
-def label_sequences(seq_dir: str | Path, dronet_path: str | Path, workers: int = 2,
+def label_sequences(seq_dir: str | Path, dronet_path: str | Path, workers: int | ExecConfig = 2,
                     progress: bool = True) -> dict[str, Any]:
     """Run DroNet over every frame of a sequence set (replayed) and write predictions.npz beside it."""
     from tqdm import tqdm
@@ -88,18 +89,21 @@ def label_sequences(seq_dir: str | Path, dronet_path: str | Path, workers: int =
     t0 = time.perf_counter()
     bar = tqdm(total=len(pred), unit="frame", desc=f"covnet labels {Path(seq_dir).name}", disable=not progress,
                mininterval=0.1 if sys.stderr.isatty() else 30.0)
-    ctx = mp.get_context("spawn")  # the parent may have used torch's thread pools: never fork after that
     pos = {seed: (a, b) for (seed, _, _, _), a, b in zip(jobs, starts[:-1], starts[1:], strict=True)}
-    with ctx.Pool(max(1, workers), initializer=_init, initargs=(str(dronet_path),)) as pool:
-        for seed, p, q in pool.imap(_label_flight, jobs, chunksize=1):
+    cfg = workers if isinstance(workers, ExecConfig) else ExecConfig(jobs=max(1, workers))
+    import torch
+
+    threads = torch.get_num_threads()  # one job in this process sets one thread: the caller's comes back after
+    try:
+        for _, (seed, p, q) in run_jobs(_label_flight, [(f"seed-{j[0]}", j) for j in jobs], init=_init,
+                                        payload=bundle_files({"dronet.pt": dronet_path}), cfg=cfg):
             a, b = pos[seed]
             pred[a:b], prob[a:b] = p, q
             bar.update(b - a)
+    finally:
+        torch.set_num_threads(threads)
     bar.close()
-    out = Path(seq_dir) / "predictions.npz"
-    tmp = Path(seq_dir) / "predictions.tmp.npz"
-    np.savez(tmp, pred_pose=pred, vis_prob=prob, dronet_sha256=np.array(sha))
-    os.replace(tmp, out)
+    save_npz(Path(seq_dir) / "predictions.npz", pred_pose=pred, vis_prob=prob, dronet_sha256=np.array(sha))
     wall = time.perf_counter() - t0
     return {"frames": len(pred), "wall_time_s": round(wall, 1), "frames_per_s": round(len(pred) / wall, 1),
             "dronet_sha256": sha}

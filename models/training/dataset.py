@@ -20,8 +20,8 @@ from __future__ import annotations
 
 import json
 import math
-import multiprocessing as mp
 import os
+import shutil
 import sys
 import time
 from collections.abc import Iterator
@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 
 from models.training.flights import MAX_SEED, VIS_CODES, FrameRecord, draw_flight, fly
 from models.training.results import PerceptionData
+from sim_bridge.jobs import JOBS_DIR, ExecConfig, JobStore, run_jobs, save_npz
 
 DATA_VERSION = 2  # 2: + gate_pixels_any
 IMAGE_SHAPE = (200, 200, 3)
@@ -64,7 +65,6 @@ class GenConfig:
     seed0: int
     seed_end: int
     every: int
-    workers: int = 2
     styles: tuple[str, ...] = ("classic",)  # the style families flights are drawn in (`sim_bridge.world.scene`)
 
     def __post_init__(self) -> None:
@@ -72,8 +72,8 @@ class GenConfig:
             raise ValueError(f"product must be dronet or covnet, got {self.product!r}")
         if self.split not in SPLITS:
             raise ValueError(f"split must be one of {', '.join(SPLITS)}, got {self.split!r}")
-        if self.size < 1 or self.workers < 1 or self.every < 1:
-            raise ValueError("size, workers and every must be ≥ 1")
+        if self.size < 1 or self.every < 1:
+            raise ValueError("size and every must be ≥ 1")
         from sim_bridge.world.scene import STYLE_FAMILIES
 
         if not self.styles or any(f not in STYLE_FAMILIES for f in self.styles):
@@ -82,7 +82,7 @@ class GenConfig:
             raise ValueError(f"seed range [{self.seed0}, {self.seed_end}) must lie in [0, {MAX_SEED})")
 
 
-def gen_config(product: str, split: str, size: int | None = None, workers: int = 2,
+def gen_config(product: str, split: str, size: int | None = None,
                styles: tuple[str, ...] = ("classic",)) -> GenConfig:
     if product not in SEED0:
         raise ValueError(f"product must be dronet or covnet, got {product!r}")
@@ -90,7 +90,7 @@ def gen_config(product: str, split: str, size: int | None = None, workers: int =
         raise ValueError(f"split must be one of {', '.join(SPLITS)}, got {split!r}")
     return GenConfig(product, split, DEFAULT_SIZE[product][split] if size is None else size,
                      SEED0[product][split], SEED_END[product][split], DRONET_EVERY if product == "dronet" else 1,
-                     workers, tuple(styles))
+                     tuple(styles))
 
 
 def distance_band(r_m: NDArray[np.float64]) -> NDArray[np.int8]:
@@ -134,35 +134,39 @@ def flight_job(args: tuple[int, int, bool, tuple[str, ...]]
     return seed, imgs, _rows(seed, frames)
 
 
-def _init_worker() -> None:
+def _init_worker(_payload: Any = None) -> None:
     import cv2
 
     cv2.setNumThreads(1)  # one process per core
 
 
-def _flights(cfg: GenConfig, images: bool) -> Iterator[tuple[int, NDArray[np.uint8] | None, dict[str, NDArray[Any]]]]:
-    """Flights in seed order (deterministic whatever the worker timing), on cfg.workers processes."""
-    jobs = ((s, cfg.every, images, cfg.styles) for s in range(cfg.seed0, cfg.seed_end))
-    if cfg.workers == 1:
-        _init_worker()
-        yield from map(flight_job, jobs)
-        return
-    ctx = mp.get_context("fork" if os.name == "posix" else "spawn")
-    with ctx.Pool(cfg.workers, initializer=_init_worker) as pool:
-        yield from pool.imap(flight_job, jobs, chunksize=1)
+def _flights(cfg: GenConfig, images: bool, jobs: ExecConfig, store: JobStore | None
+             ) -> Iterator[tuple[int, NDArray[np.uint8] | None, dict[str, NDArray[Any]]]]:
+    """Flights in seed order (the same whatever the worker timing), a few at a time ahead of the one the
+    caller awaits, on `jobs`' workers."""
+    work = [(f"seed-{s}", (s, cfg.every, images, cfg.styles)) for s in range(cfg.seed0, cfg.seed_end)]
+    for _, result in run_jobs(flight_job, work, init=_init_worker, cfg=jobs, store=store, ordered=True):
+        yield result
 
 
 def _concat(parts: list[dict[str, NDArray[Any]]]) -> dict[str, NDArray[Any]]:
     return {k: np.concatenate([p[k] for p in parts]) for k in FRAME_FIELDS}
 
 
-def generate(cfg: GenConfig, out_dir: Path, progress: bool = True) -> PerceptionData:
-    """Write one product/split to out_dir (files appear complete or not at all); returns its meta.json."""
+def generate(cfg: GenConfig, out_dir: Path, progress: bool = True, jobs: ExecConfig | None = None,
+             fresh: bool = False) -> PerceptionData:
+    """Write one product/split to out_dir (files appear complete or not at all); returns its meta.json.
+    Each finished flight is kept in out_dir/.jobs until the set is written, so a stopped run started again
+    (same settings) skips the flights it made."""
     from tqdm import tqdm
 
     out_dir.mkdir(parents=True, exist_ok=True)
     for name in ("meta.json", "labels.npz", "images.npy"):
         (out_dir / name).unlink(missing_ok=True)
+    if fresh:
+        shutil.rmtree(out_dir / JOBS_DIR, ignore_errors=True)
+    store = JobStore(out_dir / JOBS_DIR, {"what": "perception data", "version": DATA_VERSION,
+                                           **{k: v for k, v in asdict(cfg).items() if k != "size"}})
     t0 = time.perf_counter()
     is_frames = cfg.product == "dronet"
     target = cfg.size if is_frames else cfg.size * SEQ_LEN
@@ -176,7 +180,7 @@ def generate(cfg: GenConfig, out_dir: Path, progress: bool = True) -> Perception
     last_seed = cfg.seed0
     bar = tqdm(total=target, unit="frame", desc=f"{cfg.product} {cfg.split}", disable=not progress, smoothing=0.05,
                mininterval=0.1 if sys.stderr.isatty() else 30.0)
-    for seed, imgs, rows in _flights(cfg, images=is_frames):
+    for seed, imgs, rows in _flights(cfg, is_frames, jobs or ExecConfig(), store):
         last_seed = seed
         k = len(rows["seed"])
         if not is_frames:
@@ -198,7 +202,7 @@ def generate(cfg: GenConfig, out_dir: Path, progress: bool = True) -> Perception
         raise DataError(f"seed range [{cfg.seed0}, {cfg.seed_end}) ran out after {n} of {target} frames")
     wall = time.perf_counter() - t0
     labels = _concat(parts)
-    np.savez(out_dir / "labels.tmp.npz", **labels, flight_start=np.array(flight_start, np.int64))
+    save_npz(out_dir / "labels.tmp.npz", **labels, flight_start=np.array(flight_start, np.int64))
     if mm is not None:
         mm.flush()
         del mm
@@ -217,6 +221,7 @@ def generate(cfg: GenConfig, out_dir: Path, progress: bool = True) -> Perception
         wall_time_s=round(wall, 1), frames_per_s=round(n / wall, 1),
     )
     (out_dir / "meta.json").write_text(json.dumps(meta.to_json(), indent=2) + "\n")
+    shutil.rmtree(store.folder, ignore_errors=True)  # the set holds them now
     return meta
 
 

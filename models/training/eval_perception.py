@@ -43,6 +43,7 @@ from models.training.results import PerceptionEval
 from models.training.severity import LEVEL_NAMES, SEVERITY_BINS, dominant_kind, severity, severity_bin
 from models.training.train_covnet import build_windows, calibration, predict_var, spearman
 from models.training.train_dronet import clean_mask, mae_dict, masks, pose_errors
+from sim_bridge.jobs import ExecConfig
 
 
 def _band_names() -> list[str]:
@@ -112,7 +113,7 @@ def _sum_phys(v_norm: NDArray[np.float64], std: NDArray[np.float64]) -> NDArray[
 
 
 def eval_covnet(covnet_path: str | Path, dronet_path: str | Path, data_dir: Path, norm: PoseNorm,
-                workers: int = 2, progress: bool = True) -> tuple[dict[str, Any], dict[str, Any]]:
+                workers: int | ExecConfig = 2, progress: bool = True) -> tuple[dict[str, Any], dict[str, Any]]:
     model, cck = load_covnet(covnet_path)
     sha = file_sha256(dronet_path)
     if cck.get("dronet_sha256") != sha:
@@ -175,7 +176,7 @@ def _round(v: float | None, nd: int = 4) -> float | None:
 
 
 def eval_perception(data_dir: str | Path, dronet_path: str | Path, covnet_path: str | Path,
-                    figure: str | Path | None = None, workers: int = 2, progress: bool = True,
+                    figure: str | Path | None = None, workers: int | ExecConfig = 2, progress: bool = True,
                     compare_covnet: str | Path | None = None, held_out: str | Path | None = None,
                     bench: dict[str, Any] | None = None, compare_dronet: str | Path | None = None) -> PerceptionEval:
     import torch

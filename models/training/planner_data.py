@@ -21,12 +21,12 @@ class flies the committed trajectory, and argmin would label it `min-vel` (the f
 
 from __future__ import annotations
 
+import hashlib
 import json
-import multiprocessing as mp
-import os
+import shutil
 import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +42,7 @@ from models.training.results import PlannerData
 from sim_bridge.flights.branching import DECISION_TICKS, HORIZON_S, RolloutOutcome, rollout_costs
 from sim_bridge.flights.lockstep_runner import RunConfig, flight_config
 from sim_bridge.flights.race import fly_lockstep
+from sim_bridge.jobs import JOBS_DIR, ExecConfig, save_npz
 from sim_bridge.world.disturbances import PRESETS
 from sim_bridge.world.lockstep_loop import LockstepFlight
 from sim_bridge.world.tracks import random_track
@@ -56,7 +57,6 @@ DATA_VERSION = 1
 class PlannerDataConfig:
     flights: int
     seed0: int = PLANNER_SEED0
-    workers: int = 2
     decision_ticks: int = DECISION_TICKS
     horizon_s: float = HORIZON_S
     use_filter: bool = True
@@ -67,8 +67,8 @@ class PlannerDataConfig:
     classes: tuple[str, ...] | None = None  # roll out (label) only these classes; the others are NaN
 
     def __post_init__(self) -> None:
-        if self.flights < 1 or self.workers < 1:
-            raise ValueError("flights and workers must be ≥ 1")
+        if self.flights < 1:
+            raise ValueError("flights must be ≥ 1")
         if not (PLANNER_SEED0 <= self.seed0 and self.seed0 + self.flights <= PLANNER_SEED_END):
             raise ValueError(f"planner seeds must lie in [{PLANNER_SEED0}, {PLANNER_SEED_END})")
         if not 0.0 <= self.epsilon <= 1.0:
@@ -85,7 +85,7 @@ class PlannerDataConfig:
 _WORKER: dict[str, Any] = {}
 
 
-def _init(weights_dir: str | None) -> None:
+def _init(weights_dir: str | Path | None) -> None:
     import cv2
 
     from models.runtime.perception import load_perception
@@ -94,6 +94,21 @@ def _init(weights_dir: str | None) -> None:
     d = None if weights_dir is None else Path(weights_dir) / "dronet.onnx"
     c = None if weights_dir is None else Path(weights_dir) / "covnet.onnx"
     _WORKER["perception"] = load_perception("onnx", d, c, threads=1)
+
+
+BEHAVIOUR = "behaviour.npz"
+
+
+def job_payload(cfg: PlannerDataConfig, weights_dir: str | None = None) -> dict[str, Any]:
+    """What every worker needs, read once here: the networks, their novelty statistics, the behaviour switcher."""
+    from models.runtime.perception import default_paths
+    from sim_bridge.jobs import bundle_files
+
+    d, c = default_paths("onnx", weights_dir)
+    n = d.parent / "novelty.npz"
+    files = bundle_files({"dronet.onnx": d, "covnet.onnx": c, "novelty.npz": n if n.is_file() else None,
+                          BEHAVIOUR: cfg.behaviour})
+    return {"files": files, "cfg": cfg}
 
 
 def _behaviour_selector(cfg: PlannerDataConfig) -> Selector | None:
@@ -157,13 +172,18 @@ def flight_samples(seed: int, perception: Perception, cfg: PlannerDataConfig) ->
             "dist_m": np.asarray(dist, np.float64).reshape(n, len(SWITCHER_CLASSES))}
 
 
-def _job(seed: int) -> tuple[int, dict[str, NDArray[Any]]]:
-    return seed, flight_samples(seed, _WORKER["perception"], _WORKER["cfg"])
+def _job(seed: int) -> dict[str, NDArray[Any]]:
+    return flight_samples(seed, _WORKER["perception"], _WORKER["cfg"])
 
 
-def _init_job(weights_dir: str | None, cfg: PlannerDataConfig) -> None:
-    _init(weights_dir)
-    _WORKER["cfg"] = cfg
+def _init_job(payload: dict[str, Any]) -> None:
+    """Once per worker: the networks from the bytes the driver sent (they travel once, not per flight)."""
+    from sim_bridge.jobs import materialise
+
+    folder = materialise(payload["files"])
+    _init(folder)
+    cfg: PlannerDataConfig = payload["cfg"]
+    _WORKER["cfg"] = cfg if cfg.behaviour is None else replace(cfg, behaviour=str(folder / BEHAVIOUR))
 
 
 def _write(out_dir: Path, cfg: PlannerDataConfig, parts: dict[int, dict[str, NDArray[Any]]], wall: float,
@@ -188,34 +208,42 @@ def _write(out_dir: Path, cfg: PlannerDataConfig, parts: dict[int, dict[str, NDA
                                 for p in range(len(PRESETS)) if np.any(data["preset"] == p)},
         wall_time_s=round(wall, 1), samples_per_min=round(60.0 * len(labels) / max(wall, 1e-9), 1),
         crash_penalty=CRASH_PENALTY, horizon_s=cfg.horizon_s)
-    tmp = out_dir / "samples.tmp.npz"
-    np.savez(tmp, labels=labels, **data)
-    os.replace(tmp, out_dir / "samples.npz")
+    save_npz(out_dir / "samples.npz", labels=labels, **data)  # the same bytes wherever the flights ran
     (out_dir / "meta.json").write_text(json.dumps(meta.to_json(), indent=2) + "\n")
     return meta
 
 
 def generate_planner_data(cfg: PlannerDataConfig, out_dir: Path, weights_dir: str | None = None,
-                          progress: bool = True, flush_every: int = 20) -> PlannerData:
-    """Write out_dir/samples.npz and meta.json (class distribution, throughput); flushed every few flights,
-    so a stopped run keeps what it made (meta `complete: false`, `flight_seeds` lists the flights in it)."""
+                          progress: bool = True, flush_every: int = 20, jobs: ExecConfig | None = None,
+                          fresh: bool = False) -> PlannerData:
+    """Write out_dir/samples.npz and meta.json (class distribution, throughput). Each finished flight is kept
+    in out_dir/.jobs, so a run stopped and started again (same settings) skips the flights it made;
+    samples.npz is also flushed every few flights (meta `complete: false`, `flight_seeds` lists them)."""
     from tqdm import tqdm
+
+    from sim_bridge.jobs import JobStore, run_jobs
 
     out_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     seeds = list(range(cfg.seed0, cfg.seed0 + cfg.flights))
+    payload = job_payload(cfg, weights_dir)
+    if fresh:
+        shutil.rmtree(out_dir / JOBS_DIR, ignore_errors=True)
+    settings = {k: v for k, v in asdict(cfg).items() if k not in ("flights", "seed0", "behaviour")}
+    store = JobStore(out_dir / JOBS_DIR, {"what": "planner labels", "version": DATA_VERSION, **settings,
+                                           "files_sha256": {n: hashlib.sha256(b).hexdigest()
+                                                            for n, b in sorted(payload["files"].items())}})
     parts: dict[int, dict[str, NDArray[Any]]] = {}
     bar = tqdm(total=len(seeds), unit="flight", desc="planner labels", disable=not progress,
                mininterval=0.1 if sys.stderr.isatty() else 30.0)
-    ctx = mp.get_context("spawn")
     n = 0
-    with ctx.Pool(cfg.workers, initializer=_init_job, initargs=(weights_dir, cfg)) as pool:
-        for seed, rows in pool.imap_unordered(_job, seeds, chunksize=1):
-            parts[seed] = rows
-            n += len(rows["seed"])
-            bar.update(1)
-            bar.set_postfix(samples=n)
-            if len(parts) % flush_every == 0 and len(parts) < len(seeds):
-                _write(out_dir, cfg, parts, time.perf_counter() - t0, complete=False)
+    for key, rows in run_jobs(_job, [(f"seed-{s}", s) for s in seeds], init=_init_job, payload=payload,
+                              cfg=jobs or ExecConfig(), store=store,
+                              on_done=lambda done, _total: bar.update(done - bar.n)):
+        parts[int(str(key).removeprefix("seed-"))] = rows
+        n += len(rows["seed"])
+        bar.set_postfix(samples=n)
+        if len(parts) % flush_every == 0 and len(parts) < len(seeds):
+            _write(out_dir, cfg, parts, time.perf_counter() - t0, complete=False)
     bar.close()
     return _write(out_dir, cfg, parts, time.perf_counter() - t0, complete=True)

@@ -19,20 +19,20 @@ D=data/planner_r0,data/planner_r1
 D2=data/planner2_r0_78,data/planner2_r2
 C=min-acc,min-jerk
 if [ "$1" = labels ]; then
-  $B/uds data planner --flights 500 --seed0 900000 --workers 2 --out data/planner_r0
+  $B/uds data planner --flights 500 --seed0 900000 --jobs 2 --out data/planner_r0
   $B/uds train switcher --data data/planner_r0 --out runs/dagger_b0 --seed 0 --objective regress-l1 \
      --label-cost time --crash-penalty 30
   mkdir -p models/cards/dagger && cp runs/dagger_b0/switcher.npz models/cards/dagger/behaviour_r1.npz
-  $B/uds data planner --flights 300 --seed0 900500 --workers 2 --behaviour models/cards/dagger/behaviour_r1.npz \
+  $B/uds data planner --flights 300 --seed0 900500 --jobs 2 --behaviour models/cards/dagger/behaviour_r1.npz \
      --epsilon 0.25 --out data/planner_r1
   $B/uds train switcher --data $D --out runs/dagger_b1 --seed 0 --objective regress --label-cost time \
      --crash-penalty 30 --classes $C
   cp runs/dagger_b1/switcher.npz models/cards/dagger/behaviour_r2.npz
-  $B/uds data planner --flights 300 --seed0 900800 --workers 2 --behaviour models/cards/dagger/behaviour_r2.npz \
+  $B/uds data planner --flights 300 --seed0 900800 --jobs 2 --behaviour models/cards/dagger/behaviour_r2.npz \
      --epsilon 0.25 --classes $C --out data/planner2_r2
-  $B/uds data planner --flights 78 --seed0 900000 --workers 2 --classes $C --out data/planner2_r0_78
+  $B/uds data planner --flights 78 --seed0 900000 --jobs 2 --classes $C --out data/planner2_r0_78
   # round 2 again, two classes (the same numbers for them as data/planner_r1): tried beside, not shipped
-  $B/uds data planner --flights 300 --seed0 900500 --workers 2 --behaviour models/cards/dagger/behaviour_r1.npz \
+  $B/uds data planner --flights 300 --seed0 900500 --jobs 2 --behaviour models/cards/dagger/behaviour_r1.npz \
      --epsilon 0.25 --classes $C --out data/planner2_r1
 fi
 $B/uds train switcher --data $D2 --out models/weights --seed 0 --objective regress --label-cost time \

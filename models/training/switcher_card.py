@@ -122,7 +122,7 @@ def _importance_lines(result: dict[str, Any]) -> list[str]:
 
 def _data_command(meta: dict[str, Any], out: str) -> str:
     c = meta["config"]
-    cmd = f"uds data planner --flights {c['flights']} --seed0 {c['seed0']} --workers 2"
+    cmd = f"uds data planner --flights {c['flights']} --seed0 {c['seed0']} --jobs 2"
     if c.get("horizon_s", 2.0) != 2.0:
         cmd += f" --horizon {c['horizon_s']:g}"
     if c.get("realizations", 1) != 1:

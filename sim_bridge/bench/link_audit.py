@@ -122,24 +122,54 @@ def _seeds(text: str) -> list[int]:
     return list(range(first, last + 1))
 
 
+_WORKER: dict[str, Perception] = {}
+
+
+def _init(payload: dict[str, bytes]) -> None:
+    from sim_bridge.jobs import materialise
+
+    folder = materialise(payload)
+    _WORKER["perception"] = load_perception("onnx", folder / "dronet.onnx", folder / "covnet.onnx")
+
+
+def _audit_job(faults: FaultConfig) -> dict[str, object]:
+    """One audited flight, in a worker: its figures, plain (a flight log stays in the worker's temp folder)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        a = fly_audited(_WORKER["perception"], faults, Path(tmp) / f"flight-{faults.seed}.jsonl")
+    return {"seed": a.seed, "exit_code": a.result.exit_code, "ended": a.result.ended,
+            "worst_staleness_s": a.worst_staleness_s, "problems": list(a.problems)}
+
+
 def main(argv: list[str] | None = None) -> int:
+    from models.runtime.perception import default_paths
+    from sim_bridge.jobs import JOB_ERRORS, LOCAL_RAY, ExecConfig, bundle_files, run_jobs
+
     ap = argparse.ArgumentParser(prog="python -m sim_bridge.bench.link_audit", description=__doc__.splitlines()[0])
     ap.add_argument("--loss-pct", type=float, default=20.0, help="MAVLink packets dropped, each way (%%)")
     ap.add_argument("--seeds", type=_seeds, default=_seeds("0-29"), help="loss seeds, N or N-M (default 0-29)")
+    ap.add_argument("--jobs", type=int, default=1, help="flights at once (real time: more than the cores is unfair "
+                    "to each)")
+    ap.add_argument("--ray", nargs="?", const=LOCAL_RAY, default=None, metavar="ADDRESS", help="fly them on Ray")
     args = ap.parse_args(argv)
     try:
         faults = [FaultConfig(packet_loss_pct=args.loss_pct, seed=s) for s in args.seeds]
+        cfg = ExecConfig(jobs=args.jobs, ray=args.ray)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    perception = load_perception("onnx")
+    d, c = default_paths("onnx")
     unsafe = 0
-    with tempfile.TemporaryDirectory() as tmp:
-        for f in faults:
-            a = fly_audited(perception, f, Path(tmp) / f"flight-{f.seed}.jsonl")
-            unsafe += bool(a.problems)
-            print(f"seed {a.seed:3d}  exit {a.result.exit_code}  {a.result.ended:<16} "
-                  f"worst staleness {a.worst_staleness_s:.3f} s  {'; '.join(a.problems) or 'safe'}", flush=True)
+    try:
+        for _, a in run_jobs(_audit_job, [(f.seed, f) for f in faults], init=_init, ordered=True, cfg=cfg,
+                             payload=bundle_files({"dronet.onnx": d, "covnet.onnx": c,
+                                                   "novelty.npz": d.parent / "novelty.npz"
+                                                   if (d.parent / "novelty.npz").is_file() else None})):
+            unsafe += bool(a["problems"])
+            print(f"seed {a['seed']:3d}  exit {a['exit_code']}  {a['ended']:<16} "
+                  f"worst staleness {a['worst_staleness_s']:.3f} s  {'; '.join(a['problems']) or 'safe'}", flush=True)
+    except JOB_ERRORS as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     print(f"{len(faults) - unsafe} of {len(faults)} flights ended safe at {args.loss_pct:g} % packet loss")
     return 1 if unsafe else 0
 

@@ -9,15 +9,16 @@ ground speed, crash reasons and causes, planner share, and how often an agile st
 flies when CovNet is sure (lowest σ²_sum quartile) against when it is unsure (highest quartile), the
 quartiles cut over every method's race ticks pooled so the bins are the same for all.
 
-Writes OUT/result.json, OUT/table.md and the plots of `sim_bridge.bench.plots` (tradeoff.png,
+Writes OUT/result.json (the same bytes wherever and in whatever order the flights ran), OUT/timing.json
+(wall time, where it ran), OUT/table.md and the plots of `sim_bridge.bench.plots` (tradeoff.png,
 sigma_timeline.png, trajectories.png). The per-tick traces the plots use stay out of result.json.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
-import multiprocessing as mp
 import sys
 import time
 from collections import Counter, defaultdict
@@ -25,7 +26,9 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from app.core.pipeline import UNFAMILIAR_NU
 from app.core.results import Result, plain
+from sim_bridge.jobs import ExecConfig
 
 _WORKER: dict[str, Any] = {}
 
@@ -81,25 +84,50 @@ def agile_share_by_sigma(traces: dict[str, list[dict[str, Any]]]) -> dict[str, d
     return out
 
 
-def _init(backend: str) -> None:
+def _init(payload: dict[str, Any]) -> None:
+    """Once per worker: the networks (and switcher) from the bytes the driver sent."""
     import cv2
 
     from models.runtime.perception import load_perception
+    from sim_bridge.jobs import materialise
 
     cv2.setNumThreads(1)
-    _WORKER["perception"] = load_perception(backend, threads=1)
+    folder = materialise(payload["files"])
+    ext = "onnx" if payload["backend"] == "onnx" else "pt"
+    # the novelty statistics, when sent, lie beside DroNet, where load_perception looks
+    _WORKER["perception"] = load_perception(payload["backend"], folder / f"dronet.{ext}", folder / f"covnet.{ext}",
+                                            threads=1)
+    sw = payload.get("switcher")
+    _WORKER["switcher"] = None if sw is None else str(folder / sw)
 
 
-def _job(args: tuple[int, str, str, bool, str | None, float]) -> dict[str, Any]:
+NOVELTY = "novelty.npz"
+
+
+def _job(args: tuple[int, str, str, bool, float]) -> dict[str, Any]:
     from sim_bridge.flights.lockstep_runner import RunConfig, run_lockstep
     from sim_bridge.world.tracks import load_track
 
-    seed, planner, noise, use_filter, switcher, unfamiliar_nu = args
+    seed, planner, noise, use_filter, unfamiliar_nu = args
     r = run_lockstep(load_track(f"random:{seed}"), planner, _WORKER["perception"],
                      RunConfig(seed=seed, noise=noise, use_filter=use_filter, unfamiliar_nu=unfamiliar_nu),
-                     switcher_path=switcher,
+                     switcher_path=_WORKER["switcher"],
                      stop_at_landing=True)  # PX4's descent adds nothing to the score
     return {**r.to_json(with_trace=True), "seed": seed, "planner": planner}
+
+
+def race_payload(backend: str = "onnx", switcher: str | None = None,
+                 weights_dir: str | Path | None = None) -> dict[str, Any]:
+    """What every worker needs, read once here: the networks' files, the novelty statistics, the switcher."""
+    from models.runtime.perception import default_paths
+    from sim_bridge.jobs import bundle_files
+
+    d, c = default_paths(backend, weights_dir)
+    novelty = d.parent / NOVELTY
+    sw_name = None if switcher is None else "switcher" + "".join(Path(switcher).suffixes)
+    files = bundle_files({d.name: d, c.name: c, NOVELTY: novelty if novelty.is_file() else None,
+                          **({sw_name: switcher} if sw_name else {})})
+    return {"backend": backend, "files": files, "switcher": sw_name}
 
 
 def _mean_std(xs: list[float]) -> tuple[float | None, float | None]:
@@ -143,36 +171,52 @@ class RaceBench(Result):
     methods: dict[str, dict[str, Any]]
     runs: list[dict[str, Any]]  # planner, seed, success, lap_time_s, gates_passed, crash, mean_speed_m_s, anatomy
     traces: list[dict[str, Any]] = field(default_factory=list, repr=False)
-    unfamiliar_nu: float = 4.0  # the hold on unfamiliar frames the flights flew with
+    unfamiliar_nu: float = UNFAMILIAR_NU  # the hold on unfamiliar frames the flights flew with
+    executor: str = ""  # where the flights ran (`sim_bridge.jobs.ExecConfig.describe`)
+
+    # Where and how fast it ran: OUT/timing.json, not result.json, which is the same bytes wherever it ran.
+    TIMING = ("wall_time_s", "executor")
 
     def to_json(self) -> dict[str, Any]:
-        return {f.name: plain(getattr(self, f.name)) for f in fields(self) if f.name != "traces"}
+        return {f.name: plain(getattr(self, f.name)) for f in fields(self)
+                if f.name != "traces" and f.name not in self.TIMING}
+
+    def timing(self) -> dict[str, Any]:
+        return {k: getattr(self, k) for k in self.TIMING}
 
 
 VALIDATION_SEED0 = 990_000  # [990,000, 1,000,000): validation races; from 1,000,000: the benchmark
 
 
 def run_bench_race(flights: int, planners: list[str], seed0: int = 1_000_000, noise: str = "paper",
-                   jobs: int = 2, use_filter: bool = True, backend: str = "onnx",
-                   progress: bool = True, switcher: str | None = None, unfamiliar_nu: float = 4.0) -> RaceBench:
+                   jobs: int | ExecConfig = 2, use_filter: bool = True, backend: str = "onnx",
+                   progress: bool = True, switcher: str | None = None, unfamiliar_nu: float = UNFAMILIAR_NU,
+                   store: str | Path | None = None) -> RaceBench:
     """Fly `flights` seeds × `planners` and summarize. The result's `traces` (per flight: planner, seed,
-    success, crash and the per-tick trace) is for the plots only."""
+    success, crash and the per-tick trace) is for the plots only. `jobs`: local processes, or where to run
+    (`sim_bridge.jobs`); `store`: a folder that keeps each finished flight, so a stopped run resumes."""
     from tqdm import tqdm
+
+    from sim_bridge.jobs import JobStore, run_jobs
 
     if seed0 < VALIDATION_SEED0 or (seed0 < 1_000_000 and seed0 + flights > 1_000_000):
         raise ValueError("race seeds are the validation races 990,000–999,999 or the benchmark's from 1,000,000 "
                          "(training data uses the seeds below)")
+    cfg = jobs if isinstance(jobs, ExecConfig) else ExecConfig(jobs=jobs)
     t0 = time.perf_counter()
-    work = [(seed0 + k, p, noise, use_filter, switcher, unfamiliar_nu) for k in range(flights) for p in planners]
+    work = [(f"{p}-{seed0 + k}", (seed0 + k, p, noise, use_filter, unfamiliar_nu))
+            for k in range(flights) for p in planners]
+    payload = race_payload(backend, switcher)
+    js = None if store is None else JobStore(store, {
+        "what": "race", "noise": noise, "filter": use_filter, "unfamiliar_nu": unfamiliar_nu, "backend": backend,
+        "files_sha256": {n: hashlib.sha256(b).hexdigest() for n, b in sorted(payload["files"].items())}})
+    bar = tqdm(total=len(work), unit="flight", desc="race", disable=not progress,
+               mininterval=0.1 if sys.stderr.isatty() else 30.0)
     runs: list[dict[str, Any]] = []
-    ctx = mp.get_context("spawn")
-    with ctx.Pool(jobs, initializer=_init, initargs=(backend,)) as pool:
-        bar = tqdm(total=len(work), unit="flight", desc="race", disable=not progress,
-                   mininterval=0.1 if sys.stderr.isatty() else 30.0)
-        for r in pool.imap_unordered(_job, work, chunksize=1):
-            runs.append(r)
-            bar.update(1)
-        bar.close()
+    for _, r in run_jobs(_job, work, init=_init, payload=payload, cfg=cfg, store=js,
+                         on_done=lambda done, _total: bar.update(done - bar.n)):
+        runs.append(r)
+    bar.close()
     runs.sort(key=lambda r: (r["planner"], r["seed"]))
     by: dict[str, list[dict[str, Any]]] = defaultdict(list)
     for r in runs:
@@ -184,7 +228,8 @@ def run_bench_race(flights: int, planners: list[str], seed0: int = 1_000_000, no
         wall_time_s=round(time.perf_counter() - t0, 1), methods=methods,
         runs=[{k: r.get(k) for k in ("planner", "seed", "success", "lap_time_s", "gates_passed", "crash",
                                      "mean_speed_m_s", "anatomy")} for r in runs],
-        traces=[{k: r.get(k) for k in ("planner", "seed", "success", "crash", "trace")} for r in runs])
+        traces=[{k: r.get(k) for k in ("planner", "seed", "success", "crash", "trace")} for r in runs],
+        executor=cfg.describe())
 
 
 def _pct(x: float | None) -> str:
@@ -203,7 +248,7 @@ def table_md(result: dict[str, Any]) -> str:
     lines = [f"Race benchmark: {result['flights']} paired flights per method, noise `{result['noise']}`, seeds "
              f"{result['seed0']}…, filter {'on' if result['filter'] else 'off'}, "
              + ("no hold on unfamiliar frames" if result.get("unfamiliar_nu", 4.0) >= 1e9
-                else f"hold at novelty ≥ {result.get('unfamiliar_nu', 4.0):g}") + ", wall time "
+                else f"hold at unfamiliarity ≥ {result.get('unfamiliar_nu', 4.0):g}") + ", wall time "
              f"{result.get('wall_time_s', '—')} s", "",
              "| method | success | 95 % CI | paper success | lap time (s) | paper lap time (s) | mean speed (m/s) "
              "| agile share, low σ²_sum | agile share, high σ²_sum | crashes | crash causes |",
@@ -245,7 +290,8 @@ def write_outputs(result: RaceBench, out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
     slim = result.to_json()
     (out / "result.json").write_text(json.dumps(slim, indent=2) + "\n")
-    (out / "table.md").write_text(table_md(slim))
+    (out / "timing.json").write_text(json.dumps(result.timing(), indent=2) + "\n")
+    (out / "table.md").write_text(table_md({**slim, **result.timing()}))
     bench_plots.tradeoff_png([slim], out / "tradeoff.png")
     bench_plots.sigma_timeline_png(result.traces, out / "sigma_timeline.png")
     bench_plots.trajectories_png(result.traces, out / "trajectories.png")
