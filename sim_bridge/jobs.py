@@ -337,9 +337,10 @@ class _Worker:
         return True
 
 
-def ray_session(address: str, jobs: int | None) -> tuple[Any, bool]:
+def ray_session(address: str, jobs: int | None, join: bool = True) -> tuple[Any, bool]:
     """(the ray module, whether this call started Ray and so must shut it down). LOCAL_RAY joins the
-    cluster named by RAY_ADDRESS or made by `ray start` on this machine, else starts one with `jobs` CPUs."""
+    cluster named by RAY_ADDRESS or made by `ray start` on this machine (unless `join` is false), else
+    starts one with `jobs` CPUs."""
     ray = _import_ray()
     if ray.is_initialized():
         return ray, False
@@ -348,6 +349,8 @@ def ray_session(address: str, jobs: int | None) -> tuple[Any, bool]:
         ray.init(address=address, **kw)
         return ray, True
     try:
+        if not join:
+            raise ConnectionError("a Ray of its own")
         ray.init(address="auto", **kw)
     except (ConnectionError, RuntimeError, ValueError):
         # no cluster to join: a local one, small (the object store only holds the payload and results),

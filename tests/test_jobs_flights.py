@@ -9,7 +9,6 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -25,31 +24,31 @@ RACE = ["bench", "race", "--flights", "2", "--planners", "uds,min-acc", "--noise
 WHERE = {"one process": ["--jobs", "1"], "two processes": ["--jobs", "2"], "ray": ["--ray", "--jobs", "2"]}
 
 
-@pytest.fixture(scope="module")
-def local_ray() -> Iterator[None]:
-    """One local Ray of 2 CPUs for the module; the commands find it running and leave it up."""
-    pytest.importorskip("ray")
-    from sim_bridge.jobs import LOCAL_RAY, ray_session
-
-    ray, _ = ray_session(LOCAL_RAY, 2)
-    try:
-        yield
-    finally:
-        ray.shutdown()
-
-
 def _run(args: list[str], capsys: pytest.CaptureFixture[str]) -> None:
     assert main(args) == 0
     capsys.readouterr()
 
 
-def test_outputs_are_the_same_bytes_in_one_process_on_two_and_on_ray(
-        local_ray: None, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    for name, where in WHERE.items():
-        d = tmp_path / name.replace(" ", "_")
-        _run(LABELS + where + ["--out", str(d / "labels")], capsys)
-        _run(FRAMES + where + ["--out", str(d / "frames")], capsys)
-        _run(RACE + where + ["--out", str(d / "race")], capsys)
+def test_outputs_are_the_same_bytes_in_one_process_on_two_and_on_ray_and_a_dead_ray_worker_is_retried(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """One test, so that one local Ray of 2 CPUs serves it all (the commands find it running and leave it)."""
+    pytest.importorskip("ray")
+    from sim_bridge.jobs import LOCAL_RAY, ExecConfig, ray_session, run_jobs
+    from tests.test_jobs import _die_once
+
+    ray, _ = ray_session(LOCAL_RAY, 2, join=False)
+    try:
+        for name, where in WHERE.items():
+            d = tmp_path / name.replace(" ", "_")
+            _run(LABELS + where + ["--out", str(d / "labels")], capsys)
+            _run(FRAMES + where + ["--out", str(d / "frames")], capsys)
+            _run(RACE + where + ["--out", str(d / "race")], capsys)
+        marks = tmp_path / "marks"
+        marks.mkdir()
+        retried = dict(run_jobs(_die_once, [(i, (i, str(marks))) for i in range(5)],
+                                cfg=ExecConfig(jobs=2, ray=LOCAL_RAY)))
+    finally:
+        ray.shutdown()
     files = ["labels/samples.npz", "frames/dronet_val/images.npy", "frames/dronet_val/labels.npz",
              "race/result.json"]
     first = {f: (tmp_path / "one_process" / f).read_bytes() for f in files}
@@ -60,14 +59,8 @@ def test_outputs_are_the_same_bytes_in_one_process_on_two_and_on_ray(
     # the perception set's per-flight store is gone once the set is written; the others stay to resume
     assert not (tmp_path / "ray" / "frames" / "dronet_val" / ".jobs").exists()
     assert len(list((tmp_path / "ray" / "labels" / ".jobs").glob("seed-*.pkl"))) == 3
-
-
-def test_a_ray_worker_that_dies_costs_its_job_one_retry(local_ray: None, tmp_path: Path) -> None:
-    from sim_bridge.jobs import LOCAL_RAY, ExecConfig, run_jobs
-    from tests.test_jobs import _die_once
-
-    out = dict(run_jobs(_die_once, [(i, (i, str(tmp_path))) for i in range(5)], cfg=ExecConfig(jobs=2, ray=LOCAL_RAY)))
-    assert out == {i: i + 100 for i in range(5)} and (tmp_path / "tried-3").exists()
+    # a Ray worker killed by its job: the job ran again on a fresh worker
+    assert retried == {i: i + 100 for i in range(5)} and (marks / "tried-3").exists()
 
 
 def test_a_label_run_killed_midway_resumes_to_the_files_of_an_uninterrupted_run(
