@@ -191,7 +191,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     if args.what == "switcher":
         from models.training.train_switcher import eval_switcher
 
-        sres = eval_switcher(args.data or "data/planner", args.switcher, figure=args.figure)
+        sres = eval_switcher(args.data or "data/planner", args.switcher, figure=args.figure,
+                             held_out=args.held_out_flights)
         if args.card:
             from models.training.switcher_card import write_switcher_card
 
@@ -332,6 +333,8 @@ def add_commands(sub: Any) -> None:
                    "(e.g. the other loss) and report it as covnet_other")
     e.add_argument("--cards", default=None, metavar="DIR", help="perception: write the model cards here")
     e.add_argument("--card", default=None, metavar="DIR", help="switcher: write switcher.md + .card.json here")
+    e.add_argument("--held-out-flights", action="store_true", help="switcher: every flight of DATA is the test "
+                   "split (labels from seeds or a behaviour it never trained on)")
     e.add_argument("--bench-json", default=None, metavar="FILE", help="perception: `uds bench perception` JSON "
                    "for the cards' speed and memory figures")
     e.add_argument("--compare-dronet", default=None, metavar="PT", help="perception: also score this DroNet on "

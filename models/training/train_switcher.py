@@ -264,10 +264,17 @@ def _meta(data_dir: Path) -> list[dict[str, Any]]:
     return metas
 
 
-def eval_switcher(data_dir: str | Path, weights: str | Path, figure: str | Path | None = None) -> SwitcherEval:
+def eval_switcher(data_dir: str | Path, weights: str | Path, figure: str | Path | None = None,
+                  held_out: bool = False) -> SwitcherEval:
+    """The paper's table on the flight split the switcher was trained with; with `held_out`, every flight of
+    DATA is the test split (labels the switcher never trained on: other seeds, another behaviour)."""
     data = load_samples(data_dir)
     w, ckpt = load_switcher(weights)
-    masks = split_by_flight(data["seed"], int(ckpt.get("split_seed", 0)))
+    if held_out:
+        every = np.ones(len(data["seed"]), bool)
+        masks = {"train": ~every, "val": ~every, "test": every}
+    else:
+        masks = split_by_flight(data["seed"], int(ckpt.get("split_seed", 0)))
     x = data["features"].astype(np.float64)
     costs = label_costs(data, str(ckpt.get("label_cost") or "paper"), float(ckpt.get("crash_penalty_s") or 30.0))
     chosen_from = ckpt.get("classes")
@@ -275,7 +282,7 @@ def eval_switcher(data_dir: str | Path, weights: str | Path, figure: str | Path 
     y = np.argmin(np.where(allowed, costs, np.inf), axis=1).astype(np.int64)
     probs = w.probs(x)
     pred = probs.argmax(axis=1)
-    majority = int(np.bincount(y[masks["train"]], minlength=len(SWITCHER_CLASSES)).argmax())
+    majority = int(np.bincount(y[masks["test" if held_out else "train"]], minlength=len(SWITCHER_CLASSES)).argmax())
     result: dict[str, Any] = {}
     for name, m in masks.items():
         result[name] = SplitScore(int(m.sum()), round(float(np.mean(pred[m] == y[m])), 4) if m.any() else None,
