@@ -31,6 +31,7 @@ import json
 import multiprocessing as mp
 import os
 import pickle
+import shutil
 import tempfile
 from collections.abc import Callable, Hashable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -39,6 +40,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+RAY_START_TIMEOUT_S = 300.0
 JOBS_DIR = ".jobs"  # beside a run's outputs: its finished jobs, so a stopped run resumes
 LOCAL_RAY = "local"  # `--ray` without an address: join the cluster `ray start` made here, or start one
 
@@ -105,9 +107,16 @@ def materialise(files: dict[str, bytes]) -> Path:
     digest = hashlib.sha256(b"".join(hashlib.sha256(n.encode() + b"\0" + b).digest()
                                      for n, b in sorted(files.items()))).hexdigest()[:16]
     if digest not in _MATERIALISED:
-        folder = Path(tempfile.mkdtemp(prefix=f"uds-bundle-{digest}-"))
-        for name, data in files.items():
-            (folder / name).write_bytes(data)
+        # one folder per bundle, shared by every worker and run on this machine: written aside, then renamed
+        folder = Path(tempfile.gettempdir()) / f"uds-bundle-{digest}"
+        if not folder.is_dir():
+            tmp = Path(tempfile.mkdtemp(prefix=f"uds-bundle-{digest}-"))
+            for name, data in files.items():
+                (tmp / name).write_bytes(data)
+            try:
+                os.rename(tmp, folder)
+            except OSError:  # another worker was first
+                shutil.rmtree(tmp, ignore_errors=True)
         _MATERIALISED[digest] = folder
     return _MATERIALISED[digest]
 
@@ -194,12 +203,20 @@ def run_jobs(fn: Callable[[Any], Any], jobs: Sequence[Job], *, init: Callable[[A
 
     if on_done is not None and done_count[0]:
         on_done(done_count[0], len(jobs))
+    # In order, a job starts only when it is at most two per worker past the one awaited, so the results
+    # held back (perception flights carry their images) stay a few.
+    position = {k: i for i, (k, _) in enumerate(todo)}
+    awaited = [0]
+
+    def may_start(key: Hashable, workers: int) -> bool:
+        return not ordered or position[key] < awaited[0] + 2 * workers
+
     if cfg.ray is not None:
-        source: Iterator[tuple[Hashable, Any]] = _run_ray(fn, todo, init, payload, cfg, finished, ordered)
+        source: Iterator[tuple[Hashable, Any]] = _run_ray(fn, todo, init, payload, cfg, finished, may_start)
     elif cfg.local_jobs == 1:
         source = _run_inline(fn, todo, init, payload, finished)
     else:
-        source = _run_processes(fn, todo, init, payload, cfg, finished, ordered)
+        source = _run_processes(fn, todo, init, payload, cfg, finished, may_start)
     pending = {k for k, _ in todo}
     if not ordered:
         for k in keys:
@@ -216,6 +233,7 @@ def run_jobs(fn: Callable[[Any], Any], jobs: Sequence[Job], *, init: Callable[[A
                 assert store is not None
                 yield k, store.load(k)
                 continue
+            awaited[0] = position[k]
             while k not in early:
                 got, res = next(source)
                 early[got] = res
@@ -239,19 +257,32 @@ def _run_inline(fn: Callable[[Any], Any], todo: list[Job], init: Callable[[Any],
         yield k, r
 
 
+_INIT_ERROR: list[str] = []  # in a worker process: why its init failed
+
+
+class WorkerInitError(RuntimeError):
+    """Raised by a job in a worker whose init failed (bad weights): not a death, nothing to retry."""
+
+
 def _call_init(init: Callable[[Any], None] | None, payload: Any) -> None:
-    if init is not None:
-        init(payload)
+    # An exception here would break the pool, as a death does; kept, it fails each job with its reason.
+    try:
+        if init is not None:
+            init(payload)
+    except Exception as exc:
+        _INIT_ERROR.append(f"{type(exc).__name__}: {exc}")
 
 
-def _window(cfg_jobs: int, ordered: bool) -> int:
-    return 2 * cfg_jobs if ordered else cfg_jobs  # jobs in flight at once
+def _call(fn: Callable[[Any], Any], args: Any) -> Any:
+    if _INIT_ERROR:
+        raise WorkerInitError(_INIT_ERROR[0])
+    return fn(args)
 
 
 def _run_processes(fn: Callable[[Any], Any], todo: list[Job], init: Callable[[Any], None] | None, payload: Any,
                    cfg: ExecConfig, finished: Callable[[Hashable, Any], None],
-                   ordered: bool) -> Iterator[tuple[Hashable, Any]]:
-    """At most `window` jobs in flight, so that when a worker dies the jobs it may have held are known (those
+                   may_start: Callable[[Hashable, int], bool]) -> Iterator[tuple[Hashable, Any]]:
+    """One job in flight per worker, so that when a worker dies the jobs it may have held are known (those
     in flight). Each of them is tried again alone in a fresh pool, so a second death is its own."""
     if not todo:
         return
@@ -262,7 +293,6 @@ def _run_processes(fn: Callable[[Any], Any], todo: list[Job], init: Callable[[An
     attempts: dict[Hashable, int] = {}
     lost: list[Hashable] = []
     why = ""
-    window = _window(n, ordered)
     while queue or solo:
         pool = ProcessPoolExecutor(n, mp_context=ctx, initializer=_call_init, initargs=(init, payload))
         inflight: dict[Future[Any], Job] = {}
@@ -271,26 +301,35 @@ def _run_processes(fn: Callable[[Any], Any], todo: list[Job], init: Callable[[An
             while queue or solo or inflight:
                 try:
                     source = solo if solo else queue
-                    while source and len(inflight) < (1 if source is solo else window):
-                        fut = pool.submit(fn, source[-1][1])  # popped once submitted, so a refusal keeps it
+                    while source and len(inflight) < (1 if source is solo else n) and may_start(source[-1][0], n):
+                        fut = pool.submit(_call, fn, source[-1][1])  # popped once submitted: a refusal keeps it
                         inflight[fut] = source.pop()
                 except BrokenProcessPool as exc:  # a worker died since the last wait: that job never started
                     broken, why = True, f"a worker process died ({exc})"
                     break
+                if not inflight:  # in order, the job awaited is lost: the rest cannot come
+                    raise JobsFailed(lost, why)
                 done, _ = wait(inflight, return_when=FIRST_COMPLETED)
-                for fut in done:
+                # the jobs that finished before any break first: a death only costs the jobs it interrupted
+                for fut in sorted(done, key=lambda f: f.exception() is not None):
                     job = inflight[fut]
                     try:
                         r = fut.result()
                     except BrokenProcessPool as exc:
                         broken, why = True, f"a worker process died ({exc})"
                         break
+                    except WorkerInitError as exc:
+                        raise ExecutorError(f"a worker failed to start: {exc}") from None
                     except Exception as exc:
                         raise JobError(f"job {job[0]}: {type(exc).__name__}: {exc}") from exc
                     del inflight[fut]
                     finished(job[0], r)
                     yield job[0], r
                 if broken:
+                    for fut in [f for f in inflight if f.done() and f.exception() is None]:
+                        job = inflight.pop(fut)
+                        finished(job[0], fut.result())
+                        yield job[0], fut.result()
                     break
         finally:
             pool.shutdown(wait=not broken, cancel_futures=True)
@@ -348,6 +387,9 @@ def ray_session(address: str, jobs: int | None, join: bool = True) -> tuple[Any,
     if address != LOCAL_RAY:
         ray.init(address=address, **kw)
         return ray, True
+    if os.environ.get("RAY_ADDRESS"):  # named: join it or fail, never a private Ray instead
+        ray.init(**kw)
+        return ray, True
     try:
         if not join:
             raise ConnectionError("a Ray of its own")
@@ -363,24 +405,28 @@ def ray_session(address: str, jobs: int | None, join: bool = True) -> tuple[Any,
 
 def _run_ray(fn: Callable[[Any], Any], todo: list[Job], init: Callable[[Any], None] | None, payload: Any,
              cfg: ExecConfig, finished: Callable[[Hashable, Any], None],
-             ordered: bool) -> Iterator[tuple[Hashable, Any]]:
+             may_start: Callable[[Hashable, int], bool]) -> Iterator[tuple[Hashable, Any]]:
     assert cfg.ray is not None
     if not todo:
         return
     ray, started = ray_session(cfg.ray, cfg.jobs)
-    from ray.exceptions import RayActorError, RayTaskError
+    from ray.exceptions import RayActorError, RayError, RayTaskError
 
     actors: list[Any] = []
     try:
-        n = cfg.jobs or max(1, int(ray.cluster_resources().get("CPU", 1)))
-        n = min(n, len(todo))
+        # no more workers than the cluster has CPUs free: an actor that cannot be placed would wait forever
+        free = max(1, int(ray.available_resources().get("CPU", 1)))
+        n = min(cfg.jobs or free, free, len(todo))
         actor_cls = ray.remote(num_cpus=1, max_restarts=0)(_Worker)
         payload_ref = ray.put(payload)  # once: every actor reads it from the object store
         actors += [actor_cls.remote(init, payload_ref) for _ in range(n)]
         try:
-            ray.get([a.ready.remote() for a in actors])  # an init that fails (bad weights) says so here
+            ray.get([a.ready.remote() for a in actors], timeout=RAY_START_TIMEOUT_S)  # a failing init says so
         except (RayActorError, RayTaskError) as exc:
             raise ExecutorError(f"a Ray worker failed to start: {exc}") from None
+        except ray.exceptions.GetTimeoutError:
+            raise ExecutorError(f"Ray could not start {n} workers in {RAY_START_TIMEOUT_S:g} s (CPUs taken by "
+                                "other work?); try a smaller --jobs") from None
         queue = list(reversed(todo))
         attempts: dict[Hashable, int] = {}
         lost: list[Hashable] = []
@@ -388,15 +434,19 @@ def _run_ray(fn: Callable[[Any], Any], todo: list[Job], init: Callable[[Any], No
         inflight: dict[Any, tuple[Job, Any]] = {}  # ref -> (job, the actor running it); one job per actor
         idle = list(actors)
         while queue or inflight:
-            while queue and idle:
+            while queue and idle and may_start(queue[-1][0], n):
                 actor = idle.pop()
                 job = queue.pop()
                 inflight[actor.run.remote(fn, job[1])] = (job, actor)
+            if not inflight:  # in order, the job awaited is lost: the rest cannot come
+                raise JobsFailed(lost, why)
             ready, _ = ray.wait(list(inflight), num_returns=1)
             job, actor = inflight.pop(ready[0])
             try:
                 r = ray.get(ready[0])
-            except RayActorError as exc:  # the actor (its process or its node) died: a fresh one, one more try
+            except RayTaskError as exc:
+                raise JobError(f"job {job[0]}: {exc.cause if exc.cause is not None else exc}") from exc
+            except RayError as exc:  # the actor, its process or its node died (or ran out of memory)
                 why = f"a Ray worker died ({type(exc).__name__})"
                 attempts[job[0]] = attempts.get(job[0], 0) + 1
                 if attempts[job[0]] > cfg.retries:
@@ -404,12 +454,14 @@ def _run_ray(fn: Callable[[Any], Any], todo: list[Job], init: Callable[[Any], No
                 else:
                     queue.append(job)
                 actors.remove(actor)
+                try:
+                    ray.kill(actor)  # a worker that is unreachable, not dead, would keep its CPU
+                except Exception:  # already gone
+                    pass
                 fresh = actor_cls.remote(init, payload_ref)
                 actors.append(fresh)
                 idle.append(fresh)
                 continue
-            except RayTaskError as exc:
-                raise JobError(f"job {job[0]}: {exc.cause if exc.cause is not None else exc}") from exc
             idle.append(actor)
             finished(job[0], r)
             yield job[0], r

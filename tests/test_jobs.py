@@ -4,6 +4,7 @@ local processes and on Ray; a store that resumes; a dead worker retried once, th
 from __future__ import annotations
 
 import os
+import time
 from pathlib import Path
 from typing import Any
 
@@ -145,3 +146,30 @@ def test_ray_missing_is_one_line(monkeypatch: pytest.MonkeyPatch, capsys: pytest
     assert main(["data", "planner", "--flights", "1", "--ray", "--out", "/nonexistent/x"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--ray needs ray" in err[0] and "uds[cluster]" in err[0]
+
+
+def _bad_init(_payload: Any) -> None:
+    raise ValueError("dronet.onnx: corrupt")
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_a_worker_whose_init_fails_is_one_error_not_a_death_to_retry(jobs: int) -> None:
+    with pytest.raises((ExecutorError, ValueError), match="dronet.onnx: corrupt"):
+        list(run_jobs(_square, [(i, i) for i in range(4)], init=_bad_init, cfg=ExecConfig(jobs=jobs)))
+
+
+def _mark(args: tuple[int, str]) -> int:
+    """Leaves a file saying it ran; job 0 is slow, so the others could run far ahead of it."""
+    i, folder = args
+    if i == 0:
+        time.sleep(1.5)
+    (Path(folder) / f"ran-{i}").write_text("")
+    return i
+
+
+def test_in_order_a_job_starts_at_most_two_per_worker_past_the_one_awaited(tmp_path: Path) -> None:
+    it = run_jobs(_mark, [(i, (i, str(tmp_path))) for i in range(30)], cfg=ExecConfig(jobs=2), ordered=True)
+    assert next(it) == (0, 0)
+    ran = len(list(tmp_path.glob("ran-*")))
+    assert ran <= 2 * 2, f"{ran} jobs ran while the first was awaited"
+    assert [k for k, _ in it] == list(range(1, 30))

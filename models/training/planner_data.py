@@ -96,7 +96,9 @@ def _init(weights_dir: str | Path | None) -> None:
     _WORKER["perception"] = load_perception("onnx", d, c, threads=1)
 
 
-BEHAVIOUR = "behaviour.npz"
+def _behaviour_name(cfg: PlannerDataConfig) -> str:
+    """The behaviour switcher's name in the bundle: its suffix kept (the loader goes by it)."""
+    return "behaviour" + "".join(Path(cfg.behaviour or "x.npz").suffixes)
 
 
 def job_payload(cfg: PlannerDataConfig, weights_dir: str | None = None) -> dict[str, Any]:
@@ -107,7 +109,7 @@ def job_payload(cfg: PlannerDataConfig, weights_dir: str | None = None) -> dict[
     d, c = default_paths("onnx", weights_dir)
     n = d.parent / "novelty.npz"
     files = bundle_files({"dronet.onnx": d, "covnet.onnx": c, "novelty.npz": n if n.is_file() else None,
-                          BEHAVIOUR: cfg.behaviour})
+                          _behaviour_name(cfg): cfg.behaviour})
     return {"files": files, "cfg": cfg}
 
 
@@ -183,7 +185,7 @@ def _init_job(payload: dict[str, Any]) -> None:
     folder = materialise(payload["files"])
     _init(folder)
     cfg: PlannerDataConfig = payload["cfg"]
-    _WORKER["cfg"] = cfg if cfg.behaviour is None else replace(cfg, behaviour=str(folder / BEHAVIOUR))
+    _WORKER["cfg"] = cfg if cfg.behaviour is None else replace(cfg, behaviour=str(folder / _behaviour_name(cfg)))
 
 
 def _write(out_dir: Path, cfg: PlannerDataConfig, parts: dict[int, dict[str, NDArray[Any]]], wall: float,

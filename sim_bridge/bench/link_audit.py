@@ -167,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
             unsafe += bool(a["problems"])
             print(f"seed {a['seed']:3d}  exit {a['exit_code']}  {a['ended']:<16} "
                   f"worst staleness {a['worst_staleness_s']:.3f} s  {'; '.join(a['problems']) or 'safe'}", flush=True)
-    except JOB_ERRORS as exc:
+    except (*JOB_ERRORS, ConnectionError, RuntimeError, ValueError) as exc:  # 1 means an unsafe flight
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(f"{len(faults) - unsafe} of {len(faults)} flights ended safe at {args.loss_pct:g} % packet loss")

@@ -102,6 +102,7 @@ def _init(payload: dict[str, Any]) -> None:
 
 
 NOVELTY = "novelty.npz"
+RACE_JOBS_VERSION = 1  # what a stored race flight holds; a change makes old stores refused, not mixed
 
 
 def _job(args: tuple[int, str, str, bool, float]) -> dict[str, Any]:
@@ -120,13 +121,14 @@ def race_payload(backend: str = "onnx", switcher: str | None = None,
                  weights_dir: str | Path | None = None) -> dict[str, Any]:
     """What every worker needs, read once here: the networks' files, the novelty statistics, the switcher."""
     from models.runtime.perception import default_paths
+    from models.runtime.switcher import default_switcher_path
     from sim_bridge.jobs import bundle_files
 
     d, c = default_paths(backend, weights_dir)
     novelty = d.parent / NOVELTY
-    sw_name = None if switcher is None else "switcher" + "".join(Path(switcher).suffixes)
-    files = bundle_files({d.name: d, c.name: c, NOVELTY: novelty if novelty.is_file() else None,
-                          **({sw_name: switcher} if sw_name else {})})
+    switcher = str(switcher or default_switcher_path())  # the shipped one travels too: one switcher everywhere
+    sw_name = "switcher" + "".join(Path(switcher).suffixes)
+    files = bundle_files({d.name: d, c.name: c, NOVELTY: novelty if novelty.is_file() else None, sw_name: switcher})
     return {"backend": backend, "files": files, "switcher": sw_name}
 
 
@@ -208,7 +210,8 @@ def run_bench_race(flights: int, planners: list[str], seed0: int = 1_000_000, no
             for k in range(flights) for p in planners]
     payload = race_payload(backend, switcher)
     js = None if store is None else JobStore(store, {
-        "what": "race", "noise": noise, "filter": use_filter, "unfamiliar_nu": unfamiliar_nu, "backend": backend,
+        "what": "race", "version": RACE_JOBS_VERSION, "noise": noise, "filter": use_filter,
+        "unfamiliar_nu": unfamiliar_nu, "backend": backend,
         "files_sha256": {n: hashlib.sha256(b).hexdigest() for n, b in sorted(payload["files"].items())}})
     bar = tqdm(total=len(work), unit="flight", desc="race", disable=not progress,
                mininterval=0.1 if sys.stderr.isatty() else 30.0)
