@@ -40,6 +40,14 @@ $B/uds train switcher --data $D2 --out models/weights --seed 0 --objective regre
 mkdir -p models/cards/switcher_eval
 $B/uds eval switcher --data $D2 --switcher models/weights/switcher.pt --json \
    --figure models/cards/switcher_confusion.png --card models/weights | tail -1 > models/cards/switcher_eval/result.json
+# decision by decision, on flights it never trained on (models/cards/switcher_eval/held_out.md)
+$B/uds data planner --flights 40 --seed0 905000 --jobs 2 --fresh --out data/planner_heldout_random
+$B/uds data planner --flights 40 --seed0 905100 --jobs 2 --fresh --behaviour models/weights/switcher.npz --epsilon 0 \
+   --out data/planner_heldout_own
+for d in random own; do
+  $B/uds eval switcher --data data/planner_heldout_$d --switcher models/weights/switcher.pt --held-out-flights --json \
+     | tail -1 > models/cards/switcher_eval/held_out_$d.json
+done
 $B/uds train switcher --data $D --out runs/paper_recipe --seed 0
 cp runs/paper_recipe/switcher.pt models/weights/switcher_paper.pt
 cp runs/paper_recipe/switcher.npz models/weights/switcher_paper.npz
