@@ -123,7 +123,7 @@ def add_jobs_args(sp: argparse.ArgumentParser, what: str = "flights", resumable:
 
     sp.add_argument("--jobs", type=int_in(1, 4096), default=None, metavar="N",
                     help=f"{what} at once: local worker processes (default 2), or Ray workers with --ray "
-                    "(default: every CPU of the cluster)")
+                    "(default: every free CPU of the cluster)")
     sp.add_argument("--workers", dest="jobs", type=int_in(1, 4096), help=argparse.SUPPRESS)  # the old name
     sp.add_argument("--ray", nargs="?", const=LOCAL_RAY, default=None, metavar="ADDRESS",
                     help="run them as Ray tasks: on the cluster at ADDRESS (or `auto`); without one, on the cluster "
