@@ -43,10 +43,6 @@ PARSED_ONLY = {
     "ray start --head --port 6379",
     "ray start --address HEAD_IP:6379",
     "uds data planner --flights 500 --seed0 900000 --ray --out data/planner_r0",
-    "uds data planner --flights 300 --seed0 900500 --ray --behaviour models/cards/dagger/behaviour_r1.npz "
-    "--epsilon 0.25 --out data/planner_r1",
-    "ray job submit --address http://HEAD_IP:8265 -- uds data planner --flights 500 --seed0 900000 --ray "
-    "--out data/planner_r0",
 }
 RUN_LOCKSTEP = {
     "make sim",
@@ -66,8 +62,8 @@ TWO_TERMINALS = (
 )
 
 
-def readme_commands() -> list[str]:
-    text = (ROOT / "README.md").read_text()
+def readme_commands(doc: str = "README.md") -> list[str]:
+    text = (ROOT / doc).read_text()
     out: list[str] = []
     for block in re.findall(r"```sh\n(.*?)```", text, flags=re.S):
         for line in block.splitlines():
@@ -87,6 +83,17 @@ def test_every_readme_command_is_checked_here() -> None:
     known = PARSED_ONLY | RUN_LOCKSTEP | set(TWO_TERMINALS) | set(FIELD_SEQUENCE)
     commands = readme_commands()
     assert set(commands) == known, f"unchecked: {set(commands) - known}; gone: {known - set(commands)}"
+
+
+@pytest.mark.parametrize("command", [c.split(" -- ", 1)[-1] for c in readme_commands("docs/cluster.md")
+                                     if "uds " in c])
+def test_the_cluster_page_commands_parse(command: str) -> None:
+    from app.cli import build_parser
+
+    args = build_parser().parse_args(_uds_argv(command))
+    assert callable(args.func) and args.ray is not None
+    if args.behaviour:
+        assert (ROOT / args.behaviour).is_file()
 
 
 @pytest.mark.parametrize("command", sorted(c for c in PARSED_ONLY if c.startswith("uds ")))
