@@ -99,13 +99,17 @@ def bundle_files(paths: dict[str, str | Path | None]) -> dict[str, bytes]:
     return {name: Path(p).read_bytes() for name, p in paths.items() if p is not None}
 
 
+def files_sha256(files: dict[str, bytes]) -> dict[str, str]:
+    """Each file's sha256, by name: what a bundle holds, for a store's settings and the bundle's folder."""
+    return {name: hashlib.sha256(data).hexdigest() for name, data in sorted(files.items())}
+
+
 _MATERIALISED: dict[str, Path] = {}
 
 
 def materialise(files: dict[str, bytes]) -> Path:
     """Write a bundle to a folder of this worker (once per worker and bundle) and return the folder."""
-    digest = hashlib.sha256(b"".join(hashlib.sha256(n.encode() + b"\0" + b).digest()
-                                     for n, b in sorted(files.items()))).hexdigest()[:16]
+    digest = hashlib.sha256(json.dumps(files_sha256(files)).encode()).hexdigest()[:16]
     if digest not in _MATERIALISED:
         # one folder per bundle, shared by every worker and run on this machine: written aside, then renamed
         folder = Path(tempfile.gettempdir()) / f"uds-bundle-{digest}"

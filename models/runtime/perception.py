@@ -300,6 +300,16 @@ def default_paths(backend: str, weights_dir: str | Path | None = None) -> tuple[
     return w / f"dronet.{ext}", w / f"covnet.{ext}"
 
 
+def perception_files(backend: str, weights_dir: str | Path | None = None) -> dict[str, Path]:
+    """The files `load_perception(backend, weights_dir=…)` reads, by name: DroNet, CovNet and, when present,
+    the novelty statistics; copied into another folder under these names, they load the same from there."""
+    d, c = default_paths(backend, weights_dir)
+    files = {d.name: d, c.name: c}
+    if (d.parent / NOVELTY_FILE).is_file():
+        files[NOVELTY_FILE] = d.parent / NOVELTY_FILE
+    return files
+
+
 def check_meta(meta: PerceptionMeta, dronet_path: str | Path) -> None:
     """The pose normalisation must be 4 finite means and 4 finite positive stds."""
     mean, std = np.asarray(meta.norm_mean, np.float64), np.asarray(meta.norm_std, np.float64)

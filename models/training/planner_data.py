@@ -21,7 +21,6 @@ class flies the committed trajectory, and argmin would label it `min-vel` (the f
 
 from __future__ import annotations
 
-import hashlib
 import json
 import shutil
 import sys
@@ -42,7 +41,7 @@ from models.training.results import PlannerData
 from sim_bridge.flights.branching import DECISION_TICKS, HORIZON_S, RolloutOutcome, rollout_costs
 from sim_bridge.flights.lockstep_runner import RunConfig, flight_config
 from sim_bridge.flights.race import fly_lockstep
-from sim_bridge.jobs import JOBS_DIR, ExecConfig, save_npz
+from sim_bridge.jobs import JOBS_DIR, ExecConfig, JobStore, bundle_files, files_sha256, materialise, run_jobs, save_npz
 from sim_bridge.world.disturbances import PRESETS
 from sim_bridge.world.lockstep_loop import LockstepFlight
 from sim_bridge.world.tracks import random_track
@@ -91,9 +90,7 @@ def _init(weights_dir: str | Path | None) -> None:
     from models.runtime.perception import load_perception
 
     cv2.setNumThreads(1)
-    d = None if weights_dir is None else Path(weights_dir) / "dronet.onnx"
-    c = None if weights_dir is None else Path(weights_dir) / "covnet.onnx"
-    _WORKER["perception"] = load_perception("onnx", d, c, threads=1)
+    _WORKER["perception"] = load_perception("onnx", weights_dir=weights_dir, threads=1)
 
 
 def _behaviour_name(cfg: PlannerDataConfig) -> str:
@@ -103,13 +100,9 @@ def _behaviour_name(cfg: PlannerDataConfig) -> str:
 
 def job_payload(cfg: PlannerDataConfig, weights_dir: str | None = None) -> dict[str, Any]:
     """What every worker needs, read once here: the networks, their novelty statistics, the behaviour switcher."""
-    from models.runtime.perception import default_paths
-    from sim_bridge.jobs import bundle_files
+    from models.runtime.perception import perception_files
 
-    d, c = default_paths("onnx", weights_dir)
-    n = d.parent / "novelty.npz"
-    files = bundle_files({"dronet.onnx": d, "covnet.onnx": c, "novelty.npz": n if n.is_file() else None,
-                          _behaviour_name(cfg): cfg.behaviour})
+    files = bundle_files({**perception_files("onnx", weights_dir), _behaviour_name(cfg): cfg.behaviour})
     return {"files": files, "cfg": cfg}
 
 
@@ -180,7 +173,6 @@ def _job(seed: int) -> dict[str, NDArray[Any]]:
 
 def _init_job(payload: dict[str, Any]) -> None:
     """Once per worker: the networks from the bytes the driver sent (they travel once, not per flight)."""
-    from sim_bridge.jobs import materialise
 
     folder = materialise(payload["files"])
     _init(folder)
@@ -223,7 +215,6 @@ def generate_planner_data(cfg: PlannerDataConfig, out_dir: Path, weights_dir: st
     samples.npz is also flushed every few flights (meta `complete: false`, `flight_seeds` lists them)."""
     from tqdm import tqdm
 
-    from sim_bridge.jobs import JobStore, run_jobs
 
     out_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -233,8 +224,7 @@ def generate_planner_data(cfg: PlannerDataConfig, out_dir: Path, weights_dir: st
         shutil.rmtree(out_dir / JOBS_DIR, ignore_errors=True)
     settings = {k: v for k, v in asdict(cfg).items() if k not in ("flights", "seed0", "behaviour")}
     store = JobStore(out_dir / JOBS_DIR, {"what": "planner labels", "version": DATA_VERSION, **settings,
-                                           "files_sha256": {n: hashlib.sha256(b).hexdigest()
-                                                            for n, b in sorted(payload["files"].items())}})
+                                           "files_sha256": files_sha256(payload["files"])})
     parts: dict[int, dict[str, NDArray[Any]]] = {}
     bar = tqdm(total=len(seeds), unit="flight", desc="planner labels", disable=not progress,
                mininterval=0.1 if sys.stderr.isatty() else 30.0)

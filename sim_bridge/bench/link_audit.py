@@ -128,8 +128,7 @@ _WORKER: dict[str, Perception] = {}
 def _init(payload: dict[str, bytes]) -> None:
     from sim_bridge.jobs import materialise
 
-    folder = materialise(payload)
-    _WORKER["perception"] = load_perception("onnx", folder / "dronet.onnx", folder / "covnet.onnx")
+    _WORKER["perception"] = load_perception("onnx", weights_dir=materialise(payload))
 
 
 def _audit_job(faults: FaultConfig) -> dict[str, object]:
@@ -141,7 +140,7 @@ def _audit_job(faults: FaultConfig) -> dict[str, object]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from models.runtime.perception import default_paths
+    from models.runtime.perception import perception_files
     from sim_bridge.jobs import JOB_ERRORS, LOCAL_RAY, ExecConfig, bundle_files, run_jobs
 
     ap = argparse.ArgumentParser(prog="python -m sim_bridge.bench.link_audit", description=__doc__.splitlines()[0])
@@ -157,13 +156,10 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    d, c = default_paths("onnx")
     unsafe = 0
     try:
         for _, a in run_jobs(_audit_job, [(f.seed, f) for f in faults], init=_init, ordered=True, cfg=cfg,
-                             payload=bundle_files({"dronet.onnx": d, "covnet.onnx": c,
-                                                   "novelty.npz": d.parent / "novelty.npz"
-                                                   if (d.parent / "novelty.npz").is_file() else None})):
+                             payload=bundle_files(perception_files("onnx"))):
             unsafe += bool(a["problems"])
             print(f"seed {a['seed']:3d}  exit {a['exit_code']}  {a['ended']:<16} "
                   f"worst staleness {a['worst_staleness_s']:.3f} s  {'; '.join(a['problems']) or 'safe'}", flush=True)

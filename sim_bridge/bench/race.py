@@ -16,7 +16,6 @@ sigma_timeline.png, trajectories.png). The per-tick traces the plots use stay ou
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import sys
@@ -28,7 +27,7 @@ from typing import Any
 
 from app.core.pipeline import UNFAMILIAR_NU
 from app.core.results import Result, plain
-from sim_bridge.jobs import ExecConfig
+from sim_bridge.jobs import ExecConfig, JobStore, bundle_files, files_sha256, materialise, run_jobs
 
 _WORKER: dict[str, Any] = {}
 
@@ -89,19 +88,14 @@ def _init(payload: dict[str, Any]) -> None:
     import cv2
 
     from models.runtime.perception import load_perception
-    from sim_bridge.jobs import materialise
 
     cv2.setNumThreads(1)
     folder = materialise(payload["files"])
-    ext = "onnx" if payload["backend"] == "onnx" else "pt"
-    # the novelty statistics, when sent, lie beside DroNet, where load_perception looks
-    _WORKER["perception"] = load_perception(payload["backend"], folder / f"dronet.{ext}", folder / f"covnet.{ext}",
-                                            threads=1)
+    _WORKER["perception"] = load_perception(payload["backend"], weights_dir=folder, threads=1)
     sw = payload.get("switcher")
     _WORKER["switcher"] = None if sw is None else str(folder / sw)
 
 
-NOVELTY = "novelty.npz"
 RACE_JOBS_VERSION = 1  # what a stored race flight holds; a change makes old stores refused, not mixed
 
 
@@ -120,15 +114,12 @@ def _job(args: tuple[int, str, str, bool, float]) -> dict[str, Any]:
 def race_payload(backend: str = "onnx", switcher: str | None = None,
                  weights_dir: str | Path | None = None) -> dict[str, Any]:
     """What every worker needs, read once here: the networks' files, the novelty statistics, the switcher."""
-    from models.runtime.perception import default_paths
+    from models.runtime.perception import perception_files
     from models.runtime.switcher import default_switcher_path
-    from sim_bridge.jobs import bundle_files
 
-    d, c = default_paths(backend, weights_dir)
-    novelty = d.parent / NOVELTY
     switcher = str(switcher or default_switcher_path())  # the shipped one travels too: one switcher everywhere
     sw_name = "switcher" + "".join(Path(switcher).suffixes)
-    files = bundle_files({d.name: d, c.name: c, NOVELTY: novelty if novelty.is_file() else None, sw_name: switcher})
+    files = bundle_files({**perception_files(backend, weights_dir), sw_name: switcher})
     return {"backend": backend, "files": files, "switcher": sw_name}
 
 
@@ -199,7 +190,6 @@ def run_bench_race(flights: int, planners: list[str], seed0: int = 1_000_000, no
     (`sim_bridge.jobs`); `store`: a folder that keeps each finished flight, so a stopped run resumes."""
     from tqdm import tqdm
 
-    from sim_bridge.jobs import JobStore, run_jobs
 
     if seed0 < VALIDATION_SEED0 or (seed0 < 1_000_000 and seed0 + flights > 1_000_000):
         raise ValueError("race seeds are the validation races 990,000–999,999 or the benchmark's from 1,000,000 "
@@ -212,7 +202,7 @@ def run_bench_race(flights: int, planners: list[str], seed0: int = 1_000_000, no
     js = None if store is None else JobStore(store, {
         "what": "race", "version": RACE_JOBS_VERSION, "noise": noise, "filter": use_filter,
         "unfamiliar_nu": unfamiliar_nu, "backend": backend,
-        "files_sha256": {n: hashlib.sha256(b).hexdigest() for n, b in sorted(payload["files"].items())}})
+        "files_sha256": files_sha256(payload["files"])})
     bar = tqdm(total=len(work), unit="flight", desc="race", disable=not progress,
                mininterval=0.1 if sys.stderr.isatty() else 30.0)
     runs: list[dict[str, Any]] = []
