@@ -13,7 +13,7 @@ from models.runtime.novelty import FEATURE_DIM, REF_QUANTILE, fit_novelty, load_
 from models.runtime.npz import meta_member
 from models.runtime.version import ModelLoadError
 
-SHA = "ab" * 32
+SHA = SHA
 
 
 def _features(seed: int, n: int = 400) -> np.ndarray:
@@ -79,3 +79,18 @@ def test_the_file_round_trips_and_bad_files_are_refused(tmp_path: Path) -> None:
 def test_too_few_frames_is_an_error() -> None:
     with pytest.raises(ValueError, match="N > d"):
         fit_novelty(_features(0, FEATURE_DIM), SHA)
+
+
+def test_the_holds_statistic_round_trips_and_is_the_score_when_absent(tmp_path: Path) -> None:
+    from dataclasses import replace
+
+    rng = np.random.default_rng(3)
+    clean = rng.normal(size=(400, FEATURE_DIM))
+    every = np.concatenate([clean, rng.normal(scale=4.0, size=(400, FEATURE_DIM))])  # disturbed ones too
+    plain = fit_novelty(clean, SHA)
+    model = replace(plain, hold=fit_novelty(every, SHA))
+    loaded = load_novelty(model.save(tmp_path / "n.npz"), SHA)
+    x = rng.normal(scale=4.0, size=FEATURE_DIM)  # like a disturbed training frame
+    assert loaded.hold is not None and loaded.unfamiliarity(x) == pytest.approx(model.unfamiliarity(x))
+    assert loaded.unfamiliarity(x) < loaded.score(x)  # unlike the clean frames, not unlike all of them
+    assert plain.unfamiliarity(x) == plain.score(x)

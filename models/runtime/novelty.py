@@ -80,15 +80,14 @@ class NoveltyModel:
         tmp = p.with_name(p.name + ".tmp.npz")
         meta: dict[str, object] = {"layer": NOVELTY_LAYER, "dronet_sha256": self.dronet_sha256,
                                    "fit_frames": self.fit_frames, "shrinkage": self.shrinkage}
-        extra: dict[str, Any] = {}
+        arrays: dict[str, Any] = {"mean": self.mean, "scale": self.scale, "precision": self.precision,
+                                  "d2_ref": np.float64(self.d2_ref)}
         if self.hold is not None:
             h = self.hold
             meta["hold_fit_frames"] = h.fit_frames
-            extra = {"hold_mean": h.mean, "hold_scale": h.scale, "hold_precision": h.precision,
-                     "hold_d2_ref": np.float64(h.d2_ref)}
-        arrays: dict[str, Any] = {"mean": self.mean, "scale": self.scale, "precision": self.precision,
-                                  "d2_ref": np.float64(self.d2_ref), "meta_json": meta_member(meta), **extra}
-        np.savez(tmp, **arrays)
+            arrays.update(hold_mean=h.mean, hold_scale=h.scale, hold_precision=h.precision,
+                          hold_d2_ref=np.float64(h.d2_ref))
+        np.savez(tmp, **arrays, meta_json=meta_member(meta))
         tmp.replace(p)
         return p
 
