@@ -13,7 +13,7 @@ from models.runtime.novelty import FEATURE_DIM, REF_QUANTILE, fit_novelty, load_
 from models.runtime.npz import meta_member
 from models.runtime.version import ModelLoadError
 
-SHA = SHA
+SHA = "ab" * 32
 
 
 def _features(seed: int, n: int = 400) -> np.ndarray:
