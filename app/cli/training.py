@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -24,6 +25,18 @@ def _styles(text: str) -> tuple[str, ...]:
     for name in (n for n in text.split(",") if n):
         out.extend(TRAINING_FAMILIES if name == "training" else (name,))
     return tuple(out)
+
+
+def style_weight(text: str) -> tuple[str, float]:
+    """FAMILY=W for --style-weight."""
+    family, sep, value = text.partition("=")
+    try:
+        weight = float(value)
+    except ValueError:
+        weight = math.nan
+    if not sep or not family or not weight > 0 or not math.isfinite(weight):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected FAMILY=W with W > 0, e.g. classic=3")
+    return family, weight
 
 
 def _classes(text: str | None) -> tuple[str, ...] | None:
@@ -125,7 +138,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
                                 batch_size=args.batch_size, lr=args.lr or (3e-4 if args.init else None),
                                 weight_decay=args.weight_decay, threads=args.threads, flip=not args.no_flip,
                                 max_steps=args.max_steps, max_train_frames=args.max_train_frames,
-                                bf16=not args.fp32, no_gate_weight=args.no_gate_weight)
+                                bf16=not args.fp32, no_gate_weight=args.no_gate_weight,
+                                style_weights=tuple(args.style_weight))
         result = train_dronet(Path(args.data), Path(args.out), cfg, resume=args.resume, progress=not args.quiet,
                               init=Path(args.init) if args.init else None)
     else:
@@ -291,6 +305,8 @@ def add_commands(sub: Any) -> None:
     t.add_argument("--no-flip", action="store_true", help="dronet: no horizontal-flip augmentation")
     t.add_argument("--no-gate-weight", type=float, default=3.0, help="dronet: the weight of frames without the "
                    "next gate in the visibility loss (default 3)")
+    t.add_argument("--style-weight", type=style_weight, action="append", default=[], metavar="FAMILY=W",
+                   help="dronet: draw that style family's frames W times as often as the others' (repeatable)")
     t.add_argument("--resume", action="store_true", help="dronet: continue from OUT/dronet_last.pt")
     t.add_argument("--init", default=None, metavar="DRONET.pt", help="dronet: fine-tune this checkpoint (e.g. on "
                    "`uds label recording` data; default 3 epochs at lr 3e-4); then label CovNet and fit the "

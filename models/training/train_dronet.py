@@ -63,6 +63,9 @@ class DronetTrainConfig:
     max_steps: int | None = None
     max_train_frames: int | None = None
     eval_batch: int = 200
+    # (style family, weight): a family's frames are drawn this many times as often as the others' (with
+    # replacement, the epoch's length unchanged); empty = every frame once per epoch
+    style_weights: tuple[tuple[str, float], ...] = ()
 
     @property
     def batch(self) -> int:
@@ -154,6 +157,28 @@ def predict(model: DroNet, norm: PoseNorm, fs: FrameSet, batch: int = 200,
     return pose, prob
 
 
+def frame_styles(fs: FrameSet) -> NDArray[np.str_]:
+    """The style family each frame of fs was rendered in (its flight's seed picks it from the set's styles)."""
+    from models.training.flights import family_of
+
+    families = tuple(fs.meta.get("config", {}).get("styles") or ("classic",))
+    by_seed = {int(s): family_of(int(s), families) for s in np.unique(fs.labels["seed"])}
+    return np.array([by_seed[int(s)] for s in fs.labels["seed"]])
+
+
+def sampling_weights(styles: NDArray[np.str_], style_weights: tuple[tuple[str, float], ...]) -> NDArray[np.float64]:
+    """Per-frame draw probabilities: each frame weighs its family's weight (1 when not named)."""
+    w = np.ones(len(styles))
+    for family, weight in style_weights:
+        if not weight > 0:
+            raise ValueError(f"--style-weight {family}={weight}: the weight must be > 0")
+        if not np.any(styles == family):
+            raise ValueError(f"--style-weight {family}: no training frame is in that style family "
+                             f"(the set has {', '.join(sorted(set(styles.tolist())))})")
+        w[styles == family] = weight
+    return w / w.sum()
+
+
 def evaluate(model: DroNet, norm: PoseNorm, fs: FrameSet, batch: int = 200) -> dict[str, Any]:
     pose, prob = predict(model, norm, fs, batch)
     lab = fs.labels
@@ -176,7 +201,19 @@ def evaluate(model: DroNet, norm: PoseNorm, fs: FrameSet, batch: int = 200) -> d
         "mae_seen": mae_dict(err[reg]),
         "mae_clean_visible_2_10m": mae_dict(err[goal]),
         "mae_disturbed_seen": mae_dict(err[reg & ~clean]),
+        **_by_style(fs, err, goal, reg & ~clean),
     }
+
+
+def _by_style(fs: FrameSet, err: NDArray[np.float64], goal: NDArray[np.bool_],
+              disturbed: NDArray[np.bool_]) -> dict[str, Any]:
+    """r MAE per style family (clean visible 2–10 m; disturbed), for sets drawn in more than one."""
+    styles = frame_styles(fs)
+    families = sorted(set(styles.tolist()))
+    if len(families) < 2:
+        return {}
+    return {"mae_clean_visible_2_10m_by_style": {f: mae_dict(err[goal & (styles == f)])["r_m"] for f in families},
+            "mae_disturbed_seen_by_style": {f: mae_dict(err[disturbed & (styles == f)])["r_m"] for f in families}}
 
 
 def bf16_fast() -> bool:
@@ -207,6 +244,7 @@ def train_dronet(data_dir: Path, out_dir: Path, cfg: DronetTrainConfig = DronetT
     n_train = len(train) if cfg.max_train_frames is None else min(len(train), cfg.max_train_frames)
     norm = pose_norm_from({k: v[:n_train] for k, v in train.labels.items()})
     reg_all, vis_all = masks(train.labels)
+    draw_p = sampling_weights(frame_styles(train)[:n_train], cfg.style_weights) if cfg.style_weights else None
 
     model = DroNet(DronetConfig())
     if init is not None:
@@ -249,7 +287,7 @@ def train_dronet(data_dir: Path, out_dir: Path, cfg: DronetTrainConfig = DronetT
             break
         model.train()
         rng = np.random.default_rng([cfg.seed, epoch])
-        perm = rng.permutation(n_train)
+        perm = rng.permutation(n_train) if draw_p is None else rng.choice(n_train, size=n_train, p=draw_p)
         losses: list[float] = []
         t_ep = time.perf_counter()
         n_ep = 0
