@@ -28,6 +28,7 @@ import numpy as np
 
 from models.training.dataset import GenConfig, generate, load_frames
 from models.training.eval_styles import predict_with_novelty, style_block
+from sim_bridge.jobs import ExecConfig
 
 FRAMES = 4_500  # 5 min at 15 Hz
 VAL_FRAMES = 500
@@ -51,8 +52,10 @@ def run(work: Path, data: Path, held_out: Path, init: Path, seed: int = 0, epoch
     torch.set_num_threads(2)
     t0 = time.perf_counter()
     ft_data = work / "data"
-    generate(GenConfig("dronet", "train", FRAMES, 0, 100_000, 1, 2, ("shapes",)), ft_data / "dronet_train")
-    generate(GenConfig("dronet", "val", VAL_FRAMES, 500_000, 600_000, 1, 2, ("shapes",)), ft_data / "dronet_val")
+    two = ExecConfig(jobs=2)
+    generate(GenConfig("dronet", "train", FRAMES, 0, 100_000, 1, ("shapes",)), ft_data / "dronet_train", jobs=two)
+    generate(GenConfig("dronet", "val", VAL_FRAMES, 500_000, 600_000, 1, ("shapes",)), ft_data / "dronet_val",
+             jobs=two)
     t_data = time.perf_counter() - t0
     tuned = train_dronet(ft_data, work / "weights", DronetTrainConfig(epochs=epochs, seed=seed, lr=3e-4), init=init)
     t_train = time.perf_counter() - t0 - t_data
