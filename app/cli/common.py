@@ -117,6 +117,18 @@ class Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} -h)\n")
 
 
+def name_and_number(text: str, form: str) -> tuple[str, float]:
+    """NAME=NUMBER with a finite number (`form` names it in the error, e.g. NAME=VALUE)."""
+    name, sep, value = text.partition("=")
+    try:
+        number = float(value)
+    except ValueError:
+        number = math.nan
+    if not sep or not name.strip() or not math.isfinite(number):
+        raise argparse.ArgumentTypeError(f"expected {form} with a finite number, got {text[:40]!r}")
+    return name.strip(), number
+
+
 def add_jobs_args(sp: argparse.ArgumentParser, what: str = "flights", resumable: bool = True) -> None:
     """`--jobs N` and `--ray [ADDRESS]`: where independent jobs run (`sim_bridge.jobs`)."""
     from sim_bridge.jobs import LOCAL_RAY

@@ -3,12 +3,22 @@
 from __future__ import annotations
 
 import argparse
-import math
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from app.cli.common import MAX_SEED, NOISE, PILOTS, UserError, emit, float_in, int_in, outputs, weights_switcher
+from app.cli.common import (
+    MAX_SEED,
+    NOISE,
+    PILOTS,
+    UserError,
+    emit,
+    float_in,
+    int_in,
+    name_and_number,
+    outputs,
+    weights_switcher,
+)
 
 
 def _cmd_sim(args: argparse.Namespace) -> int:
@@ -74,14 +84,7 @@ def _sim_mavlink(args: argparse.Namespace) -> int:
 
 
 def _param_assignment(text: str) -> tuple[str, float]:
-    name, sep, value = text.partition("=")
-    try:
-        number = float(value)
-    except ValueError:
-        number = math.nan
-    if not sep or not name.strip() or not math.isfinite(number):
-        raise argparse.ArgumentTypeError(f"expected NAME=VALUE with a finite number, got {text[:40]!r}")
-    return name.strip(), number
+    return name_and_number(text, "NAME=VALUE")
 
 
 def _cmd_sitl(args: argparse.Namespace) -> int:

@@ -7,12 +7,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from app.cli.common import add_jobs_args, emit, exec_config, float_in, need_extra, outputs
+from app.cli.common import add_jobs_args, emit, exec_config, float_in, name_and_number, need_extra, outputs
 
 # ------------------------------------------------------------------------ handlers
 
@@ -28,14 +27,10 @@ def _styles(text: str) -> tuple[str, ...]:
 
 
 def style_weight(text: str) -> tuple[str, float]:
-    """FAMILY=W for --style-weight."""
-    family, sep, value = text.partition("=")
-    try:
-        weight = float(value)
-    except ValueError:
-        weight = math.nan
-    if not sep or not family or not weight > 0 or not math.isfinite(weight):
-        raise argparse.ArgumentTypeError(f"{text!r}: expected FAMILY=W with W > 0, e.g. classic=3")
+    """FAMILY=W for --style-weight, W > 0."""
+    family, weight = name_and_number(text, "FAMILY=W")
+    if not weight > 0:
+        raise argparse.ArgumentTypeError(f"expected FAMILY=W with W > 0, e.g. classic=3, got {text[:40]!r}")
     return family, weight
 
 
