@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from models.training.flights import MAX_SEED, VIS_CODES, FrameRecord, draw_flight, fly
+from models.training.flights import MAX_SEED, VIS_CODES, FrameRecord, draw_flight, family_of, fly
 from models.training.results import PerceptionData
 from sim_bridge.jobs import JOBS_DIR, ExecConfig, JobStore, run_jobs, save_npz
 
@@ -239,6 +239,12 @@ class FrameSet:
 
     def __len__(self) -> int:
         return int(self.images.shape[0])
+
+    def styles(self) -> NDArray[np.str_]:
+        """The style family each frame was rendered in (its flight's seed picks it from the set's styles)."""
+        families = tuple(self.meta.get("config", {}).get("styles") or ("classic",))
+        by_seed = {int(s): family_of(int(s), families) for s in np.unique(self.labels["seed"])}
+        return np.array([by_seed[int(s)] for s in self.labels["seed"]])
 
 
 def _read_meta(path: Path, product: str) -> dict[str, Any]:

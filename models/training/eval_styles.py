@@ -23,7 +23,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from models.training.dataset import FrameSet
-from models.training.flights import family_of
 from models.training.train_dronet import clean_mask, mae_dict, masks, pose_errors, predict_features
 
 BATCH = 200
@@ -37,13 +36,6 @@ GOALS: dict[str, tuple[str, float]] = {
     "gate_frames_said_gate": (">=", 0.99),
     "tick_p99_ms_onnx_1_thread": ("<=", 5.0),
 }
-
-
-def styles_of(fs: FrameSet) -> NDArray[np.str_]:
-    """The style family each frame of fs was rendered in."""
-    families = tuple(fs.meta.get("config", {}).get("styles") or ("classic",))
-    by_seed = {int(s): family_of(int(s), families) for s in np.unique(fs.labels["seed"])}
-    return np.array([by_seed[int(s)] for s in fs.labels["seed"]])
 
 
 def predict_with_novelty(model: Any, norm: Any, fs: FrameSet, novelty: Any | None
@@ -80,7 +72,7 @@ def style_block(fs: FrameSet, pose: NDArray[np.float64], prob: NDArray[np.float6
     clean = clean_mask(lab["levels"])
     r = true[:, 0]
     goal = reg & clean & (lab["vis"] == 0) & (r >= 2.0) & (r <= 10.0)
-    style = styles_of(fs) if style is None else style
+    style = fs.styles() if style is None else style
     out: dict[str, Any] = {}
     for name in sorted(set(style.tolist())):
         m = style == name

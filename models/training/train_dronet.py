@@ -157,15 +157,6 @@ def predict(model: DroNet, norm: PoseNorm, fs: FrameSet, batch: int = 200,
     return pose, prob
 
 
-def frame_styles(fs: FrameSet) -> NDArray[np.str_]:
-    """The style family each frame of fs was rendered in (its flight's seed picks it from the set's styles)."""
-    from models.training.flights import family_of
-
-    families = tuple(fs.meta.get("config", {}).get("styles") or ("classic",))
-    by_seed = {int(s): family_of(int(s), families) for s in np.unique(fs.labels["seed"])}
-    return np.array([by_seed[int(s)] for s in fs.labels["seed"]])
-
-
 def sampling_weights(styles: NDArray[np.str_], style_weights: tuple[tuple[str, float], ...]) -> NDArray[np.float64]:
     """Per-frame draw probabilities: each frame weighs its family's weight (1 when not named)."""
     w = np.ones(len(styles))
@@ -208,7 +199,7 @@ def evaluate(model: DroNet, norm: PoseNorm, fs: FrameSet, batch: int = 200) -> d
 def _by_style(fs: FrameSet, err: NDArray[np.float64], goal: NDArray[np.bool_],
               disturbed: NDArray[np.bool_]) -> dict[str, Any]:
     """r MAE per style family (clean visible 2–10 m; disturbed), for sets drawn in more than one."""
-    styles = frame_styles(fs)
+    styles = fs.styles()
     families = sorted(set(styles.tolist()))
     if len(families) < 2:
         return {}
@@ -244,7 +235,7 @@ def train_dronet(data_dir: Path, out_dir: Path, cfg: DronetTrainConfig = DronetT
     n_train = len(train) if cfg.max_train_frames is None else min(len(train), cfg.max_train_frames)
     norm = pose_norm_from({k: v[:n_train] for k, v in train.labels.items()})
     reg_all, vis_all = masks(train.labels)
-    draw_p = sampling_weights(frame_styles(train)[:n_train], cfg.style_weights) if cfg.style_weights else None
+    draw_p = sampling_weights(train.styles()[:n_train], cfg.style_weights) if cfg.style_weights else None
 
     model = DroNet(DronetConfig())
     if init is not None:
