@@ -80,3 +80,33 @@ def test_a_short_estimate_is_caught_by_seeing_the_gate_ahead() -> None:
     # the drone in front of the gate; the gate, seen ahead, sends the target back to it.
     pipe, done_at, _ = fly(2.5, Strategy.MIN_JERK)
     assert pipe.reverts >= 1 and done_at is not None and done_at > GATE[0]
+
+
+class PhantomPerception(ScriptedPerception):
+    """Sees the real gate accurately; once past it, 'sees' a gate 2.5 m ahead of the drone on every frame
+    (DroNet's false positives on an empty view), which would lead a drone that believed each of them on for ever."""
+
+    def step(self, image_rgb: object) -> PerceptionEstimate:
+        assert self.state is not None
+        if self.state.pos_ned_m[0] <= GATE[0] + 0.2:
+            return super().step(image_rgb)
+        return PerceptionEstimate((2.5, math.pi / 2, 0.0, 0.0), 0.95, (0.01, 1e-4, 1e-4, 1e-4), False)
+
+
+def test_phantoms_beyond_the_last_gate_take_its_pass_back_once_at_most() -> None:
+    perception = PhantomPerception(0.0)
+    pipe = Pipeline(perception, FixedSelector(Strategy.MIN_ACC), [(GATE, 0.0)])  # type: ignore[arg-type]
+    pos, vel, yaw = np.array([0.0, 0.0, -2.0]), np.zeros(3), 0.0
+    dt = 1.0 / 15.0
+    for k in range(15 * 20):
+        t = k * dt
+        state = VehicleState(pos, vel, rot_to_quat(rot_z(yaw)), np.zeros(3))
+        perception.state = state
+        out = pipe.tick(t, IMAGE, state)
+        if pipe.done:
+            break
+        sp = out.setpoint(t + dt)
+        pos, vel, yaw = sp.pos_ned_m.copy(), sp.vel_ned_m_s.copy(), out.trajectory.yaw_rad
+    assert pipe.done, f"led on by phantoms to north {pos[0]:.1f} m"
+    assert pipe.reverts <= 1
+    assert pos[0] < GATE[0] + 8.0, f"done only at north {pos[0]:.1f} m"

@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from app.core.planners import TIME_ALLOCATION, KinematicState, Strategy, pass_speed, plan
+from app.core.planners import TIME_ALLOCATION, KinematicState, Strategy, approach, pass_speed, plan
 
 pos = arrays(np.float64, 3, elements=st.floats(-10, 10))
 vel = arrays(np.float64, 3, elements=st.floats(-3, 3))
@@ -67,6 +67,17 @@ def test_min_jerk_stop_ends_at_rest(p, v, a, g, gyaw) -> None:
     assert np.allclose(end.vel_ned_m_s, 0.0, atol=1e-9) and np.allclose(end.acc_ned_m_s2, 0.0, atol=1e-9)
     exit_pt = g + TIME_ALLOCATION[Strategy.MIN_JERK_STOP].exit_m * np.array([math.cos(gyaw), math.sin(gyaw), 0])
     assert np.allclose(end.pos_ned_m, exit_pt, atol=1e-9)
+
+
+@given(pos, vel, acc, gate, yaws)
+def test_approach_starts_on_the_commanded_state_and_ends_on_the_goal_at_rest(p, v, a, g, yaw) -> None:
+    start = KinematicState(p, v, a)
+    traj = approach(start, g, 0.5, TIME_ALLOCATION[Strategy.SAFE].accel_m_s2, yaw)
+    assert traj.strategy is Strategy.SAFE and traj.yaw_rad == yaw
+    assert matches(traj.sample(0.0), start, 2, 1e-9)
+    end = traj.sample(traj.duration_s)
+    assert np.allclose(end.pos_ned_m, g, atol=1e-9)
+    assert np.allclose(end.vel_ned_m_s, 0.0, atol=1e-9) and np.allclose(end.acc_ned_m_s2, 0.0, atol=1e-9)
 
 
 def test_ruckig_reaches_the_gate_within_limits() -> None:

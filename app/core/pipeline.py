@@ -15,9 +15,10 @@ Rules the paper leaves open (decided as a user flying a real drone would expect)
 - **The last gate is passed, not assumed.** Crossing the last gate's *estimated* plane does not end the
   course: the drone flies on to a point `confirm_beyond_m` beyond it, and the course is done when it
   crosses that point's plane. Should the gate be seen ahead of the drone meanwhile (within
-  `revert_within_m` of the estimate, facing the same way), the estimate was short: the target goes back
-  to the gate, re-estimated from that sighting. Without this a short estimate of the last gate ends the
-  course in front of it.
+  `revert_within_m` of the estimate, facing the same way, and at least `commit_within_m` ahead, where DroNet
+  is still to be believed), the estimate was short: the target goes back to the gate, re-estimated from that
+  sighting. This happens once: a false sighting after the real gate would otherwise lead the drone on from
+  one phantom to the next. Without it a short estimate of the last gate ends the course in front of it.
 - **Commit.** Closer than `commit_within_m` to the estimated centre the gate overflows the view and DroNet's
   errors grow, so the estimate is frozen and the current trajectory flown through the gate unchanged.
   After a pass, a measurement within `previous_gate_m` of the gate just passed is that gate seen again,
@@ -28,6 +29,13 @@ Rules the paper leaves open (decided as a user flying a real drone would expect)
   estimate is flown for `coast_s`; after that, or when the target has never been seen, the strategy is
   `safe` (brake to a hover) with yaw toward the filter's estimate (the prior until a measurement arrives),
   so the camera turns to find the gate. A perception fault (NaN) is treated the same way.
+- **Searching sweeps.** A drone hovering still sees the same frame tick after tick, so a gate DroNet misses
+  from there stays missed for good (it happens: a gate in plain view, P(gate) 0.2–0.4). While searching, the
+  yaw setpoint swings `search_sweep_deg` either side of the bearing to the estimate, one swing per
+  `search_period_s`, starting on the bearing itself: the gate moves across the image and is looked at anew.
+  If a whole swing finds nothing, the drone also creeps toward the estimate at `creep_speed_m_s` (at the
+  estimate's height), stopping `creep_stop_m` short of it, so the gate is seen from nearer as well. It never
+  closes in further on a gate it has not seen.
 - **An unfamiliar scene flies safe.** DroNet's unfamiliarity score ν_all (1 = the 99th percentile of all
   training frames, disturbed ones included) at or above `unfamiliar_nu` says the frame looks like nothing it
   was trained on, so its pose is likely wrong however confident CovNet is: the pose is not used, and the
@@ -50,7 +58,7 @@ import numpy as np
 from app.core.features import WARMUP_VARIANCE, features
 from app.core.frames import FloatArray, quat_to_rot, rot_z, wrap_pi
 from app.core.gate_filter import FilterConfig, GateEstimator, GateMeasurement, measurement
-from app.core.planners import KinematicState, Strategy, Trajectory, plan
+from app.core.planners import TIME_ALLOCATION, KinematicState, Strategy, Trajectory, approach, plan
 
 if TYPE_CHECKING:  # types only: the core never imports the run-time models
     from models.runtime.perception import Perception, PerceptionEstimate
@@ -102,6 +110,10 @@ class PipelineConfig:
     confirm_beyond_m: float = 1.5  # the last gate counts once the drone is this far beyond its estimated plane
     revert_within_m: float = 4.0  # while confirming, a gate seen ahead this close to the estimate is that gate
     unfamiliar_nu: float = UNFAMILIAR_NU  # ν_all at or above this: the pose is unused, the drone holds (docstring)
+    search_sweep_deg: float = 20.0  # searching: the yaw swings this far either side of the estimate's bearing
+    search_period_s: float = 6.0  # ... once per this period (peak rate 2π·A/T ≈ 21 °/s)
+    creep_speed_m_s: float = 0.5  # after a whole swing with nothing seen: creep toward the estimate this fast
+    creep_stop_m: float = 4.0  # ... stopping this far from it (beyond `first_range_min_m`, where sightings count)
     filter: FilterConfig = field(default_factory=FilterConfig)
 
 
@@ -166,6 +178,8 @@ class Pipeline:
         self._prev_side: float | None = None
         self._passed: FloatArray | None = None  # estimated centre of the gate passed last
         self._confirming: tuple[FloatArray, float] | None = None  # the last gate's estimate, plane crossed
+        self._search_since_t: float | None = None  # when the current search began
+        self._last_gate_reverted = False  # the last gate's pass has been taken back once already
         self.reverts = 0
 
     @property
@@ -236,7 +250,8 @@ class Pipeline:
         dist = [float(np.linalg.norm(m.pos_ned_m - p)) for p, _ in self.priors]
         ours = dist[self.target] <= min(dist) + 1e-9
         ahead = float((np.asarray(pos_ned_m) - m.pos_ned_m) @ normal) < -self.config.revert_margin_m
-        return facing and near and ours and ahead
+        believable = float(np.linalg.norm(m.pos_ned_m - np.asarray(pos_ned_m))) >= self.config.commit_within_m
+        return facing and near and ours and ahead and believable and not self._last_gate_reverted
 
     def _revert(self, m: GateMeasurement) -> None:
         self.target -= 1
@@ -292,6 +307,7 @@ class Pipeline:
                     self._prev_side = None
                     self._last_seen_t = t_s
                     self.reverts += 1
+                    self._last_gate_reverted = True
             elif stale and self._still_ahead(m, state.pos_ned_m):
                 self._revert(m)
                 self._last_seen_t = t_s
@@ -312,6 +328,24 @@ class Pipeline:
         reason = TickReason.TRACK if self._last_seen_t == t_s else TickReason.COAST
         return self._emit(t_s, start, chosen, chosen, probs, est, feats, reason)
 
+    def _sweep_rad(self, searching_s: float) -> float:
+        """The yaw offset after searching this long: A·sin(2π·t/T)."""
+        period = self.config.search_period_s
+        if period <= 0.0:
+            return 0.0
+        return math.radians(self.config.search_sweep_deg) * math.sin(2.0 * math.pi * searching_s / period)
+
+    def _creep_goal(self, pos_ned_m: FloatArray, gate_pos_ned_m: FloatArray) -> FloatArray | None:
+        """Where the creep goes: on the line to the estimate, `creep_stop_m` short of it (horizontally), at its
+        height; None when the drone is that close already."""
+        d = np.asarray(gate_pos_ned_m, float) - np.asarray(pos_ned_m, float)
+        horiz = math.hypot(float(d[0]), float(d[1]))
+        if horiz <= self.config.creep_stop_m:
+            return None
+        goal = np.asarray(gate_pos_ned_m, float).copy()
+        goal[:2] -= d[:2] / horiz * self.config.creep_stop_m
+        return goal
+
     def _feats(self, state: VehicleState, rot: FloatArray, est: PerceptionEstimate | None) -> FloatArray:
         gate_pos, gate_yaw = self._gate()
         var = None if est is None or est.var is None or est.fault is not None else est.var
@@ -322,6 +356,17 @@ class Pipeline:
               reason: TickReason) -> TickOutput:
         gate_pos, gate_yaw = self._gate()
         traj = plan(strategy, start, gate_pos, gate_yaw)  # safe: brake and hover, yaw toward the estimate
+        if reason is TickReason.SEARCH:
+            if self._search_since_t is None:
+                self._search_since_t = t_s
+            searching_s = t_s - self._search_since_t
+            yaw = float(wrap_pi(traj.yaw_rad + self._sweep_rad(searching_s)))
+            goal = self._creep_goal(start.pos_ned_m, gate_pos) if searching_s >= self.config.search_period_s \
+                else None
+            traj = replace(traj, yaw_rad=yaw) if goal is None else \
+                approach(start, goal, self.config.creep_speed_m_s, TIME_ALLOCATION[Strategy.SAFE].accel_m_s2, yaw)
+        else:
+            self._search_since_t = None
         self._out = TickOutput(traj, t_s, strategy, chosen, probs, est, feats, self.target, gate_pos, gate_yaw,
                                reason)
         return self._out

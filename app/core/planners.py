@@ -234,6 +234,21 @@ def _safe(start: KinematicState, alloc: Allocation, yaw: float) -> Trajectory:
                                                            t), t),), yaw)
 
 
+def approach(start: KinematicState, goal_ned_m: FloatArray, speed_m_s: float, accel_m_s2: float,
+             yaw_rad: float) -> Trajectory:
+    """A slow move to `goal_ned_m`, ending there at rest: one quintic from the commanded (p, v, a), timed by
+    `segment_time` at `speed_m_s` (so replanning it every tick does not brake midway). A `safe` trajectory:
+    it flies no gate, it only changes the view while searching."""
+    goal = np.asarray(goal_ned_m, dtype=float)
+    to_goal = goal - start.pos_ned_m
+    dist = float(np.linalg.norm(to_goal))
+    v_along = float(start.vel_ned_m_s @ to_goal) / dist if dist > 1e-9 else 0.0
+    t = segment_time(dist, speed_m_s, accel_m_s2, v_along)
+    zero = np.zeros(3)
+    seg = Segment(poly.quintic(start.pos_ned_m, start.vel_ned_m_s, start.acc_ned_m_s2, goal, zero, zero, t), t)
+    return Trajectory(Strategy.SAFE, (seg,), yaw_rad)
+
+
 def _ruckig(start: KinematicState, target: FloatArray, v_target: FloatArray, yaw: float) -> Trajectory:
     from ruckig import InputParameter, Result, Ruckig
     from ruckig import Trajectory as RuckigTrajectory

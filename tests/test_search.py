@@ -1,0 +1,102 @@
+"""Searching for a gate not yet seen: the yaw sweeps about the bearing to the estimate, then the drone creeps
+toward it, stopping short; a gate DroNet misses from the start position is found either way.
+
+A scripted perception stands in for DroNet + CovNet (the subject is the pipeline's search, not the networks):
+it reports the true pose of the gate, visible only where the script says. The drone tracks the pipeline's
+setpoints exactly (a kinematic vehicle, yaw included), so the test is deterministic.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from app.core.frames import gate_pose_body, rot_to_quat, rot_z, wrap_pi
+from app.core.pipeline import FixedSelector, Pipeline, PipelineConfig, TickReason, VehicleState
+from app.core.planners import Strategy
+from models.runtime.perception import PerceptionEstimate
+
+GATE = np.array([12.0, 1.0, -2.0])
+PRIOR = GATE + np.array([0.4, -0.3, 0.1])
+IMAGE = np.zeros((200, 200, 3), np.uint8)
+DT_S = 1.0 / 15.0
+
+# (position, yaw) → does this perception see the gate from there?
+Seen = Callable[[np.ndarray, float], bool]
+
+
+class ScriptedPerception:
+    def __init__(self, seen: Seen) -> None:
+        self.seen = seen
+        self.pos_ned_m = np.zeros(3)
+        self.yaw_rad = 0.0
+
+    def reset(self) -> None:
+        pass
+
+    def step(self, image_rgb: object) -> PerceptionEstimate:
+        r, theta, psi, phi = gate_pose_body(self.pos_ned_m, rot_z(self.yaw_rad), GATE, 0.0)
+        p_gate = 0.95 if self.seen(self.pos_ned_m, self.yaw_rad) else 0.3  # a miss: the gate is there
+        return PerceptionEstimate((r, theta, psi, phi), p_gate, (0.01, 1e-4, 1e-4, 1e-4), False)
+
+
+def bearing_off_rad(pos_ned_m: np.ndarray, yaw_rad: float, target_ned_m: np.ndarray = GATE) -> float:
+    d = target_ned_m - pos_ned_m
+    return float(wrap_pi(yaw_rad - math.atan2(float(d[1]), float(d[0]))))
+
+
+def fly(seen: Seen, seconds: float = 40.0) -> tuple[Pipeline, list[tuple[float, np.ndarray, float, TickReason]]]:
+    """Fly the one-gate course from the origin; returns the pipeline and each tick's (t, pos, yaw, reason)."""
+    perception = ScriptedPerception(seen)
+    pipe = Pipeline(perception, FixedSelector(Strategy.MIN_JERK), [(PRIOR, 0.0)])  # type: ignore[arg-type]
+    pos, vel, yaw = np.array([0.0, 0.0, -2.0]), np.zeros(3), 0.0
+    ticks: list[tuple[float, np.ndarray, float, TickReason]] = []
+    for k in range(int(seconds / DT_S)):
+        t = k * DT_S
+        perception.pos_ned_m, perception.yaw_rad = pos, yaw
+        out = pipe.tick(t, IMAGE, VehicleState(pos, vel, rot_to_quat(rot_z(yaw)), np.zeros(3)))
+        ticks.append((t, pos.copy(), yaw, out.reason))
+        if pipe.done:
+            break
+        sp = out.setpoint(t + DT_S)
+        pos, vel, yaw = sp.pos_ned_m.copy(), sp.vel_ned_m_s.copy(), out.trajectory.yaw_rad
+    return pipe, ticks
+
+
+def test_a_gate_missed_head_on_is_found_by_the_sweep() -> None:
+    # This perception misses the gate while the camera points within 8° of it: hovering and facing it, the
+    # drone would never see it.
+    pipe, ticks = fly(lambda pos, yaw: abs(bearing_off_rad(pos, yaw)) > math.radians(8.0))
+    assert pipe.done, "the gate was never found"
+    first = next(i for i, tk in enumerate(ticks) if tk[3] is not TickReason.SEARCH)
+    assert ticks[first][0] < PipelineConfig().search_period_s, "found only after the sweep gave way to the creep"
+
+
+def test_the_sweep_holds_position_and_stays_within_its_swing() -> None:
+    cfg = PipelineConfig()
+    _, ticks = fly(lambda pos, yaw: False, seconds=cfg.search_period_s - 0.5)
+    assert all(tk[3] is TickReason.SEARCH for tk in ticks)
+    travelled = max(float(np.linalg.norm(tk[1][:2])) for tk in ticks)
+    assert travelled < 0.05, f"drifted {travelled:.3f} m while sweeping in place"
+    offs = [abs(bearing_off_rad(tk[1], tk[2], PRIOR)) for tk in ticks]  # about the estimate: the prior
+    assert max(offs) <= math.radians(cfg.search_sweep_deg) + 1e-6
+    assert max(offs) >= 0.9 * math.radians(cfg.search_sweep_deg), "the yaw did not swing"
+
+
+def test_a_gate_seen_only_from_near_is_found_by_creeping_toward_it() -> None:
+    # Seen only from within 7 m: the start is 12 m away, so only the creep finds it.
+    pipe, ticks = fly(lambda pos, yaw: float(np.linalg.norm(GATE - pos)) < 7.0)
+    assert pipe.done, f"never found; got to {min(float(np.linalg.norm(GATE - tk[1])) for tk in ticks):.2f} m"
+
+
+def test_the_creep_stops_short_of_a_gate_never_seen() -> None:
+    cfg = PipelineConfig()
+    pipe, ticks = fly(lambda pos, yaw: False, seconds=60.0)
+    assert not pipe.done and all(tk[3] is TickReason.SEARCH for tk in ticks)
+    horiz = [math.hypot(*(PRIOR - tk[1])[:2]) for tk in ticks]
+    assert min(horiz) >= cfg.creep_stop_m - 0.05, f"closed to {min(horiz):.2f} m of a gate it never saw"
+    assert horiz[-1] <= cfg.creep_stop_m + 0.2, f"stopped {horiz[-1]:.2f} m away: the creep did not go on"
+    speeds = [float(np.linalg.norm(b[1] - a[1])) / DT_S for a, b in zip(ticks, ticks[1:], strict=False)]
+    assert max(speeds) < 2.0 * cfg.creep_speed_m_s, f"crept at up to {max(speeds):.2f} m/s"
