@@ -21,7 +21,7 @@ from app.cli.common import (
     int_in,
     outputs,
 )
-from app.core.pipeline import UNFAMILIAR_NU
+from app.core.pipeline import MAX_VAR_SUM, UNFAMILIAR_NU
 
 
 def _thread_counts(text: str) -> tuple[int, ...]:
@@ -55,7 +55,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                 shutil.rmtree(store, ignore_errors=True)
         rresult = run_bench_race(args.flights, planners, seed0=args.seed0, noise=args.noise, jobs=exec_config(args),
                                  use_filter=not args.no_filter, progress=not args.quiet,
-                                 switcher=args.switcher, unfamiliar_nu=args.unfamiliar_nu, store=store)
+                                 switcher=args.switcher, unfamiliar_nu=args.unfamiliar_nu, store=store,
+                                 max_var_sum=args.max_var_sum)
         rjson = rresult.to_json()
         print(table_md(rjson), end="", flush=True)
         if args.out:
@@ -122,6 +123,9 @@ def add_commands(sub: Any) -> None:
     b.add_argument("--unfamiliar-nu", type=float_in(1.0, 1e9), default=UNFAMILIAR_NU, metavar="NU",
                    help=f"race: hold on frames whose unfamiliarity is at least NU (1e9: never; default "
                    f"{UNFAMILIAR_NU:g})")
+    b.add_argument("--max-var-sum", type=float_in(0.01, 1e9), default=MAX_VAR_SUM, metavar="S",
+                   help=f"race: leave unused the measurements whose summed variance σ²_sum exceeds S (1e9: never; "
+                   f"default {MAX_VAR_SUM:g})")
     b.add_argument("--switcher", default=None, help="race: switcher checkpoint for uds/threshold (default: shipped)")
     b.add_argument("--quiet", action="store_true")
     outputs(b)

@@ -41,6 +41,12 @@ Rules the paper leaves open (decided as a user flying a real drone would expect)
   was trained on, so its pose is likely wrong however confident CovNet is: the pose is not used, and the
   strategy is `safe` (brake to a hover, yaw toward the estimate) until the frames look familiar again.
   Outside the committed last metres; without novelty statistics the score is absent and the rule is off.
+- **A measurement CovNet calls hopeless is not used.** When the four variances the flight uses (CovNet's,
+  raised by novelty) sum to more than `max_var_sum`, the pose is not fused into the gate estimate: a
+  disturbance that freezes DroNet's output on one wrong pose for a second would otherwise pull the
+  estimate, tick after tick, to that pose however large its variance (the filter takes each measurement
+  as independent noise). The tick counts as not seeing the gate: the last estimate is flown for `coast_s`,
+  then the drone searches. Not during warm-up, when there are no variances yet.
 - **Warming up.** Until CovNet has 12 predictions the features carry `WARMUP_VARIANCE` (maximal uncertainty).
 - **Continuity.** Each plan starts from the previous plan's commanded (p, v, a) at the tick's time, so the
   setpoint stream stays continuous (the first plan starts from the measured state).
@@ -80,6 +86,9 @@ CONFIRM_TOL_M = 0.3
 # ν_all at or above this holds (chosen on the validation split: the smallest of 1.5, 2, 3, 4 at which none
 # of its frames, clean or disturbed, is held; the novelty card gives each)
 UNFAMILIAR_NU = 2.0
+# σ²_sum above this: the measurement is not used (chosen on the validation races: of 2, 4, 8 and never, the
+# highest `heavy` + `paper` success of UDS; the race card gives each)
+MAX_VAR_SUM = 4.0
 
 
 def passage_dir(gate_yaw_rad: float) -> FloatArray:
@@ -110,6 +119,7 @@ class PipelineConfig:
     confirm_beyond_m: float = 1.5  # the last gate counts once the drone is this far beyond its estimated plane
     revert_within_m: float = 4.0  # while confirming, a gate seen ahead this close to the estimate is that gate
     unfamiliar_nu: float = UNFAMILIAR_NU  # ν_all at or above this: the pose is unused, the drone holds (docstring)
+    max_var_sum: float = MAX_VAR_SUM  # σ²_sum above this: the measurement is not used (docstring)
     search_sweep_deg: float = 20.0  # searching: the yaw swings this far either side of the estimate's bearing
     search_period_s: float = 6.0  # ... once per this period (peak rate 2π·A/T ≈ 21 °/s)
     creep_speed_m_s: float = 0.5  # after a whole swing with nothing seen: creep toward the estimate this fast
@@ -292,7 +302,8 @@ class Pipeline:
             self._out = replace(self._out, estimate=est, features=self._feats(state, rot, est),
                                 reason=TickReason.COMMIT)
             return self._out
-        if est is not None and est.gate_visible and not unfamiliar:
+        hopeless = est is not None and est.var is not None and float(sum(est.var)) > self.config.max_var_sum
+        if est is not None and est.gate_visible and not unfamiliar and not hopeless:
             var = est.var if est.var is not None else WARMUP_VARIANCE
             m = measurement(est.pose, var, state.pos_ned_m, rot, self.config.filter.min_var)
             stale = (self._passed is not None and float(np.linalg.norm(m.pos_ned_m - self._passed))

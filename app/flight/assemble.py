@@ -127,7 +127,8 @@ def build_core(cfg: FlyConfig, course: Course, perception: Perception, selector:
         [(g.pos, float(g.yaw_rad)) for g in course.gates] * cfg.course.laps  # laps: the gates again, in order
     perception.reset()
     pipe = Pipeline(perception, selector, gates, PipelineConfig(use_filter=cfg.planner.use_filter,
-                                                                unfamiliar_nu=cfg.planner.unfamiliar_nu))
+                                                                unfamiliar_nu=cfg.planner.unfamiliar_nu,
+                                                                max_var_sum=cfg.planner.max_var_sum))
     return FlightCore(pipe, mission_rules(cfg), limits_for(cfg.safety, course), log,
                       camera_loss_s=cfg.safety.camera_loss_s, freshness=freshness_rules(cfg.safety),
                       abort_switch=StartTrigger.parse(cfg.mission.start))

@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from app.core.files import UserFileError, excerpt, read_user_file, shown_path
-from app.core.pipeline import UNFAMILIAR_NU
+from app.core.pipeline import MAX_VAR_SUM, UNFAMILIAR_NU
 from app.core.planners import SELECTORS
 from app.core.safety import GeofenceKind
 from app.flight.signals import StartTrigger
@@ -109,6 +109,8 @@ class PlannerConfig:
     use_filter: bool = True
     # unfamiliarity ν_all at or above this: the frame is unfamiliar, its pose unused, the drone holds (1e9: never)
     unfamiliar_nu: float = field(default=UNFAMILIAR_NU, metadata=_rng(1.0, 1e9))
+    # σ²_sum (the four variances the flight uses) above this: the measurement is not used (1e9: never)
+    max_var_sum: float = field(default=MAX_VAR_SUM, metadata=_rng(0.01, 1e9))
     tick_hz: float = field(default=15.0, metadata=_rng(1.0, 60.0))  # perception + planning
     setpoint_hz: float = field(default=50.0, metadata=_rng(10.0, 250.0))  # setpoint streamer
 

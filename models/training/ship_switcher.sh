@@ -84,6 +84,14 @@ mkdir -p models/cards/hysteresis
 $B/python -m models.training.hysteresis --margins 0,0.005,0.01,0.02,0.05 --flights 40 --out models/cards/hysteresis/paper.json
 $B/python -m models.training.hysteresis --margins 0,0.005,0.01,0.02,0.05 --flights 20 --noise heavy \
    --out models/cards/hysteresis/heavy.json
+# The rule that leaves unused the measurements CovNet calls hopeless ([planner] max_var_sum): 40 validation
+# races each, `uds` only; the shipped value is the highest summed success (`heavy` + `paper`).
+for S in 1e9 8 4 2; do
+  for n in heavy paper; do
+    $B/uds bench race --flights 40 --seed0 990000 --planners uds --noise $n --jobs 2 --fresh --max-var-sum $S \
+       --out models/cards/max_var_sum/${S}_$n
+  done
+done
 R=models/cards/race
 rm -rf $R && mkdir -p $R
 $B/uds bench race --noise paper --jobs 2 --out $R/paper

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from app.core.pipeline import UNFAMILIAR_NU
+from app.core.pipeline import MAX_VAR_SUM, UNFAMILIAR_NU
 from app.core.results import Result, plain
 from sim_bridge.jobs import ExecConfig, JobStore, bundle_files, files_sha256, materialise, run_jobs
 
@@ -99,13 +99,14 @@ def _init(payload: dict[str, Any]) -> None:
 RACE_JOBS_VERSION = 1  # what a stored race flight holds; a change makes old stores refused, not mixed
 
 
-def _job(args: tuple[int, str, str, bool, float]) -> dict[str, Any]:
+def _job(args: tuple[int, str, str, bool, float, float]) -> dict[str, Any]:
     from sim_bridge.flights.lockstep_runner import RunConfig, run_lockstep
     from sim_bridge.world.tracks import load_track
 
-    seed, planner, noise, use_filter, unfamiliar_nu = args
+    seed, planner, noise, use_filter, unfamiliar_nu, max_var_sum = args
     r = run_lockstep(load_track(f"random:{seed}"), planner, _WORKER["perception"],
-                     RunConfig(seed=seed, noise=noise, use_filter=use_filter, unfamiliar_nu=unfamiliar_nu),
+                     RunConfig(seed=seed, noise=noise, use_filter=use_filter, unfamiliar_nu=unfamiliar_nu,
+                               max_var_sum=max_var_sum),
                      switcher_path=_WORKER["switcher"],
                      stop_at_landing=True)  # PX4's descent adds nothing to the score
     return {**r.to_json(with_trace=True), "seed": seed, "planner": planner}
@@ -165,6 +166,7 @@ class RaceBench(Result):
     runs: list[dict[str, Any]]  # planner, seed, success, lap_time_s, gates_passed, crash, mean_speed_m_s, anatomy
     traces: list[dict[str, Any]] = field(default_factory=list, repr=False)
     unfamiliar_nu: float = UNFAMILIAR_NU  # the hold on unfamiliar frames the flights flew with
+    max_var_sum: float = MAX_VAR_SUM  # measurements with a larger σ²_sum went unused
     executor: str = ""  # where the flights ran (`sim_bridge.jobs.ExecConfig.describe`)
 
     # Where and how fast it ran: OUT/timing.json, not result.json, which is the same bytes wherever it ran.
@@ -184,7 +186,7 @@ VALIDATION_SEED0 = 990_000  # [990,000, 1,000,000): validation races; from 1,000
 def run_bench_race(flights: int, planners: list[str], seed0: int = 1_000_000, noise: str = "paper",
                    jobs: int | ExecConfig = 2, use_filter: bool = True, backend: str = "onnx",
                    progress: bool = True, switcher: str | None = None, unfamiliar_nu: float = UNFAMILIAR_NU,
-                   store: str | Path | None = None) -> RaceBench:
+                   store: str | Path | None = None, max_var_sum: float = MAX_VAR_SUM) -> RaceBench:
     """Fly `flights` seeds × `planners` and summarize. The result's `traces` (per flight: planner, seed,
     success, crash and the per-tick trace) is for the plots only. `jobs`: local processes, or where to run
     (`sim_bridge.jobs`); `store`: a folder that keeps each finished flight, so a stopped run resumes."""
@@ -196,12 +198,12 @@ def run_bench_race(flights: int, planners: list[str], seed0: int = 1_000_000, no
                          "(training data uses the seeds below)")
     cfg = jobs if isinstance(jobs, ExecConfig) else ExecConfig(jobs=jobs)
     t0 = time.perf_counter()
-    work = [(f"{p}-{seed0 + k}", (seed0 + k, p, noise, use_filter, unfamiliar_nu))
+    work = [(f"{p}-{seed0 + k}", (seed0 + k, p, noise, use_filter, unfamiliar_nu, max_var_sum))
             for k in range(flights) for p in planners]
     payload = race_payload(backend, switcher)
     js = None if store is None else JobStore(store, {
         "what": "race", "version": RACE_JOBS_VERSION, "noise": noise, "filter": use_filter,
-        "unfamiliar_nu": unfamiliar_nu, "backend": backend,
+        "unfamiliar_nu": unfamiliar_nu, "max_var_sum": max_var_sum, "backend": backend,
         "files_sha256": files_sha256(payload["files"])})
     bar = tqdm(total=len(work), unit="flight", desc="race", disable=not progress,
                mininterval=0.1 if sys.stderr.isatty() else 30.0)
@@ -218,7 +220,7 @@ def run_bench_race(flights: int, planners: list[str], seed0: int = 1_000_000, no
     methods = {p: {**summarize(by[p]), "agile_share_sigma_quartiles": agile[p]} for p in planners}
     return RaceBench(
         flights=flights, noise=noise, seed0=seed0, filter=use_filter, switcher=switcher, unfamiliar_nu=unfamiliar_nu,
-        wall_time_s=round(time.perf_counter() - t0, 1), methods=methods,
+        max_var_sum=max_var_sum, wall_time_s=round(time.perf_counter() - t0, 1), methods=methods,
         runs=[{k: r.get(k) for k in ("planner", "seed", "success", "lap_time_s", "gates_passed", "crash",
                                      "mean_speed_m_s", "anatomy")} for r in runs],
         traces=[{k: r.get(k) for k in ("planner", "seed", "success", "crash", "trace")} for r in runs],
@@ -241,7 +243,9 @@ def table_md(result: dict[str, Any]) -> str:
     lines = [f"Race benchmark: {result['flights']} paired flights per method, noise `{result['noise']}`, seeds "
              f"{result['seed0']}…, filter {'on' if result['filter'] else 'off'}, "
              + ("no hold on unfamiliar frames" if result.get("unfamiliar_nu", 4.0) >= 1e9
-                else f"hold at unfamiliarity ≥ {result.get('unfamiliar_nu', 4.0):g}") + ", wall time "
+                else f"hold at unfamiliarity ≥ {result.get('unfamiliar_nu', 4.0):g}")
+             + ("" if result.get("max_var_sum", 1e9) >= 1e9
+                else f", measurements with σ²_sum > {result['max_var_sum']:g} unused") + ", wall time "
              f"{result.get('wall_time_s', '—')} s", "",
              "| method | success | 95 % CI | paper success | lap time (s) | paper lap time (s) | mean speed (m/s) "
              "| agile share, low σ²_sum | agile share, high σ²_sum | crashes | crash causes |",

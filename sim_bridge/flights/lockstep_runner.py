@@ -15,7 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from app.core.pipeline import UNFAMILIAR_NU, FixedSelector, Selector
+from app.core.pipeline import MAX_VAR_SUM, UNFAMILIAR_NU, FixedSelector, Selector
 from app.core.planners import SELECTORS, Strategy
 from app.flight.assemble import make_selector as assemble_selector
 from app.flight.config import FlyConfig, parse_config
@@ -35,6 +35,7 @@ class RunConfig:
     time_limit_s: float = 90.0
     style: str = "classic"  # the renderer's style family
     unfamiliar_nu: float = UNFAMILIAR_NU  # the flight's hold on unfamiliar frames ([planner] unfamiliar_nu; 1e9: off)
+    max_var_sum: float = MAX_VAR_SUM  # measurements with a larger σ²_sum are not used ([planner] max_var_sum; 1e9: off)
 
 
 def make_selector(planner: str, switcher_path: str | None = None) -> Selector:
@@ -48,7 +49,8 @@ def make_selector(planner: str, switcher_path: str | None = None) -> Selector:
 def flight_config(planner: str, cfg: RunConfig) -> FlyConfig:
     """The flight program's configuration for a simulated race (everything else at its defaults)."""
     return parse_config({"planner": {"name": planner if planner in SELECTORS else "min-vel",
-                                     "use_filter": cfg.use_filter, "unfamiliar_nu": cfg.unfamiliar_nu},
+                                     "use_filter": cfg.use_filter, "unfamiliar_nu": cfg.unfamiliar_nu,
+                                     "max_var_sum": cfg.max_var_sum},
                          "mission": {"time_limit_s": cfg.time_limit_s}})
 
 
