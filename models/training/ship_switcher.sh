@@ -1,16 +1,20 @@
 #!/bin/bash
 # Usage: models/training/ship_switcher.sh [labels]
 # Everything behind the shipped switcher and the race tables, in order. With `labels`, it also makes the
-# labels (about 55 + 45 min on 2 cores for the five-class rounds, 6 + 36 min for the two-class ones);
-# without, it expects data/planner_r0, data/planner_r1, data/planner2_r0_78 and data/planner2_r2.
+# labels (about 55 + 45 min on 2 cores for the five-class rounds, 6 + 36 min for the two-class ones, 30 min
+# for the third round); without, it expects data/planner_r0, data/planner_r1, data/planner2_r0_78,
+# data/planner2_r2, data/planner4_r0 and data/planner4_r1.
 #   1. DAgger, all five classes labelled: a random behaviour policy (500 flights), a behaviour switcher
 #      trained on them, on-policy labels flown by it (300 flights); the switcher those two rounds give
 #      (time to the gate + 30 s per crash, min-acc or min-jerk) flies the next round
 #      (models/cards/dagger/behaviour_r2.npz: it was the shipped switcher until that round). That round labels
 #      only min-acc and min-jerk (300 flights), beside the first 78 random-policy flights labelled the same
 #      way (the same numbers for those two classes as the five-class run);
-#   2. the shipped switcher (time to the gate + 60 s per crash, each class's cost regressed, min-acc or
-#      min-jerk, on the two-class sets) and the paper's recipe beside it (switcher_paper.*, five classes);
+#   2. the switcher those give (time to the gate + 60 s per crash, each class's cost regressed, min-acc or
+#      min-jerk, on the two-class sets; models/cards/dagger/behaviour_r3.npz) flies the third round, through
+#      the flight loop with the search and the variance rule (250 flights), beside 100 random-policy flights;
+#      the shipped switcher is trained on the third round alone (the same recipe), chosen on 40 validation
+#      races; the paper's recipe beside it (switcher_paper.*, five classes);
 #   3. the variants on the validation races (seeds 990,000…), then the race benchmark (seeds 1,000,000…).
 set -e
 cd "$(dirname "$0")/../.."
@@ -34,11 +38,30 @@ if [ "$1" = labels ]; then
   # round 2 again, two classes (the same numbers for them as data/planner_r1): tried beside, not shipped
   $B/uds data planner --flights 300 --seed0 900500 --jobs 2 --behaviour models/cards/dagger/behaviour_r1.npz \
      --epsilon 0.25 --classes $C --out data/planner2_r1
+  # the third round: the flight as it now flies (searching sweeps and creeps; hopeless measurements unused)
+  $B/uds train switcher --data $D2 --out runs/behaviour_r3 --seed 0 --objective regress --label-cost time \
+     --crash-penalty 60 --classes $C
+  cp runs/behaviour_r3/switcher.npz models/cards/dagger/behaviour_r3.npz
+  $B/uds data planner --flights 250 --seed0 920000 --jobs 2 --behaviour models/cards/dagger/behaviour_r3.npz \
+     --epsilon 0.25 --classes $C --out data/planner4_r1
+  $B/uds data planner --flights 100 --seed0 920500 --jobs 2 --classes $C --out data/planner4_r0
 fi
-$B/uds train switcher --data $D2 --out models/weights --seed 0 --objective regress --label-cost time \
+D3=data/planner4_r1
+$B/uds train switcher --data $D3 --out models/weights --seed 0 --objective regress --label-cost time \
    --crash-penalty 60 --classes $C
+$B/uds train switcher --data data/planner4_r0,$D3 --out runs/sw4_random --seed 0 --objective regress \
+   --label-cost time --crash-penalty 60 --classes $C
+W=models/cards/switcher_variants/r4_validation
+for n in heavy paper; do
+  $B/uds bench race --flights 40 --seed0 990000 --planners uds --noise $n --jobs 2 --fresh \
+     --switcher models/weights/switcher.npz --out $W/round3_$n
+  $B/uds bench race --flights 40 --seed0 990000 --planners uds --noise $n --jobs 2 --fresh \
+     --switcher runs/sw4_random/switcher.npz --out $W/round3_random_$n
+  $B/uds bench race --flights 40 --seed0 990000 --planners uds --noise $n --jobs 2 --fresh \
+     --switcher models/cards/dagger/behaviour_r3.npz --out $W/behaviour_r3_$n
+done
 mkdir -p models/cards/switcher_eval
-$B/uds eval switcher --data $D2 --switcher models/weights/switcher.pt --json \
+$B/uds eval switcher --data $D3 --switcher models/weights/switcher.pt --json \
    --figure models/cards/switcher_confusion.png --card models/weights | tail -1 > models/cards/switcher_eval/result.json
 # decision by decision, on flights it never trained on (models/cards/switcher_eval/held_out.md)
 $B/uds data planner --flights 40 --seed0 905000 --jobs 2 --fresh --out data/planner_heldout_random
@@ -89,7 +112,7 @@ $B/python -m models.training.hysteresis --margins 0,0.005,0.01,0.02,0.05 --fligh
 for S in 1e9 8 4 2; do
   for n in heavy paper; do
     $B/uds bench race --flights 40 --seed0 990000 --planners uds --noise $n --jobs 2 --fresh --max-var-sum $S \
-       --out models/cards/max_var_sum/${S}_$n
+       --switcher models/cards/dagger/behaviour_r3.npz --out models/cards/max_var_sum/${S}_$n
   done
 done
 R=models/cards/race
