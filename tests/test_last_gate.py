@@ -46,11 +46,12 @@ def _yaw(q: np.ndarray) -> float:
     return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
 
-def fly(short_m: float, strategy: Strategy) -> tuple[Pipeline, float | None, list[float]]:
+def fly(short_m: float, strategy: Strategy, perception: ScriptedPerception | None = None,
+        prior_offset_m: tuple[float, float, float] = (0.3, 0.2, 0.0)) -> tuple[Pipeline, float | None, list[float]]:
     """Fly the one-gate course; returns the pipeline, the drone's north when the course was declared
     done (None if never), and the norths flown."""
-    perception = ScriptedPerception(short_m)
-    pipe = Pipeline(perception, FixedSelector(strategy), [(GATE + np.array([0.3, 0.2, 0.0]), 0.0)])  # type: ignore[arg-type]
+    perception = perception or ScriptedPerception(short_m)
+    pipe = Pipeline(perception, FixedSelector(strategy), [(GATE + np.array(prior_offset_m), 0.0)])  # type: ignore[arg-type]
     pos, vel, yaw = np.array([0.0, 0.0, -2.0]), np.zeros(3), 0.0
     norths: list[float] = []
     dt = 1.0 / 15.0
@@ -94,19 +95,7 @@ class PhantomPerception(ScriptedPerception):
 
 
 def test_phantoms_beyond_the_last_gate_take_its_pass_back_once_at_most() -> None:
-    perception = PhantomPerception(0.0)
-    pipe = Pipeline(perception, FixedSelector(Strategy.MIN_ACC), [(GATE, 0.0)])  # type: ignore[arg-type]
-    pos, vel, yaw = np.array([0.0, 0.0, -2.0]), np.zeros(3), 0.0
-    dt = 1.0 / 15.0
-    for k in range(15 * 20):
-        t = k * dt
-        state = VehicleState(pos, vel, rot_to_quat(rot_z(yaw)), np.zeros(3))
-        perception.state = state
-        out = pipe.tick(t, IMAGE, state)
-        if pipe.done:
-            break
-        sp = out.setpoint(t + dt)
-        pos, vel, yaw = sp.pos_ned_m.copy(), sp.vel_ned_m_s.copy(), out.trajectory.yaw_rad
-    assert pipe.done, f"led on by phantoms to north {pos[0]:.1f} m"
+    pipe, done_at, norths = fly(0.0, Strategy.MIN_ACC, PhantomPerception(0.0), prior_offset_m=(0.0, 0.0, 0.0))
+    assert done_at is not None, f"led on by phantoms to north {max(norths):.1f} m"
     assert pipe.reverts <= 1
-    assert pos[0] < GATE[0] + 8.0, f"done only at north {pos[0]:.1f} m"
+    assert done_at < GATE[0] + 8.0, f"done only at north {done_at:.1f} m"

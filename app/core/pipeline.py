@@ -302,7 +302,8 @@ class Pipeline:
             self._out = replace(self._out, estimate=est, features=self._feats(state, rot, est),
                                 reason=TickReason.COMMIT)
             return self._out
-        hopeless = est is not None and est.var is not None and float(sum(est.var)) > self.config.max_var_sum
+        var_sum = est.var_sum if est is not None else None
+        hopeless = var_sum is not None and var_sum > self.config.max_var_sum
         if est is not None and est.gate_visible and not unfamiliar and not hopeless:
             var = est.var if est.var is not None else WARMUP_VARIANCE
             m = measurement(est.pose, var, state.pos_ned_m, rot, self.config.filter.min_var)
