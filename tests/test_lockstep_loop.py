@@ -11,8 +11,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from app.core.pipeline import FixedSelector, TickOutput
-from app.core.planners import Strategy
+from app.core.pipeline import FixedSelector, TickOutput, TickReason
+from app.core.planners import SWITCHER_CLASSES, Strategy
 from app.flight.assemble import build_core
 from app.flight.flight_log import FlightLog
 from models.runtime.perception import Perception, load_perception
@@ -118,3 +118,24 @@ def test_labelling_a_flight_does_not_change_it(perception: Perception) -> None:
     assert plain_ticks == labelled_ticks
     for n, first in firsts:
         assert labelled_ticks[n] == first  # the race's tick n + 1 (0-based n): the rollout's first
+
+
+@pytest.mark.slow
+def test_a_rollout_through_the_gate_after_next_flies_on(perception: Perception) -> None:
+    """`gates_ahead` 2 flies each rollout on through the gate after the target: it ends later, past a second
+    pass, and the one-gate figures from the same pause are as before."""
+    flight, sim = _started_flight(perception, Strategy.MIN_JERK)
+    flight.run_until(lambda: flight.core.last_output is not None and flight.core.last_output.reason is TickReason.TRACK)
+    assert sim.vehicle.gates_passed == 0
+    only = (Strategy.MIN_JERK,)
+    one = rollout_costs(flight, 12.0, classes=only)
+    two = rollout_costs(flight, 12.0, classes=only, gates_ahead=2)
+    again = rollout_costs(flight, 12.0, classes=only)
+    with pytest.raises(ValueError, match="gates_ahead"):
+        rollout_costs(flight, 12.0, classes=only, gates_ahead=0)
+    flight.close()
+    k = SWITCHER_CLASSES.index(Strategy.MIN_JERK)
+    assert one.outcomes[k].value == two.outcomes[k].value == "arrived"
+    assert two.arrival_s[k] > one.arrival_s[k] + 0.5  # the second gate is metres further on
+    assert np.array_equal(one.costs, again.costs, equal_nan=True)
+    assert sim.vehicle.gates_passed == 0  # the flight itself never moved

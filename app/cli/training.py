@@ -54,7 +54,7 @@ def _cmd_data(args: argparse.Namespace) -> int:
         pcfg = PlannerDataConfig(flights=args.flights, seed0=args.seed0,
                                  horizon_s=args.horizon, flight_limit_s=args.flight_limit,
                                  realizations=args.realizations, behaviour=args.behaviour, epsilon=args.epsilon,
-                                 classes=_classes(args.label_classes))
+                                 classes=_classes(args.label_classes), gates_ahead=args.gates_ahead)
         meta = generate_planner_data(pcfg, Path(args.out or "data/planner"), weights_dir=args.weights,
                                      progress=not args.quiet, jobs=exec_config(args), fresh=args.fresh)
         print(f"uds data planner: {meta.samples} samples from {meta.flights} flights in {meta.wall_time_s} s "
@@ -266,6 +266,9 @@ def add_commands(sub: Any) -> None:
     d.add_argument("--flights", type=int, default=400, help="planner: flights to branch (seeds from --seed0)")
     d.add_argument("--seed0", type=int, default=900_000, help="planner: first flight seed (900,000-989,999)")
     d.add_argument("--horizon", type=float, default=2.0, help="planner: rollout horizon in seconds")
+    d.add_argument("--gates-ahead", type=int, default=1, help="planner: a rollout ends after this many gate "
+                   "passes (2: through the gate after the target too, so a pass that leaves the drone badly placed "
+                   "for the next gate is charged with what follows)")
     d.add_argument("--flight-limit", type=float, default=60.0, help="planner: seconds of each behaviour flight")
     d.add_argument("--realizations", type=int, default=1, help="planner: sensor-noise draws per strategy and "
                    "snapshot; > 1 labels by the mean cost")

@@ -12,7 +12,8 @@ are visited and labelled too.
 
 Every `DECISION_TICKS` ticks while the pipeline is tracking a gate, the flight is paused and branched
 (`sim_bridge.flights.branching`): each of the 5 strategies is rolled forward from the same snapshot, with the same
-noise and the same perception, to the target gate (+ `EXIT_S`) or `HORIZON_S`, and costed by the paper's
+noise and the same perception, to the target gate (or through `gates_ahead` gates) (+ `EXIT_S`) or the
+horizon, and costed by the paper's
 L (+ CRASH_PENALTY on a crash or miss). The label is the cheapest strategy; the 17 features are the
 pipeline's at the snapshot (what the switcher sees at run time). Rows keep the flight seed, so splits can be
 made by flight. A snapshot whose 5 costs tie exactly is dropped: one tick before the commit distance every
@@ -64,12 +65,15 @@ class PlannerDataConfig:
     behaviour: str | None = None  # a switcher file: fly it (on-policy data, DAgger); None: random strategies
     epsilon: float = 0.25  # with a behaviour switcher: the share of decision windows flown by a random strategy
     classes: tuple[str, ...] | None = None  # roll out (label) only these classes; the others are NaN
+    gates_ahead: int = 1  # a rollout ends after this many gate passes: 2 charges the next approach too
 
     def __post_init__(self) -> None:
         if self.flights < 1:
             raise ValueError("flights must be ≥ 1")
         if not (PLANNER_SEED0 <= self.seed0 and self.seed0 + self.flights <= PLANNER_SEED_END):
             raise ValueError(f"planner seeds must lie in [{PLANNER_SEED0}, {PLANNER_SEED_END})")
+        if self.gates_ahead < 1:
+            raise ValueError("gates_ahead must be ≥ 1")
         if not 0.0 <= self.epsilon <= 1.0:
             raise ValueError("epsilon must lie in [0, 1]")
         names = [c.value for c in SWITCHER_CLASSES]
@@ -127,7 +131,8 @@ def flight_samples(seed: int, perception: Perception, cfg: PlannerDataConfig) ->
         """At each decision: label the state (branch every class), then choose the next window's strategy."""
         out, sim = flight.core.last_output, flight.sim
         if out is not None and out.reason is TickReason.TRACK and sim.vehicle.gates_passed < len(track.gates):
-            b = rollout_costs(flight, cfg.horizon_s, realizations=cfg.realizations, classes=cfg.strategies)
+            b = rollout_costs(flight, cfg.horizon_s, realizations=cfg.realizations, classes=cfg.strategies,
+                              gates_ahead=cfg.gates_ahead)
             c = b.costs
             # A snapshot one tick before the commit distance flies the committed trajectory whatever the
             # class: all the costs tie and the label says nothing, so it is dropped.

@@ -125,6 +125,8 @@ def _data_command(meta: dict[str, Any], out: str) -> str:
     cmd = f"uds data planner --flights {c['flights']} --seed0 {c['seed0']} --jobs 2"
     if c.get("horizon_s", 2.0) != 2.0:
         cmd += f" --horizon {c['horizon_s']:g}"
+    if c.get("gates_ahead", 1) != 1:
+        cmd += f" --gates-ahead {c['gates_ahead']}"
     if c.get("realizations", 1) != 1:
         cmd += f" --realizations {c['realizations']}"
     if c.get("behaviour"):

@@ -9,13 +9,15 @@ buffer. Each copy resumes `Flight` in the air, so a rollout flies what the race 
 mission's rules, the setpoint limits, telemetry as PX4 reports it). From the paused state each of the 5
 strategies is rolled forward with the same noise and the same perception until the referee
 counts the target gate passed, the flight ends (crash or miss), or `HORIZON_S` runs out; after a pass it
-rolls `EXIT_S` more, so a pass too fast to make the next turn is charged with the crash that follows. Its
-cost is the paper's
+rolls `EXIT_S` more, so a pass too fast to make the next turn is charged with the crash that follows. With
+`gates_ahead` 2 a rollout flies on through the gate after the target too: how a class leaves one gate decides
+how late the next is seen, and the crash that follows is charged to the decision that caused it. Its cost is
+the paper's
 
     L = √(Δx² + Δy² + Δz² + (|Δψ| − π/2)²) · T_arrival  (+ CRASH_PENALTY on a crash or miss)
 
-with Δ between the true target gate and the drone at the end of the rollout and T_arrival the rollout's
-length (`app.core.features.cost`).
+with Δ between the true gate the rollout was flying to when it ended and the drone, and T_arrival the
+rollout's length (`app.core.features.cost`).
 """
 
 from __future__ import annotations
@@ -70,20 +72,22 @@ class Branches:
     dist_m: NDArray[np.float64]
 
 
-def _realization(flight: LockstepFlight, strategy: Strategy, draw: int, gate_index: int, horizon_s: float,
+def _realization(flight: LockstepFlight, strategy: Strategy, draw: int, last_index: int, horizon_s: float,
                  exit_s: float) -> tuple[float, bool, bool, float, float]:
-    """One strategy's rollout from the paused flight: (cost, crashed, arrived, elapsed s, distance left m)."""
-    gate = flight.sim.cfg.track.gates[gate_index]
+    """One strategy's rollout from the paused flight, through gate `last_index`: (cost, crashed, arrived,
+    elapsed s, distance left m)."""
+    gates = flight.sim.cfg.track.gates
     b = flight.branch(FixedSelector(strategy), noise_draw=draw)
     s = b.sim
     t0 = s.t_s
     try:
-        b.run_until(lambda: s.vehicle.outcome is not None or s.vehicle.gates_passed > gate_index
+        b.run_until(lambda: s.vehicle.outcome is not None or s.vehicle.gates_passed > last_index
                     or s.t_s - t0 >= horizon_s - 1e-9)
         elapsed = s.t_s - t0
         st = s.vehicle.state
+        gate = gates[min(s.vehicle.gates_passed, last_index)]  # the gate it was flying to when it stopped
         yaw = rot_to_euler(quat_to_rot(st.quat_wxyz))[2]
-        arrived = s.vehicle.gates_passed > gate_index
+        arrived = s.vehicle.gates_passed > last_index
         dpos = np.zeros(3) if arrived else gate.pos - st.pos_ned_m
         if arrived and s.vehicle.outcome is None and exit_s > 0.0 and not b.done:
             # The exit counts too: a pass too fast to make the next turn ends in a crash just after the gate.
@@ -98,15 +102,19 @@ def _realization(flight: LockstepFlight, strategy: Strategy, draw: int, gate_ind
 
 
 def rollout_costs(flight: LockstepFlight, horizon_s: float, exit_s: float = EXIT_S, realizations: int = 1,
-                  classes: tuple[Strategy, ...] | None = None) -> Branches:
+                  classes: tuple[Strategy, ...] | None = None, gates_ahead: int = 1) -> Branches:
     """Cost of each switcher class from the paused flight's state (mean over `realizations` sensor-noise
     draws, the first being the flight's own); the flight itself is left untouched. Every strategy sees the
     same draws, and each rollout starts from its own copy of the state, so a class's figures do not depend on
     which others are rolled: `classes` rolls only those (the rest are NaN and SKIPPED) and gives the same
-    numbers for them."""
+    numbers for them. A rollout ends after `gates_ahead` gate passes (fewer where the course ends sooner)."""
+    if gates_ahead < 1:
+        raise ValueError("gates_ahead must be ≥ 1")
     gate_index = flight.sim.vehicle.gates_passed
-    if gate_index >= len(flight.sim.cfg.track.gates):
+    n_gates = len(flight.sim.cfg.track.gates)
+    if gate_index >= n_gates:
         raise ValueError("every gate is passed: no rollout to cost")
+    last_index = min(gate_index + gates_ahead, n_gates) - 1
     perception = flight.core.pipeline.perception
     buffer = perception.snapshot()
     n = len(SWITCHER_CLASSES)
@@ -120,7 +128,7 @@ def rollout_costs(flight: LockstepFlight, horizon_s: float, exit_s: float = EXIT
         runs = []
         for r in range(realizations):
             perception.restore(buffer)
-            runs.append(_realization(flight, strategy, r, gate_index, horizon_s, exit_s))
+            runs.append(_realization(flight, strategy, r, last_index, horizon_s, exit_s))
         c, crashed, arrived, elapsed, dist = (np.array(col, float) for col in zip(*runs, strict=True))
         costs[k], crash_frac[k] = float(c.mean()), float(crashed.mean())
         arrival_s[k], dist_m[k] = float(elapsed.mean()), float(dist.mean())
