@@ -2,8 +2,9 @@
 # Usage: models/training/ship_switcher.sh [labels]
 # Everything behind the shipped switcher and the race tables, in order. With `labels`, it also makes the
 # labels (about 55 + 45 min on 2 cores for the five-class rounds, 6 + 36 min for the two-class ones, 30 min
-# for the third round); without, it expects data/planner_r0, data/planner_r1, data/planner2_r0_78,
-# data/planner2_r2, data/planner4_r0 and data/planner4_r1.
+# for the third round, 11 + 17 min for the fourth); without, it expects data/planner_r0, data/planner_r1,
+# data/planner2_r0_78, data/planner2_r2, data/planner4_r0, data/planner4_r1, data/planner5_h5 and
+# data/planner5_g2.
 #   1. DAgger, all five classes labelled: a random behaviour policy (500 flights), a behaviour switcher
 #      trained on them, on-policy labels flown by it (300 flights); the switcher those two rounds give
 #      (time to the gate + 30 s per crash, min-acc or min-jerk) flies the next round
@@ -13,8 +14,10 @@
 #   2. the switcher those give (time to the gate + 60 s per crash, each class's cost regressed, min-acc or
 #      min-jerk, on the two-class sets; models/cards/dagger/behaviour_r3.npz) flies the third round, through
 #      the flight loop with the search and the variance rule (250 flights), beside 100 random-policy flights;
-#      the shipped switcher is trained on the third round alone (the same recipe), chosen on 40 validation
-#      races; the paper's recipe beside it (switcher_paper.*, five classes);
+#      the switcher trained on the third round alone (models/cards/dagger/behaviour_r4.npz) flies the fourth
+#      (250 flights), labelled twice: to the target gate, and on through the gate after it; the shipped
+#      switcher is trained on the second labelling, chosen on 40 validation races; the paper's recipe beside
+#      it (switcher_paper.*, five classes);
 #   3. the variants on the validation races (seeds 990,000…), then the race benchmark (seeds 1,000,000…).
 set -e
 cd "$(dirname "$0")/../.."
@@ -45,28 +48,53 @@ if [ "$1" = labels ]; then
   $B/uds data planner --flights 250 --seed0 920000 --jobs 2 --behaviour models/cards/dagger/behaviour_r3.npz \
      --epsilon 0.25 --classes $C --out data/planner4_r1
   $B/uds data planner --flights 100 --seed0 920500 --jobs 2 --classes $C --out data/planner4_r0
+  # the fourth round, flown by the switcher the third gave: rollouts to the target gate over 5 s, and
+  # through the gate after it over 6 s (the same flights: the same seeds and behaviour)
+  $B/uds train switcher --data data/planner4_r1 --out runs/behaviour_r4 --seed 0 --objective regress \
+     --label-cost time --crash-penalty 60 --classes $C
+  cp runs/behaviour_r4/switcher.npz models/cards/dagger/behaviour_r4.npz
+  $B/uds data planner --flights 250 --seed0 921000 --jobs 2 --horizon 5 --behaviour \
+     models/cards/dagger/behaviour_r4.npz --epsilon 0.25 --classes $C --out data/planner5_h5
+  $B/uds data planner --flights 250 --seed0 921000 --jobs 2 --horizon 6 --gates-ahead 2 --behaviour \
+     models/cards/dagger/behaviour_r4.npz --epsilon 0.25 --classes $C --out data/planner5_g2
 fi
 D3=data/planner4_r1
-$B/uds train switcher --data $D3 --out models/weights --seed 0 --objective regress --label-cost time \
+D5=data/planner5_g2
+$B/uds train switcher --data $D3 --out runs/behaviour_r4 --seed 0 --objective regress --label-cost time \
    --crash-penalty 60 --classes $C
 $B/uds train switcher --data data/planner4_r0,$D3 --out runs/sw4_random --seed 0 --objective regress \
    --label-cost time --crash-penalty 60 --classes $C
 W=models/cards/switcher_variants/r4_validation
 for n in heavy paper; do
   $B/uds bench race --flights 40 --seed0 990000 --planners uds --noise $n --jobs 2 --fresh \
-     --switcher models/weights/switcher.npz --out $W/round3_$n
+     --switcher models/cards/dagger/behaviour_r4.npz --out $W/round3_$n
   $B/uds bench race --flights 40 --seed0 990000 --planners uds --noise $n --jobs 2 --fresh \
      --switcher runs/sw4_random/switcher.npz --out $W/round3_random_$n
   $B/uds bench race --flights 40 --seed0 990000 --planners uds --noise $n --jobs 2 --fresh \
      --switcher models/cards/dagger/behaviour_r3.npz --out $W/behaviour_r3_$n
 done
+# The shipped switcher: the fourth round's labels through the gate after the target, chosen on 40 validation
+# races beside the switcher that flew the round and the 5 s labels to the target gate alone
+$B/uds train switcher --data data/planner5_h5 --out runs/sw_h5 --seed 0 --objective regress --label-cost time \
+   --crash-penalty 60 --classes $C
+$B/uds train switcher --data $D5 --out models/weights --seed 0 --objective regress --label-cost time \
+   --crash-penalty 60 --classes $C
+W=models/cards/switcher_variants/r5_validation
+for n in heavy paper; do
+  for s in shipped:models/cards/dagger/behaviour_r4.npz h5:runs/sw_h5/switcher.npz g2:models/weights/switcher.npz; do
+    $B/uds bench race --flights 40 --seed0 990000 --planners uds --noise $n --jobs 2 --fresh --switcher ${s#*:} \
+       --out $W/${s%%:*}_$n
+  done
+done
 mkdir -p models/cards/switcher_eval
-$B/uds eval switcher --data $D3 --switcher models/weights/switcher.pt --json \
+$B/uds eval switcher --data $D5 --switcher models/weights/switcher.pt --json \
    --figure models/cards/switcher_confusion.png --card models/weights | tail -1 > models/cards/switcher_eval/result.json
-# decision by decision, on flights it never trained on (models/cards/switcher_eval/held_out.md)
-$B/uds data planner --flights 40 --seed0 905000 --jobs 2 --fresh --out data/planner_heldout_random
-$B/uds data planner --flights 40 --seed0 905100 --jobs 2 --fresh --behaviour models/weights/switcher.npz --epsilon 0 \
-   --out data/planner_heldout_own
+# decision by decision, on flights it never trained on, labelled as its own labels were
+# (models/cards/switcher_eval/held_out.md)
+$B/uds data planner --flights 40 --seed0 905000 --jobs 2 --fresh --horizon 6 --gates-ahead 2 \
+   --out data/planner_heldout_random
+$B/uds data planner --flights 40 --seed0 905100 --jobs 2 --fresh --horizon 6 --gates-ahead 2 \
+   --behaviour models/weights/switcher.npz --epsilon 0 --out data/planner_heldout_own
 for d in random own; do
   $B/uds eval switcher --data data/planner_heldout_$d --switcher models/weights/switcher.pt --held-out-flights --json \
      | tail -1 > models/cards/switcher_eval/held_out_$d.json
@@ -124,6 +152,9 @@ $B/uds bench race --planners uds,uds-dwell,threshold --switcher models/weights/s
 $B/uds bench race --planners uds,uds-dwell,threshold --switcher models/weights/switcher_paper.pt --noise heavy \
    --jobs 2 --out $R/heavy_paper_recipe
 $B/python -m sim_bridge.bench.plots tradeoff $R/tradeoff.png $R/paper/result.json $R/heavy/result.json
+# the packages the tables were made with: a flight's figures move a little with opencv, onnxruntime or ruckig
+{ echo "# Python $($B/python -c 'import sys; print(sys.version.split()[0])'), $(uname -m); the packages the race tables here were made with (pip freeze)"
+  $B/pip freeze | grep -v '^-e'; } > $R/environment.txt
 $B/python -m sim_bridge.bench.switch_steps --flights 8 --planners uds,min-acc,min-jerk > models/cards/switch_steps.md
 $B/uds bench planner --seconds 0.5 --out models/cards/bench_planner
 echo FINISH_DONE
