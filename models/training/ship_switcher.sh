@@ -2,9 +2,9 @@
 # Usage: models/training/ship_switcher.sh [labels]
 # Everything behind the shipped switcher and the race tables, in order. With `labels`, it also makes the
 # labels (about 55 + 45 min on 2 cores for the five-class rounds, 6 + 36 min for the two-class ones, 30 min
-# for the third round, 11 + 17 min for the fourth); without, it expects data/planner_r0, data/planner_r1,
-# data/planner2_r0_78, data/planner2_r2, data/planner4_r0, data/planner4_r1, data/planner5_h5 and
-# data/planner5_g2.
+# for the third round, 11 + 17 min for the fourth, 17 min for the fifth); without, it expects
+# data/planner_r0, data/planner_r1, data/planner2_r0_78, data/planner2_r2, data/planner4_r0,
+# data/planner4_r1, data/planner5_h5, data/planner5_g2 and data/planner6_g2.
 #   1. DAgger, all five classes labelled: a random behaviour policy (500 flights), a behaviour switcher
 #      trained on them, on-policy labels flown by it (300 flights); the switcher those two rounds give
 #      (time to the gate + 30 s per crash, min-acc or min-jerk) flies the next round
@@ -15,9 +15,10 @@
 #      min-jerk, on the two-class sets; models/cards/dagger/behaviour_r3.npz) flies the third round, through
 #      the flight loop with the search and the variance rule (250 flights), beside 100 random-policy flights;
 #      the switcher trained on the third round alone (models/cards/dagger/behaviour_r4.npz) flies the fourth
-#      (250 flights), labelled twice: to the target gate, and on through the gate after it; the shipped
-#      switcher is trained on the second labelling, chosen on 40 validation races; the paper's recipe beside
-#      it (switcher_paper.*, five classes);
+#      (250 flights), labelled twice: to the target gate, and on through the gate after it; the switcher
+#      the second labelling gives (behaviour_r5.npz) flies the fifth (250 flights, through two gates); the
+#      shipped switcher is trained on both, each step chosen on 40 validation races; the paper's recipe
+#      beside it (switcher_paper.*, five classes);
 #   3. the variants on the validation races (seeds 990,000…), then the race benchmark (seeds 1,000,000…).
 set -e
 cd "$(dirname "$0")/../.."
@@ -57,9 +58,16 @@ if [ "$1" = labels ]; then
      models/cards/dagger/behaviour_r4.npz --epsilon 0.25 --classes $C --out data/planner5_h5
   $B/uds data planner --flights 250 --seed0 921000 --jobs 2 --horizon 6 --gates-ahead 2 --behaviour \
      models/cards/dagger/behaviour_r4.npz --epsilon 0.25 --classes $C --out data/planner5_g2
+  # the fifth round, flown by the switcher the fourth gave, labelled through the gate after the target
+  $B/uds train switcher --data data/planner5_g2 --out runs/behaviour_r5 --seed 0 --objective regress \
+     --label-cost time --crash-penalty 60 --classes $C
+  cp runs/behaviour_r5/switcher.npz models/cards/dagger/behaviour_r5.npz
+  $B/uds data planner --flights 250 --seed0 922000 --jobs 2 --horizon 6 --gates-ahead 2 --behaviour \
+     models/cards/dagger/behaviour_r5.npz --epsilon 0.25 --classes $C --out data/planner6_g2
 fi
 D3=data/planner4_r1
 D5=data/planner5_g2
+D6=data/planner5_g2,data/planner6_g2
 $B/uds train switcher --data $D3 --out runs/behaviour_r4 --seed 0 --objective regress --label-cost time \
    --crash-penalty 60 --classes $C
 $B/uds train switcher --data data/planner4_r0,$D3 --out runs/sw4_random --seed 0 --objective regress \
@@ -73,21 +81,29 @@ for n in heavy paper; do
   $B/uds bench race --flights 40 --seed0 990000 --planners uds --noise $n --jobs 2 --fresh \
      --switcher models/cards/dagger/behaviour_r3.npz --out $W/behaviour_r3_$n
 done
-# The shipped switcher: the fourth round's labels through the gate after the target, chosen on 40 validation
-# races beside the switcher that flew the round and the 5 s labels to the target gate alone
+# The fourth round's labels through the gate after the target, chosen on 40 validation races beside the
+# switcher that flew the round and the 5 s labels to the target gate alone (behaviour_r5.npz: it flew the
+# fifth round)
 $B/uds train switcher --data data/planner5_h5 --out runs/sw_h5 --seed 0 --objective regress --label-cost time \
    --crash-penalty 60 --classes $C
-$B/uds train switcher --data $D5 --out models/weights --seed 0 --objective regress --label-cost time \
+$B/uds train switcher --data $D5 --out runs/behaviour_r5 --seed 0 --objective regress --label-cost time \
    --crash-penalty 60 --classes $C
 W=models/cards/switcher_variants/r5_validation
 for n in heavy paper; do
-  for s in shipped:models/cards/dagger/behaviour_r4.npz h5:runs/sw_h5/switcher.npz g2:models/weights/switcher.npz; do
+  for s in shipped:models/cards/dagger/behaviour_r4.npz h5:runs/sw_h5/switcher.npz g2:runs/behaviour_r5/switcher.npz; do
     $B/uds bench race --flights 40 --seed0 990000 --planners uds --noise $n --jobs 2 --fresh --switcher ${s#*:} \
        --out $W/${s%%:*}_$n
   done
 done
+# The shipped switcher: the fourth and fifth rounds together, chosen on the same races against the fourth's
+$B/uds train switcher --data $D6 --out models/weights --seed 0 --objective regress --label-cost time \
+   --crash-penalty 60 --classes $C
+for n in heavy paper; do
+  $B/uds bench race --flights 40 --seed0 990000 --planners uds --noise $n --jobs 2 --fresh \
+     --switcher models/weights/switcher.npz --out models/cards/switcher_variants/r6_validation/g2r6_$n
+done
 mkdir -p models/cards/switcher_eval
-$B/uds eval switcher --data $D5 --switcher models/weights/switcher.pt --json \
+$B/uds eval switcher --data $D6 --switcher models/weights/switcher.pt --json \
    --figure models/cards/switcher_confusion.png --card models/weights | tail -1 > models/cards/switcher_eval/result.json
 # decision by decision, on flights it never trained on, labelled as its own labels were
 # (models/cards/switcher_eval/held_out.md)
@@ -147,6 +163,10 @@ R=models/cards/race
 rm -rf $R && mkdir -p $R
 $B/uds bench race --noise paper --jobs 2 --out $R/paper
 $B/uds bench race --noise heavy --jobs 2 --out $R/heavy
+for n in heavy paper; do  # the switcher before the shipped one, on the same courses
+  $B/uds bench race --planners uds --switcher models/cards/dagger/behaviour_r4.npz --noise $n --jobs 2 \
+     --out $R/previous_switcher/$n
+done
 $B/uds bench race --planners uds,uds-dwell,threshold --switcher models/weights/switcher_paper.pt --noise paper \
    --jobs 2 --out $R/paper_recipe
 $B/uds bench race --planners uds,uds-dwell,threshold --switcher models/weights/switcher_paper.pt --noise heavy \
