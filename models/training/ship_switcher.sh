@@ -26,6 +26,12 @@ B=.venv/bin
 D=data/planner_r0,data/planner_r1
 D2=data/planner2_r0_78,data/planner2_r2
 C=min-acc,min-jerk
+# The shipped recipe (time to the gate + 60 s per crash, each class's cost regressed, min-acc or min-jerk)
+train60() { $B/uds train switcher --data "$1" --out "$2" --seed 0 --objective regress --label-cost time \
+  --crash-penalty 60 --classes $C; }
+# A round's behaviour switcher: trained with that recipe, kept in the dagger card (the label flights name it)
+behaviour() { train60 "$2" runs/behaviour_r$1 &&
+  cp runs/behaviour_r$1/switcher.npz models/cards/dagger/behaviour_r$1.npz; }
 if [ "$1" = labels ]; then
   $B/uds data planner --flights 500 --seed0 900000 --jobs 2 --out data/planner_r0
   $B/uds train switcher --data data/planner_r0 --out runs/dagger_b0 --seed 0 --objective regress-l1 \
@@ -43,35 +49,25 @@ if [ "$1" = labels ]; then
   $B/uds data planner --flights 300 --seed0 900500 --jobs 2 --behaviour models/cards/dagger/behaviour_r1.npz \
      --epsilon 0.25 --classes $C --out data/planner2_r1
   # the third round: the flight as it now flies (searching sweeps and creeps; hopeless measurements unused)
-  $B/uds train switcher --data $D2 --out runs/behaviour_r3 --seed 0 --objective regress --label-cost time \
-     --crash-penalty 60 --classes $C
-  cp runs/behaviour_r3/switcher.npz models/cards/dagger/behaviour_r3.npz
+  behaviour 3 $D2
   $B/uds data planner --flights 250 --seed0 920000 --jobs 2 --behaviour models/cards/dagger/behaviour_r3.npz \
      --epsilon 0.25 --classes $C --out data/planner4_r1
   $B/uds data planner --flights 100 --seed0 920500 --jobs 2 --classes $C --out data/planner4_r0
   # the fourth round, flown by the switcher the third gave: rollouts to the target gate over 5 s, and
   # through the gate after it over 6 s (the same flights: the same seeds and behaviour)
-  $B/uds train switcher --data data/planner4_r1 --out runs/behaviour_r4 --seed 0 --objective regress \
-     --label-cost time --crash-penalty 60 --classes $C
-  cp runs/behaviour_r4/switcher.npz models/cards/dagger/behaviour_r4.npz
+  behaviour 4 data/planner4_r1
   $B/uds data planner --flights 250 --seed0 921000 --jobs 2 --horizon 5 --behaviour \
      models/cards/dagger/behaviour_r4.npz --epsilon 0.25 --classes $C --out data/planner5_h5
   $B/uds data planner --flights 250 --seed0 921000 --jobs 2 --horizon 6 --gates-ahead 2 --behaviour \
      models/cards/dagger/behaviour_r4.npz --epsilon 0.25 --classes $C --out data/planner5_g2
   # the fifth round, flown by the switcher the fourth gave, labelled through the gate after the target
-  $B/uds train switcher --data data/planner5_g2 --out runs/behaviour_r5 --seed 0 --objective regress \
-     --label-cost time --crash-penalty 60 --classes $C
-  cp runs/behaviour_r5/switcher.npz models/cards/dagger/behaviour_r5.npz
+  behaviour 5 data/planner5_g2
   $B/uds data planner --flights 250 --seed0 922000 --jobs 2 --horizon 6 --gates-ahead 2 --behaviour \
      models/cards/dagger/behaviour_r5.npz --epsilon 0.25 --classes $C --out data/planner6_g2
 fi
 D3=data/planner4_r1
-D5=data/planner5_g2
 D6=data/planner5_g2,data/planner6_g2
-$B/uds train switcher --data $D3 --out runs/behaviour_r4 --seed 0 --objective regress --label-cost time \
-   --crash-penalty 60 --classes $C
-$B/uds train switcher --data data/planner4_r0,$D3 --out runs/sw4_random --seed 0 --objective regress \
-   --label-cost time --crash-penalty 60 --classes $C
+train60 data/planner4_r0,$D3 runs/sw4_random
 W=models/cards/switcher_variants/r4_validation
 for n in heavy paper; do
   $B/uds bench race --flights 40 --seed0 990000 --planners uds --noise $n --jobs 2 --fresh \
@@ -84,20 +80,16 @@ done
 # The fourth round's labels through the gate after the target, chosen on 40 validation races beside the
 # switcher that flew the round and the 5 s labels to the target gate alone (behaviour_r5.npz: it flew the
 # fifth round)
-$B/uds train switcher --data data/planner5_h5 --out runs/sw_h5 --seed 0 --objective regress --label-cost time \
-   --crash-penalty 60 --classes $C
-$B/uds train switcher --data $D5 --out runs/behaviour_r5 --seed 0 --objective regress --label-cost time \
-   --crash-penalty 60 --classes $C
+train60 data/planner5_h5 runs/sw_h5
 W=models/cards/switcher_variants/r5_validation
 for n in heavy paper; do
-  for s in shipped:models/cards/dagger/behaviour_r4.npz h5:runs/sw_h5/switcher.npz g2:runs/behaviour_r5/switcher.npz; do
+  for s in shipped:models/cards/dagger/behaviour_r4.npz h5:runs/sw_h5/switcher.npz g2:models/cards/dagger/behaviour_r5.npz; do
     $B/uds bench race --flights 40 --seed0 990000 --planners uds --noise $n --jobs 2 --fresh --switcher ${s#*:} \
        --out $W/${s%%:*}_$n
   done
 done
 # The shipped switcher: the fourth and fifth rounds together, chosen on the same races against the fourth's
-$B/uds train switcher --data $D6 --out models/weights --seed 0 --objective regress --label-cost time \
-   --crash-penalty 60 --classes $C
+train60 $D6 models/weights
 for n in heavy paper; do
   $B/uds bench race --flights 40 --seed0 990000 --planners uds --noise $n --jobs 2 --fresh \
      --switcher models/weights/switcher.npz --out models/cards/switcher_variants/r6_validation/g2r6_$n
