@@ -67,6 +67,12 @@ if [ "$1" = labels ]; then
 fi
 D3=data/planner4_r1
 D6=data/planner5_g2,data/planner6_g2
+# what the fourth and fifth rounds' labels say, per preset (models/cards/dagger/label_summary.md)
+L="data/planner5_h5 data/planner5_g2 data/planner6_g2"
+{ printf '# The fourth and fifth label rounds, per disturbance preset\n\n'
+  printf '`python -m models.training.label_summary %s --crash-penalty 60`\n\n' "$L"
+  printf '%s\n\n' "$(cat models/cards/dagger/label_summary_legend.txt)"
+  $B/python -m models.training.label_summary $L --crash-penalty 60; } > models/cards/dagger/label_summary.md
 train60 data/planner4_r0,$D3 runs/sw4_random
 W=models/cards/switcher_variants/r4_validation
 for n in heavy paper; do
