@@ -177,3 +177,59 @@ def test_labels_restricted_to_two_classes_match_the_full_run(tmp_path: Path,
     assert main(["train", "switcher", "--data", str(tmp_path / "two"), "--out", str(tmp_path / "w"), "--epochs",
                  "1", "--objective", "regress", "--label-cost", "time", "--classes", "min-acc,min-jerk",
                  "--quiet"]) == 0
+
+
+def _sample_set(path: Path, seed0: int, flights: int, labelled: tuple[str, ...], rng: np.random.Generator) -> None:
+    """A synthetic `uds data planner` folder: min-jerk-stop is cheapest where feature 16 (σ²_sum) is high,
+    min-acc elsewhere; the classes not in `labelled` have no cost, as with `--classes`."""
+    n = flights * 30
+    x = rng.normal(size=(n, 17))
+    x[:, 16] = np.abs(x[:, 16])  # a variance
+    arrival = np.full((n, 5), 3.0)
+    arrival[:, 1] = np.where(x[:, 16] > 0.7, 6.0, 1.0)  # min-acc
+    arrival[:, 2] = 2.0  # min-jerk
+    arrival[:, 3] = np.where(x[:, 16] > 0.7, 1.5, 4.0)  # min-jerk-stop
+    arrival += rng.normal(scale=0.05, size=arrival.shape)
+    names = [s.value for s in SWITCHER_CLASSES]
+    off = np.array([nm not in labelled for nm in names])
+    arrival[:, off] = np.nan
+    zeros = np.where(off, np.nan, 0.0) + np.zeros((n, 5))
+    path.mkdir()
+    np.savez(path / "samples.npz", seed=np.repeat(np.arange(seed0, seed0 + flights), 30).astype(np.int32),
+             features=x, costs=arrival.copy(), labels=np.nanargmin(arrival, axis=1), arrival_s=arrival,
+             dist_m=zeros, crash_frac=zeros)
+
+
+def test_runs_labelled_with_different_classes_train_one_regression(tmp_path: Path,
+                                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    """Two-class labels joined with three-class ones: each output learns from the samples that have its cost,
+    so the third class is learned from the three-class run alone, and scoring skips the samples without it."""
+    from models.training.train_switcher import _loss
+
+    rng = np.random.default_rng(0)
+    _sample_set(tmp_path / "two", 0, 40, ("min-acc", "min-jerk"), rng)
+    _sample_set(tmp_path / "three", 100, 40, ("min-acc", "min-jerk", "min-jerk-stop"), rng)
+    data = f"{tmp_path / 'two'},{tmp_path / 'three'}"
+    three = ["--classes", "min-acc,min-jerk,min-jerk-stop", "--label-cost", "time", "--seed", "0", "--quiet"]
+    assert main(["train", "switcher", "--data", data, "--out", str(tmp_path / "ce"), *three]) == 2
+    assert "regression objective" in capsys.readouterr().err
+    assert main(["train", "switcher", "--data", data, "--out", str(tmp_path / "w"), "--epochs", "40",
+                 "--objective", "regress", *three]) == 0
+    w, _ = load_switcher(tmp_path / "w" / "switcher.npz")
+    probe = np.abs(np.random.default_rng(1).normal(size=(400, 17)))
+    pick = w.probs(probe).argmax(axis=1)
+    hi, lo = probe[:, 16] > 1.2, probe[:, 16] < 0.2
+    assert np.mean(pick[hi] == 3) > 0.9 and np.mean(pick[lo] == 1) > 0.9
+    capsys.readouterr()
+    assert main(["eval", "switcher", "--data", data, "--switcher", str(tmp_path / "w" / "switcher.pt"),
+                 "--json"]) == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert 0 < res["test"]["size"] <= 8 * 30  # the test flights of the three-class run only
+    assert all(np.isfinite(v) for v in res["test_mean_cost"].values())
+    assert res["test_mean_cost"]["uds"] < min(res["test_mean_cost"][c] for c in ("min-acc", "min-jerk-stop"))
+    # On fully labelled samples the masked loss is the plain one.
+    logits, costs = torch.randn(8, 5), torch.rand(8, 5)
+    allowed = torch.tensor([False, True, True, True, False])
+    plain = _loss(logits, None, costs, "regress", allowed)
+    masked = _loss(logits, None, costs, "regress", allowed, allowed.expand(8, 5))
+    assert torch.allclose(plain, masked)

@@ -120,11 +120,22 @@ TIME_SCALE = 10.0  # label cost "time": ~1–5 s, a crash adds tens of seconds
 MASKED_LOGIT = -1.0e4  # a class left out by `classes`: its output bias gets this, so it never wins the argmax
 
 
-def _loss(logits: Any, labels: Any, costs_scaled: Any, objective: str, allowed: Any = None) -> Any:
+def _loss(logits: Any, labels: Any, costs_scaled: Any, objective: str, allowed: Any = None,
+          labelled: Any = None) -> Any:
     """ce: cross-entropy on the cheapest class (paper); cost: E_p[cost] = Σ_k softmax(z)_k c_k, which weighs
-    a class by what choosing it costs (a rare crash counts 1000×, an argmin label counts it once)."""
+    a class by what choosing it costs (a rare crash counts 1000×, an argmin label counts it once).
+
+    `labelled` (regression only): a per-sample, per-class mask, for data joined from runs labelled with
+    different `--classes`; each output learns from the samples that have its cost, and no others."""
     import torch
 
+    if labelled is not None and objective in ("regress", "regress-l1"):
+        if objective == "regress":
+            err = (logits + costs_scaled) ** 2
+        else:
+            err = torch.nn.functional.smooth_l1_loss(logits, -costs_scaled, beta=0.1, reduction="none")
+        w = labelled.to(err.dtype)
+        return (err * w).sum() / w.sum().clamp(min=1.0)
     if allowed is not None and objective in ("regress", "regress-l1"):
         logits, costs_scaled = logits[:, allowed], costs_scaled[:, allowed]
     elif allowed is not None:
@@ -174,26 +185,36 @@ def train_switcher(data_dir: Path, out_dir: Path, cfg: SwitcherTrainConfig = Swi
     scale = COST_SCALE if cfg.label_cost == "paper" else TIME_SCALE
     names = [c.value for c in SWITCHER_CLASSES]
     allowed_np = np.array([cfg.classes is None or n in cfg.classes for n in names])
-    unlabelled = [n for k, n in enumerate(names) if allowed_np[k] and np.isnan(costs[:, k]).any()]
+    has = ~np.isnan(costs) & allowed_np  # the (sample, class) costs there are
+    regress = cfg.objective in ("regress", "regress-l1")
+    unlabelled = [n for k, n in enumerate(names) if allowed_np[k] and not (has[:, k].any() if regress
+                                                                           else has[:, k].all())]
     if unlabelled:
         raise DataError(f"{data_dir}: no labels for {', '.join(unlabelled)} (the data was made with --classes); "
-                        f"train with --classes restricted to the labelled ones")
-    y = np.argmin(np.where(allowed_np, costs, np.inf), axis=1).astype(np.int64)
+                        f"train with --classes restricted to the labelled ones"
+                        + ("" if regress else ", or with a regression objective, which can join runs "
+                           "labelled with different classes"))
+    partial = not has[:, allowed_np].all()  # some samples lack some classes: masked regression
+    full = has[:, allowed_np].all(axis=1)  # the samples with every allowed class, for the scores below
+    y = np.argmin(np.where(has, costs, np.inf), axis=1).astype(np.int64)
     mean = x[masks["train"]].mean(axis=0)
     std = np.maximum(x[masks["train"]].std(axis=0), 1e-6)
     xn = torch.from_numpy(((x - mean) / std).astype(np.float32))
     yt = torch.from_numpy(y)
-    ct = torch.from_numpy((np.where(allowed_np, costs, 0.0) / scale).astype(np.float32))  # masked: weight 0
+    ct = torch.from_numpy((np.where(has, costs, 0.0) / scale).astype(np.float32))  # masked: weight 0
     allowed = None if cfg.classes is None else torch.from_numpy(allowed_np)
+    lab = torch.from_numpy(has) if partial else None
     model = build_mlp()
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     tr_idx = np.flatnonzero(masks["train"])
     va_idx = np.flatnonzero(masks["val"]) if masks["val"].any() else tr_idx
+    if partial and full[va_idx].any():  # scored where every class it may pick has a cost
+        va_idx = va_idx[full[va_idx]]
     out_dir.mkdir(parents=True, exist_ok=True)
     log = out_dir / "switcher_log.jsonl"
     log.unlink(missing_ok=True)
     best, step, t0 = math.inf, 0, time.perf_counter()
-    threshold = tune_threshold(x[va_idx], np.where(allowed_np, costs, np.inf))
+    threshold = tune_threshold(x[va_idx], np.where(has, costs, np.inf))
     epochs_done, last_val = 0, None
     for epoch in range(cfg.epochs):
         model.train()
@@ -202,7 +223,8 @@ def train_switcher(data_dir: Path, out_dir: Path, cfg: SwitcherTrainConfig = Swi
             if cfg.max_steps is not None and step >= cfg.max_steps:
                 break
             idx = torch.from_numpy(perm[b:b + cfg.batch_size])
-            loss = _loss(model(xn[idx]), yt[idx], ct[idx], cfg.objective, allowed)
+            loss = _loss(model(xn[idx]), yt[idx], ct[idx], cfg.objective, allowed,
+                         None if lab is None else lab[idx])
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -210,7 +232,8 @@ def train_switcher(data_dir: Path, out_dir: Path, cfg: SwitcherTrainConfig = Swi
         model.eval()
         with torch.no_grad():
             logits = model(xn[va_idx])
-            vl = float(_loss(logits, yt[va_idx], ct[va_idx], cfg.objective, allowed))
+            vl = float(_loss(logits, yt[va_idx], ct[va_idx], cfg.objective, allowed,
+                             None if lab is None else lab[va_idx]))
             if allowed is not None:
                 logits = logits.masked_fill(~allowed, MASKED_LOGIT)
             va = float((logits.argmax(1) == yt[va_idx]).float().mean())
@@ -279,7 +302,10 @@ def eval_switcher(data_dir: str | Path, weights: str | Path, figure: str | Path 
     costs = label_costs(data, str(ckpt.get("label_cost") or "paper"), float(ckpt.get("crash_penalty_s") or 30.0))
     chosen_from = ckpt.get("classes")
     allowed = np.array([not chosen_from or s.value in chosen_from for s in SWITCHER_CLASSES])
-    y = np.argmin(np.where(allowed, costs, np.inf), axis=1).astype(np.int64)
+    # Data joined from runs labelled with different classes: scored on the samples with every class it may pick
+    full = ~np.isnan(costs[:, allowed]).any(axis=1)
+    masks = {k: m & full for k, m in masks.items()}
+    y = np.argmin(np.where(allowed & ~np.isnan(costs), costs, np.inf), axis=1).astype(np.int64)
     probs = w.probs(x)
     pred = probs.argmax(axis=1)
     majority = int(np.bincount(y[masks["test" if held_out else "train"]], minlength=len(SWITCHER_CLASSES)).argmax())
@@ -295,7 +321,7 @@ def eval_switcher(data_dir: str | Path, weights: str | Path, figure: str | Path 
     band = np.where(v <= th["thresholds"][0], 0, np.where(v <= th["thresholds"][1], 1, 2))
     th_choice = np.array([[s.value for s in SWITCHER_CLASSES].index(n) for n in th["strategies"]])[band]
     rows = np.arange(len(y))
-    labelled = [k for k in range(len(SWITCHER_CLASSES)) if not np.isnan(costs[:, k]).any()]  # all, or --classes
+    labelled = [k for k in range(len(SWITCHER_CLASSES)) if not np.isnan(costs[test, k]).any()]  # all, or --classes
     best = np.argmin(np.where(np.isnan(costs), np.inf, costs), axis=1)
     mean_cost = {SWITCHER_CLASSES[k].value: float(costs[test, k].mean()) for k in labelled} if test.any() else {}
     if test.any():
