@@ -216,7 +216,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     bench = json.loads(Path(args.bench_json).read_text()) if args.bench_json else None
     result = eval_perception(args.data or "data/perception", args.dronet, args.covnet, figure=args.figure,
                              workers=exec_config(args), progress=not args.quiet, compare_covnet=args.compare_covnet,
-                             held_out=args.held_out, bench=bench, compare_dronet=args.compare_dronet)
+                             held_out=args.held_out, bench=bench, compare_dronet=args.compare_dronet,
+                             goal_cards=args.goal_cards)
     if args.cards:
         from models.training.cards import write_cards
 
@@ -356,6 +357,9 @@ def add_commands(sub: Any) -> None:
     e.add_argument("--held-out", default=None, metavar="DATA", help="perception: also score DroNet on "
                    "DATA/dronet_test, frames of a style family kept out of training (uds data perception "
                    "--styles shapes --split test --out DATA)")
+    e.add_argument("--goal-cards", default=None, metavar="DIR", help="perception: also report the race, "
+                   "switcher and fine-tuning goals from the tables committed under DIR (race/{paper,heavy}/"
+                   "result.json, switcher_eval/held_out_{own,random}.json, fine_tune/result.json)")
     e.add_argument("--quiet", action="store_true")
     outputs(e)
     e.set_defaults(func=_cmd_eval)

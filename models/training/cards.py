@@ -32,10 +32,11 @@ REPRODUCE_COVNET = [
     "uds export onnx",
 ]
 EVAL = ["uds bench perception --seconds 5 --out models/cards/bench",
+        "python -m models.training.bench_fine_tune --out models/cards/fine_tune",
         "uds eval perception --json --out models/cards/eval --figure models/cards/noise_levels.png "
         "--cards models/weights --bench-json models/cards/bench/result.json "
         "--compare-covnet models/weights/covnet_mse.pt --held-out data/perception_shapes "
-        "--compare-dronet models/weights/classic/dronet.pt"]
+        "--compare-dronet models/weights/classic/dronet.pt --goal-cards models/cards"]
 
 
 def _mae_row(name: str, m: dict[str, Any], frames: int | None = None) -> str:
@@ -159,9 +160,26 @@ def write_cards(result: dict[str, Any], out_dir: Path, bench: dict[str, Any] | N
                   *_style_lines(other["dronet"])[3:]]
     goals = result.get("goals") or {}
     if goals:
-        lines += ["", "## Goals", "", "| goal | measured | target | met |", "| --- | --- | --- | --- |",
+        lines += ["", "## Goals", "", "| goal | measured | target | met | from |", "| --- | --- | --- | --- | --- |",
                   *[f"| {k} | {v['value']} | {v['goal']} | "
-                    f"{'—' if v['met'] is None else ('yes' if v['met'] else '**no**')} |" for k, v in goals.items()]]
+                    f"{'—' if v['met'] is None else ('yes' if v['met'] else '**no**')} | "
+                    f"{'`' + v['source'] + '`' if v.get('source') else 'this evaluation'} |"
+                    for k, v in goals.items()]]
+    per = result.get("goals_by_style") or {}
+    if per:
+        styles = sorted(per, key=lambda n: (bool(per[n].get("held_out")), n))
+        rows = list(dict.fromkeys(k for n in styles for k in per[n] if k != "held_out"))
+        heads = [f"{n} (held out)" if per[n].get("held_out") else n for n in styles]
+
+        def cell(row: dict[str, Any] | None) -> str:
+            if row is None:
+                return ""
+            met = "—" if row["met"] is None else ("yes" if row["met"] else "**no**")
+            return f"{row['value']} ({row['goal']}: {met})"
+
+        lines += ["", "Per style family (each family's own frames; the held-out family against its own targets):",
+                  "", "| goal | " + " | ".join(heads) + " |", "| --- |" + " --- |" * len(styles),
+                  *[f"| {k} | " + " | ".join(cell(per[n].get(k)) for n in styles) + " |" for k in rows]]
     if fastest:
         lines += ["", "## Speed and memory (`uds bench perception`, a 2-vCPU x86-64 machine, no GPU)", "",
                   f"Per tick (DroNet + CovNet), fastest backend {fastest['backend']} {fastest['config']}: median "

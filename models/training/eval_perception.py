@@ -32,6 +32,7 @@ from models.runtime.version import file_sha256
 from models.training.covnet_data import label_sequences, load_predictions
 from models.training.dataset import DISTANCE_BANDS_M, DataError, load_frames, load_sequences
 from models.training.eval_styles import (
+    goals_by_style,
     held_out_block,
     perception_goals,
     predict_with_novelty,
@@ -178,8 +179,14 @@ def _round(v: float | None, nd: int = 4) -> float | None:
 def eval_perception(data_dir: str | Path, dronet_path: str | Path, covnet_path: str | Path,
                     figure: str | Path | None = None, workers: int | ExecConfig = 2, progress: bool = True,
                     compare_covnet: str | Path | None = None, held_out: str | Path | None = None,
-                    bench: dict[str, Any] | None = None, compare_dronet: str | Path | None = None) -> PerceptionEval:
+                    bench: dict[str, Any] | None = None, compare_dronet: str | Path | None = None,
+                    goal_cards: str | Path | None = None) -> PerceptionEval:
+    """`goal_cards`: also report the race, switcher and fine-tuning goals from the tables committed there."""
     import torch
+
+    from models.training.system_goals import system_goals
+
+    system = system_goals(goal_cards) if goal_cards is not None else {}  # a bad folder fails before the work
 
     torch.set_num_threads(2)
     data = Path(data_dir)
@@ -202,4 +209,5 @@ def eval_perception(data_dir: str | Path, dronet_path: str | Path, covnet_path: 
     return PerceptionEval(frames=dronet["frames"], dronet=dronet, covnet=covnet,
                           weights={"dronet": str(dronet_path), "covnet": str(covnet_path)},
                           variables=tuple(POSE_NAMES), covnet_other=other_part, figure=fig_path,
-                          goals=perception_goals(dronet, dronet["held_out"], bench), dronet_other=dronet_other)
+                          goals={**perception_goals(dronet, dronet["held_out"], bench), **system},
+                          dronet_other=dronet_other, goals_by_style=goals_by_style(dronet, dronet["held_out"]))

@@ -92,9 +92,10 @@ def style_block(fs: FrameSet, pose: NDArray[np.float64], prob: NDArray[np.float6
     return out
 
 
-def _check(value: float | None, rule: tuple[str, float]) -> dict[str, Any]:
+def check_goal(value: float | None, rule: tuple[str, float]) -> dict[str, Any]:
+    """A goal row: the value, the rule as text, and whether it is met (None: not measured)."""
     op, limit = rule
-    met = None if value is None else (value <= limit if op == "<=" else value >= limit)
+    met = None if value is None else {"<=": value <= limit, ">=": value >= limit, "<": value < limit}[op]
     return {"value": value, "goal": f"{op} {limit:g}", "met": met}
 
 
@@ -112,7 +113,34 @@ def perception_goals(dronet: dict[str, Any], held_out: dict[str, Any] | None,
         "gate_frames_said_gate": dronet["visibility"].get("gate_said_gate"),
         "tick_p99_ms_onnx_1_thread": (one_thread.get("tick") or {}).get("p99_ms"),
     }
-    return {k: _check(values[k], GOALS[k]) for k in GOALS}
+    return {k: check_goal(values[k], GOALS[k]) for k in GOALS}
+
+
+def goals_by_style(dronet: dict[str, Any], held_out: dict[str, Any] | None) -> dict[str, dict[str, Any]]:
+    """The perception goals for each style family on its own: the training families against the
+    in-distribution targets, the held-out family against its own (range error ≤ 0.4 m, big errors flagged)."""
+    out: dict[str, dict[str, Any]] = {}
+    for name, b in (dronet.get("by_style") or {}).items():
+        out[name] = {
+            "r_mae_clean_2_10m_m": check_goal(b["mae_clean_visible_2_10m"].get("r_m"),
+                                              GOALS["r_mae_clean_2_10m_in_distribution_m"]),
+            "r_mae_disturbed_m": check_goal(b["mae_disturbed"].get("r_m"), GOALS["r_mae_disturbed_in_distribution_m"]),
+            "empty_frames_said_no_gate": check_goal(b["visibility"].get("empty_said_no_gate"),
+                                                    GOALS["empty_frames_said_no_gate"]),
+            "gate_frames_said_gate": check_goal(b["visibility"].get("gate_said_gate"), GOALS["gate_frames_said_gate"]),
+        }
+    for name, b in ((held_out or {}).get("by_style") or {}).items():
+        out[name] = {
+            "r_mae_clean_2_10m_m": check_goal(b["mae_clean_visible_2_10m"].get("r_m"),
+                                              GOALS["r_mae_clean_2_10m_held_out_m"]),
+            "r_err_over_1m_flagged_3x": check_goal(b.get("r_err_over_1m_flagged_3x"),
+                                                   GOALS["held_out_r_err_over_1m_flagged_3x"]),
+            "empty_frames_said_no_gate": check_goal(b["visibility"].get("empty_said_no_gate"),
+                                                    GOALS["empty_frames_said_no_gate"]),
+            "gate_frames_said_gate": check_goal(b["visibility"].get("gate_said_gate"), GOALS["gate_frames_said_gate"]),
+            "held_out": True,
+        }
+    return out
 
 
 def held_out_block(model: Any, norm: Any, folder: Path, novelty: Any | None,

@@ -143,3 +143,4 @@ class PerceptionEval(Result):
     cards: tuple[str, ...] | None = None
     goals: dict[str, Any] | None = None  # each goal: value, goal, met (None: not measured)
     dronet_other: dict[str, Any] | None = None  # --compare-dronet: another DroNet on the same frames
+    goals_by_style: dict[str, Any] | None = None  # the perception goals per style family

@@ -4,7 +4,8 @@
 #          DroNet (models/weights/classic/dronet.pt, 15 epochs on the classic style alone) on every training
 #          style family, CovNet on it with both losses, the novelty statistics;
 #   then:  ship CovNet (loss $1), export ONNX, bench, evaluate on the test splits and the held-out family,
-#          write the model cards.
+#          write the model cards. The evaluation also reports the race, switcher and fine-tuning goals from
+#          the tables under models/cards, so run it again after ship_switcher.sh re-flies the races.
 set -e
 cd "$(dirname "$0")/../.."
 B=.venv/bin
@@ -26,8 +27,9 @@ cp models/weights/covnet_$LOSS.pt models/weights/covnet.pt
 $B/uds export onnx
 mkdir -p models/cards
 $B/uds bench perception --seconds 5 --out models/cards/bench
+$B/python -m models.training.bench_fine_tune --out models/cards/fine_tune  # before the evaluation, which reads it
 $B/uds eval perception --json --out models/cards/eval --figure models/cards/noise_levels.png --cards models/weights \
    --bench-json models/cards/bench/result.json --compare-covnet models/weights/covnet_$OTHER.pt \
-   --held-out data/perception_shapes --compare-dronet models/weights/classic/dronet.pt
-$B/python -m models.training.bench_fine_tune --out models/cards/fine_tune
+   --held-out data/perception_shapes --compare-dronet models/weights/classic/dronet.pt \
+   --goal-cards models/cards
 echo FINISH_DONE
