@@ -2,9 +2,10 @@
 # Usage: models/training/ship_switcher.sh [labels]
 # Everything behind the shipped switcher and the race tables, in order. With `labels`, it also makes the
 # labels (about 55 + 45 min on 2 cores for the five-class rounds, 6 + 36 min for the two-class ones, 30 min
-# for the third round, 11 + 17 min for the fourth, 17 min for the fifth); without, it expects
-# data/planner_r0, data/planner_r1, data/planner2_r0_78, data/planner2_r2, data/planner4_r0,
-# data/planner4_r1, data/planner5_h5, data/planner5_g2 and data/planner6_g2.
+# for the third round, 11 + 17 min for the fourth, 17 min for the fifth, 33 + 28 min for the three-class
+# sixth and seventh); without, it expects data/planner_r0, data/planner_r1, data/planner2_r0_78,
+# data/planner2_r2, data/planner4_r0, data/planner4_r1, data/planner5_h5, data/planner5_g2,
+# data/planner6_g2, data/planner7_g2s and data/planner8_g2s.
 #   1. DAgger, all five classes labelled: a random behaviour policy (500 flights), a behaviour switcher
 #      trained on them, on-policy labels flown by it (300 flights); the switcher those two rounds give
 #      (time to the gate + 30 s per crash, min-acc or min-jerk) flies the next round
@@ -17,7 +18,9 @@
 #      the switcher trained on the third round alone (models/cards/dagger/behaviour_r4.npz) flies the fourth
 #      (250 flights), labelled twice: to the target gate, and on through the gate after it; the switcher
 #      the second labelling gives (behaviour_r5.npz) flies the fifth (250 flights, through two gates); the
-#      shipped switcher is trained on both, each step chosen on 40 validation races; the paper's recipe
+#      switcher trained on both (behaviour_r6.npz) flies the sixth, which labels min-jerk-stop as well; the
+#      three-class switcher trained on the fourth to sixth (behaviour_r7.npz) flies the seventh; the shipped
+#      switcher is behaviour_r7's recipe, each step chosen on 40 validation races; the paper's recipe
 #      beside it (switcher_paper.*, five classes);
 #   3. the variants on the validation races (seeds 990,000…), then the race benchmark (seeds 1,000,000…).
 set -e
@@ -26,11 +29,12 @@ B=.venv/bin
 D=data/planner_r0,data/planner_r1
 D2=data/planner2_r0_78,data/planner2_r2
 C=min-acc,min-jerk
-# The shipped recipe (time to the gate + 60 s per crash, each class's cost regressed, min-acc or min-jerk)
+C3=min-acc,min-jerk,min-jerk-stop
+# The recipe (time to the gate + 60 s per crash, each class's cost regressed), over classes $3 (default $C)
 train60() { $B/uds train switcher --data "$1" --out "$2" --seed 0 --objective regress --label-cost time \
-  --crash-penalty 60 --classes $C; }
+  --crash-penalty 60 --classes "${3:-$C}"; }
 # A round's behaviour switcher: trained with that recipe, kept in the dagger card (the label flights name it)
-behaviour() { train60 "$2" runs/behaviour_r$1 &&
+behaviour() { train60 "$2" runs/behaviour_r$1 "${3:-$C}" &&
   cp runs/behaviour_r$1/switcher.npz models/cards/dagger/behaviour_r$1.npz; }
 if [ "$1" = labels ]; then
   $B/uds data planner --flights 500 --seed0 900000 --jobs 2 --out data/planner_r0
@@ -64,12 +68,20 @@ if [ "$1" = labels ]; then
   behaviour 5 data/planner5_g2
   $B/uds data planner --flights 250 --seed0 922000 --jobs 2 --horizon 6 --gates-ahead 2 --behaviour \
      models/cards/dagger/behaviour_r5.npz --epsilon 0.25 --classes $C --out data/planner6_g2
+  # the sixth round, flown by the switcher the fourth and fifth gave, labelled for min-jerk-stop as well
+  behaviour 6 data/planner5_g2,data/planner6_g2
+  $B/uds data planner --flights 250 --seed0 923000 --jobs 2 --horizon 6 --gates-ahead 2 --behaviour \
+     models/cards/dagger/behaviour_r6.npz --epsilon 0.25 --classes $C3 --out data/planner7_g2s
+  # the seventh, flown by the three-class switcher the fourth to sixth gave (chosen on validation below)
+  behaviour 7 data/planner5_g2,data/planner6_g2,data/planner7_g2s $C3
+  $B/uds data planner --flights 250 --seed0 924000 --jobs 2 --horizon 6 --gates-ahead 2 --behaviour \
+     models/cards/dagger/behaviour_r7.npz --epsilon 0.25 --classes $C3 --out data/planner8_g2s
 fi
 D3=data/planner4_r1
 D6=data/planner5_g2,data/planner6_g2
-# what the fourth and fifth rounds' labels say, per preset (models/cards/dagger/label_summary.md)
-L="data/planner5_h5 data/planner5_g2 data/planner6_g2"
-{ printf '# The fourth and fifth label rounds, per disturbance preset\n\n'
+# what the fourth to seventh rounds' labels say, per preset (models/cards/dagger/label_summary.md)
+L="data/planner5_h5 data/planner5_g2 data/planner6_g2 data/planner7_g2s data/planner8_g2s"
+{ printf '# The fourth to seventh label rounds, per disturbance preset\n\n'
   printf '`python -m models.training.label_summary %s --crash-penalty 60`\n\n' "$L"
   printf '%s\n\n' "$(cat models/cards/dagger/label_summary_legend.txt)"
   $B/python -m models.training.label_summary $L --crash-penalty 60; } > models/cards/dagger/label_summary.md
@@ -94,14 +106,39 @@ for n in heavy paper; do
        --out $W/${s%%:*}_$n
   done
 done
-# The shipped switcher: the fourth and fifth rounds together, chosen on the same races against the fourth's
-train60 $D6 models/weights
+# The fourth and fifth rounds together, chosen on the same races against the fourth's (behaviour_r6.npz: it
+# was the shipped switcher, and flew the sixth round)
 for n in heavy paper; do
   $B/uds bench race --flights 40 --seed0 990000 --planners uds --noise $n --jobs 2 --fresh \
-     --switcher models/weights/switcher.npz --out models/cards/switcher_variants/r6_validation/g2r6_$n
+     --switcher models/cards/dagger/behaviour_r6.npz --out models/cards/switcher_variants/r6_validation/g2r6_$n
 done
+# The sixth round's three classes: joined with the two-class rounds (each output learns from the labels
+# that have its cost), or alone; and the two-class recipe on all three rounds (behaviour_r7.npz = joined3)
+train60 data/planner7_g2s runs/sw7_only3 $C3
+train60 $D6,data/planner7_g2s runs/sw7_joined2
+W=models/cards/switcher_variants/r7_validation
+for n in heavy paper; do
+  for s in joined3:models/cards/dagger/behaviour_r7.npz only3:runs/sw7_only3/switcher.npz joined2:runs/sw7_joined2/switcher.npz; do
+    $B/uds bench race --flights 40 --seed0 990000 --planners uds --noise $n --jobs 2 --fresh --switcher ${s#*:} \
+       --out $W/${s%%:*}_$n
+  done
+done
+# The seventh round (flown by joined3): joined with the rest, or the three-class rounds alone
+D8=$D6,data/planner7_g2s,data/planner8_g2s
+train60 $D8 runs/sw8_joined3 $C3
+train60 data/planner7_g2s,data/planner8_g2s runs/sw8_only3 $C3
+W=models/cards/switcher_variants/r8_validation
+for n in heavy paper; do
+  for s in joined3 only3; do
+    $B/uds bench race --flights 40 --seed0 990000 --planners uds --noise $n --jobs 2 --fresh \
+       --switcher runs/sw8_$s/switcher.npz --out $W/${s}_$n
+  done
+done
+# The shipped switcher, chosen on those races: joined3 of the sixth round (the same bytes as behaviour_r7.npz)
+D7=$D6,data/planner7_g2s
+train60 $D7 models/weights $C3
 mkdir -p models/cards/switcher_eval
-$B/uds eval switcher --data $D6 --switcher models/weights/switcher.pt --json \
+$B/uds eval switcher --data $D7 --switcher models/weights/switcher.pt --json \
    --figure models/cards/switcher_confusion.png --card models/weights | tail -1 > models/cards/switcher_eval/result.json
 # decision by decision, on flights it never trained on, labelled as its own labels were
 # (models/cards/switcher_eval/held_out.md)
@@ -162,7 +199,7 @@ rm -rf $R && mkdir -p $R
 $B/uds bench race --noise paper --jobs 2 --out $R/paper
 $B/uds bench race --noise heavy --jobs 2 --out $R/heavy
 for n in heavy paper; do  # the switcher before the shipped one, on the same courses
-  $B/uds bench race --planners uds --switcher models/cards/dagger/behaviour_r4.npz --noise $n --jobs 2 \
+  $B/uds bench race --planners uds --switcher models/cards/dagger/behaviour_r6.npz --noise $n --jobs 2 \
      --out $R/previous_switcher/$n
 done
 $B/uds bench race --planners uds,uds-dwell,threshold --switcher models/weights/switcher_paper.pt --noise paper \
