@@ -25,10 +25,10 @@ PARSED_ONLY = {
     "uds data perception --product dronet --split all --styles training --out data/perception",
     "uds train dronet --data data/perception --out models/weights --init models/weights/classic/dronet.pt "
     "--epochs 3 --lr 5e-4 --fp32",
-    "uds data planner --flights 250 --seed0 900000 --gates-ahead 2 --horizon 6 --classes min-acc,min-jerk "
-    "--out data/planner",
+    "uds data planner --flights 250 --seed0 900000 --gates-ahead 2 --horizon 6 --classes "
+    "min-acc,min-jerk,min-jerk-stop --out data/planner",
     "uds train switcher --data data/planner --out models/weights --objective regress --label-cost time "
-    "--crash-penalty 60 --classes min-acc,min-jerk",
+    "--crash-penalty 60 --classes min-acc,min-jerk,min-jerk-stop",
     "uds train novelty --data data/perception",
     # fine-tuning on a user's recorded flight (`tests/test_label_recording.py` runs the labelling and a
     # fine-tuning step on a simulated recording)

@@ -134,6 +134,14 @@ for n in heavy paper; do
        --switcher runs/sw8_$s/switcher.npz --out $W/${s}_$n
   done
 done
+# 160 more validation races for joined3 and the two-class switcher before it (the benchmark disagreed with
+# the 40); the choice made again on all 200 (r7_validation_160/summary.md)
+for n in heavy paper; do
+  for s in g2r6:models/cards/dagger/behaviour_r6.npz joined3:models/cards/dagger/behaviour_r7.npz; do
+    $B/uds bench race --flights 160 --seed0 990040 --planners uds --noise $n --jobs 2 --fresh --switcher ${s#*:} \
+       --out models/cards/switcher_variants/r7_validation_160/${s%%:*}_$n
+  done
+done
 # The shipped switcher, chosen on those races: joined3 of the sixth round (the same bytes as behaviour_r7.npz)
 D7=$D6,data/planner7_g2s
 train60 $D7 models/weights $C3

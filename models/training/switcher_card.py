@@ -82,8 +82,12 @@ def write_switcher_card(result: dict[str, Any], weights: str | Path, data_dir: s
              *(["**Read with care**: one class holds most labels, so an accuracy close to the majority baseline "
                 "means the switcher learned little beyond it; the mean realised cost is the figure that matters.", ""]
                if shares and max(shares.values()) > 0.8 else []),
-             "## The paper's table (split by flight)", "", "| split | size | accuracy | loss |",
-             "| --- | --- | --- | --- |"]
+             "## The paper's table (split by flight)", "",
+             *(["Some of the data was labelled for fewer classes than the switcher may pick (`--classes`): the "
+                "splits below count, and every figure scores, only the samples labelled for all of them.", ""]
+               if sum(result[k]["size"] for k in ("train", "val", "test"))
+               < sum(m.get("samples", 0) for m in metas) else []),
+             "| split | size | accuracy | loss |", "| --- | --- | --- | --- |"]
     for split in ("train", "val", "test"):
         r = result[split]
         lines.append(f"| {split} | {r['size']:,} | {r['accuracy']} | {r['loss']} |")
