@@ -142,6 +142,11 @@ for n in heavy paper; do
        --out models/cards/switcher_variants/r7_validation_160/${s%%:*}_$n
   done
 done
+# Switching less with it (uds-hyst, uds-dwell) on the same 200 courses (models/cards/hysteresis/validation_200.md)
+for n in heavy paper; do
+  $B/uds bench race --flights 200 --seed0 990000 --planners uds-hyst,uds-dwell --noise $n --jobs 2 --fresh \
+     --switcher models/cards/dagger/behaviour_r7.npz --out models/cards/hysteresis/validation_200_$n
+done
 # The shipped switcher, chosen on those races: joined3 of the sixth round (the same bytes as behaviour_r7.npz)
 D7=$D6,data/planner7_g2s
 train60 $D7 models/weights $C3
