@@ -39,6 +39,11 @@ EVAL = ["uds bench perception --seconds 5 --out models/cards/bench",
         "--compare-dronet models/weights/classic/dronet.pt --goal-cards models/cards"]
 
 
+def _met(row: dict[str, Any]) -> str:
+    """A goal row's verdict for a card: yes, **no**, or — when not measured."""
+    return "—" if row["met"] is None else ("yes" if row["met"] else "**no**")
+
+
 def _mae_row(name: str, m: dict[str, Any], frames: int | None = None) -> str:
     f = "" if frames is None else f" ({frames:,})"
     return (f"| {name}{f} | {m['r_m']} m | {m['theta_deg']}° | {m['psi_deg']}° | {m['phi_deg']}° |"
@@ -161,8 +166,7 @@ def write_cards(result: dict[str, Any], out_dir: Path, bench: dict[str, Any] | N
     goals = result.get("goals") or {}
     if goals:
         lines += ["", "## Goals", "", "| goal | measured | target | met | from |", "| --- | --- | --- | --- | --- |",
-                  *[f"| {k} | {v['value']} | {v['goal']} | "
-                    f"{'—' if v['met'] is None else ('yes' if v['met'] else '**no**')} | "
+                  *[f"| {k} | {v['value']} | {v['goal']} | {_met(v)} | "
                     f"{'`' + v['source'] + '`' if v.get('source') else 'this evaluation'} |"
                     for k, v in goals.items()]]
     per = result.get("goals_by_style") or {}
@@ -172,10 +176,7 @@ def write_cards(result: dict[str, Any], out_dir: Path, bench: dict[str, Any] | N
         heads = [f"{n} (held out)" if per[n].get("held_out") else n for n in styles]
 
         def cell(row: dict[str, Any] | None) -> str:
-            if row is None:
-                return ""
-            met = "—" if row["met"] is None else ("yes" if row["met"] else "**no**")
-            return f"{row['value']} ({row['goal']}: {met})"
+            return "" if row is None else f"{row['value']} ({row['goal']}: {_met(row)})"
 
         lines += ["", "Per style family (each family's own frames; the held-out family against its own targets):",
                   "", "| goal | " + " | ".join(heads) + " |", "| --- |" + " --- |" * len(styles),

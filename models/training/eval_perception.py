@@ -42,6 +42,7 @@ from models.training.eval_styles import (
 from models.training.flights import VIS_CODES
 from models.training.results import PerceptionEval
 from models.training.severity import LEVEL_NAMES, SEVERITY_BINS, dominant_kind, severity, severity_bin
+from models.training.system_goals import system_goals
 from models.training.train_covnet import build_windows, calibration, predict_var, spearman
 from models.training.train_dronet import clean_mask, mae_dict, masks, pose_errors
 from sim_bridge.jobs import ExecConfig
@@ -183,8 +184,6 @@ def eval_perception(data_dir: str | Path, dronet_path: str | Path, covnet_path: 
                     goal_cards: str | Path | None = None) -> PerceptionEval:
     """`goal_cards`: also report the race, switcher and fine-tuning goals from the tables committed there."""
     import torch
-
-    from models.training.system_goals import system_goals
 
     system = system_goals(goal_cards) if goal_cards is not None else {}  # a bad folder fails before the work
 

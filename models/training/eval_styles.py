@@ -119,27 +119,21 @@ def perception_goals(dronet: dict[str, Any], held_out: dict[str, Any] | None,
 def goals_by_style(dronet: dict[str, Any], held_out: dict[str, Any] | None) -> dict[str, dict[str, Any]]:
     """The perception goals for each style family on its own: the training families against the
     in-distribution targets, the held-out family against its own (range error ≤ 0.4 m, big errors flagged)."""
+
+    def rows(b: dict[str, Any], r_goal: str, middle: dict[str, Any]) -> dict[str, Any]:
+        vis = b["visibility"]
+        return {"r_mae_clean_2_10m_m": check_goal(b["mae_clean_visible_2_10m"].get("r_m"), GOALS[r_goal]), **middle,
+                "empty_frames_said_no_gate": check_goal(vis.get("empty_said_no_gate"),
+                                                        GOALS["empty_frames_said_no_gate"]),
+                "gate_frames_said_gate": check_goal(vis.get("gate_said_gate"), GOALS["gate_frames_said_gate"])}
+
     out: dict[str, dict[str, Any]] = {}
     for name, b in (dronet.get("by_style") or {}).items():
-        out[name] = {
-            "r_mae_clean_2_10m_m": check_goal(b["mae_clean_visible_2_10m"].get("r_m"),
-                                              GOALS["r_mae_clean_2_10m_in_distribution_m"]),
-            "r_mae_disturbed_m": check_goal(b["mae_disturbed"].get("r_m"), GOALS["r_mae_disturbed_in_distribution_m"]),
-            "empty_frames_said_no_gate": check_goal(b["visibility"].get("empty_said_no_gate"),
-                                                    GOALS["empty_frames_said_no_gate"]),
-            "gate_frames_said_gate": check_goal(b["visibility"].get("gate_said_gate"), GOALS["gate_frames_said_gate"]),
-        }
+        out[name] = rows(b, "r_mae_clean_2_10m_in_distribution_m", {"r_mae_disturbed_m": check_goal(
+            b["mae_disturbed"].get("r_m"), GOALS["r_mae_disturbed_in_distribution_m"])})
     for name, b in ((held_out or {}).get("by_style") or {}).items():
-        out[name] = {
-            "r_mae_clean_2_10m_m": check_goal(b["mae_clean_visible_2_10m"].get("r_m"),
-                                              GOALS["r_mae_clean_2_10m_held_out_m"]),
-            "r_err_over_1m_flagged_3x": check_goal(b.get("r_err_over_1m_flagged_3x"),
-                                                   GOALS["held_out_r_err_over_1m_flagged_3x"]),
-            "empty_frames_said_no_gate": check_goal(b["visibility"].get("empty_said_no_gate"),
-                                                    GOALS["empty_frames_said_no_gate"]),
-            "gate_frames_said_gate": check_goal(b["visibility"].get("gate_said_gate"), GOALS["gate_frames_said_gate"]),
-            "held_out": True,
-        }
+        out[name] = {**rows(b, "r_mae_clean_2_10m_held_out_m", {"r_err_over_1m_flagged_3x": check_goal(
+            b.get("r_err_over_1m_flagged_3x"), GOALS["held_out_r_err_over_1m_flagged_3x"])}), "held_out": True}
     return out
 
 

@@ -85,68 +85,48 @@ L="data/planner5_h5 data/planner5_g2 data/planner6_g2 data/planner7_g2s data/pla
   printf '`python -m models.training.label_summary %s --crash-penalty 60`\n\n' "$L"
   printf '%s\n\n' "$(cat models/cards/dagger/label_summary_legend.txt)"
   $B/python -m models.training.label_summary $L --crash-penalty 60; } > models/cards/dagger/label_summary.md
+# Validation races (seeds from 990,000, never the benchmark's) at both noise levels, into OUT_heavy and OUT_paper:
+# valrace SWITCHER OUT [FLIGHTS (40) SEED0 (990000) PLANNERS (uds)]
+valrace() { for n in heavy paper; do $B/uds bench race --flights "${3:-40}" --seed0 "${4:-990000}" \
+  --planners "${5:-uds}" --noise $n --jobs 2 --fresh --switcher "$1" --out "$2_$n"; done; }
 train60 data/planner4_r0,$D3 runs/sw4_random
 W=models/cards/switcher_variants/r4_validation
-for n in heavy paper; do
-  $B/uds bench race --flights 40 --seed0 990000 --planners uds --noise $n --jobs 2 --fresh \
-     --switcher models/cards/dagger/behaviour_r4.npz --out $W/round3_$n
-  $B/uds bench race --flights 40 --seed0 990000 --planners uds --noise $n --jobs 2 --fresh \
-     --switcher runs/sw4_random/switcher.npz --out $W/round3_random_$n
-  $B/uds bench race --flights 40 --seed0 990000 --planners uds --noise $n --jobs 2 --fresh \
-     --switcher models/cards/dagger/behaviour_r3.npz --out $W/behaviour_r3_$n
-done
+valrace models/cards/dagger/behaviour_r4.npz $W/round3
+valrace runs/sw4_random/switcher.npz $W/round3_random
+valrace models/cards/dagger/behaviour_r3.npz $W/behaviour_r3
 # The fourth round's labels through the gate after the target, chosen on 40 validation races beside the
 # switcher that flew the round and the 5 s labels to the target gate alone (behaviour_r5.npz: it flew the
 # fifth round)
 train60 data/planner5_h5 runs/sw_h5
 W=models/cards/switcher_variants/r5_validation
-for n in heavy paper; do
-  for s in shipped:models/cards/dagger/behaviour_r4.npz h5:runs/sw_h5/switcher.npz g2:models/cards/dagger/behaviour_r5.npz; do
-    $B/uds bench race --flights 40 --seed0 990000 --planners uds --noise $n --jobs 2 --fresh --switcher ${s#*:} \
-       --out $W/${s%%:*}_$n
-  done
-done
+valrace models/cards/dagger/behaviour_r4.npz $W/shipped
+valrace runs/sw_h5/switcher.npz $W/h5
+valrace models/cards/dagger/behaviour_r5.npz $W/g2
 # The fourth and fifth rounds together, chosen on the same races against the fourth's (behaviour_r6.npz: it
 # was the shipped switcher, and flew the sixth round)
-for n in heavy paper; do
-  $B/uds bench race --flights 40 --seed0 990000 --planners uds --noise $n --jobs 2 --fresh \
-     --switcher models/cards/dagger/behaviour_r6.npz --out models/cards/switcher_variants/r6_validation/g2r6_$n
-done
+valrace models/cards/dagger/behaviour_r6.npz models/cards/switcher_variants/r6_validation/g2r6
 # The sixth round's three classes: joined with the two-class rounds (each output learns from the labels
 # that have its cost), or alone; and the two-class recipe on all three rounds (behaviour_r7.npz = joined3)
 train60 data/planner7_g2s runs/sw7_only3 $C3
 train60 $D6,data/planner7_g2s runs/sw7_joined2
 W=models/cards/switcher_variants/r7_validation
-for n in heavy paper; do
-  for s in joined3:models/cards/dagger/behaviour_r7.npz only3:runs/sw7_only3/switcher.npz joined2:runs/sw7_joined2/switcher.npz; do
-    $B/uds bench race --flights 40 --seed0 990000 --planners uds --noise $n --jobs 2 --fresh --switcher ${s#*:} \
-       --out $W/${s%%:*}_$n
-  done
-done
+valrace models/cards/dagger/behaviour_r7.npz $W/joined3
+valrace runs/sw7_only3/switcher.npz $W/only3
+valrace runs/sw7_joined2/switcher.npz $W/joined2
 # The seventh round (flown by joined3): joined with the rest, or the three-class rounds alone
 D8=$D6,data/planner7_g2s,data/planner8_g2s
 train60 $D8 runs/sw8_joined3 $C3
 train60 data/planner7_g2s,data/planner8_g2s runs/sw8_only3 $C3
 W=models/cards/switcher_variants/r8_validation
-for n in heavy paper; do
-  for s in joined3 only3; do
-    $B/uds bench race --flights 40 --seed0 990000 --planners uds --noise $n --jobs 2 --fresh \
-       --switcher runs/sw8_$s/switcher.npz --out $W/${s}_$n
-  done
-done
+valrace runs/sw8_joined3/switcher.npz $W/joined3
+valrace runs/sw8_only3/switcher.npz $W/only3
 # 160 more validation races for joined3 and the two-class switcher before it (the benchmark disagreed with
 # the 40); the choice made again on all 200 (r7_validation_160/summary.md)
-for n in heavy paper; do
-  for s in g2r6:models/cards/dagger/behaviour_r6.npz joined3:models/cards/dagger/behaviour_r7.npz; do
-    $B/uds bench race --flights 160 --seed0 990040 --planners uds --noise $n --jobs 2 --fresh --switcher ${s#*:} \
-       --out models/cards/switcher_variants/r7_validation_160/${s%%:*}_$n
-  done
-done
+W=models/cards/switcher_variants/r7_validation_160
+valrace models/cards/dagger/behaviour_r6.npz $W/g2r6 160 990040
+valrace models/cards/dagger/behaviour_r7.npz $W/joined3 160 990040
 # Switching less with it (uds-hyst, uds-dwell) on the same 200 courses (models/cards/hysteresis/validation_200.md)
-for n in heavy paper; do
-  $B/uds bench race --flights 200 --seed0 990000 --planners uds-hyst,uds-dwell --noise $n --jobs 2 --fresh \
-     --switcher models/cards/dagger/behaviour_r7.npz --out models/cards/hysteresis/validation_200_$n
-done
+valrace models/cards/dagger/behaviour_r7.npz models/cards/hysteresis/validation_200 200 990000 uds-hyst,uds-dwell
 # The shipped switcher, chosen on those races: joined3 of the sixth round (the same bytes as behaviour_r7.npz)
 D7=$D6,data/planner7_g2s
 train60 $D7 models/weights $C3

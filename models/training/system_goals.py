@@ -14,12 +14,13 @@ import json
 from pathlib import Path
 from typing import Any
 
+from app.core.planners import SELECTORS, SWITCHER_CLASSES, Strategy
 from models.training.dataset import DataError
 from models.training.eval_styles import check_goal
 
-# The planners that fly one trajectory family throughout (the switching methods are the rest).
-FIXED_RACE_METHODS = ("min-vel", "min-acc", "min-jerk", "min-jerk-stop", "ruckig")
-SWITCHER_SINGLE_CLASSES = ("min-vel", "min-acc", "min-jerk", "min-jerk-stop", "safe")
+# The race methods that fly one trajectory family throughout (the switching methods are the rest).
+FIXED_RACE_METHODS = tuple(n for n in SELECTORS if n in {s.value for s in Strategy})
+SWITCHER_SINGLE_CLASSES = tuple(s.value for s in SWITCHER_CLASSES)
 SYSTEM_GOALS: dict[str, tuple[str, float]] = {
     "race_heavy_uds_success": (">=", 0.80),
     "race_heavy_uds_success_minus_best_fixed": (">=", 0.0),  # at least as safe as every fixed planner
@@ -77,17 +78,16 @@ def system_goals(cards: str | Path) -> dict[str, dict[str, Any]]:
     src = {"race_heavy": root / "race" / "heavy" / "result.json", "race_paper": root / "race" / "paper" / "result.json",
            "own": root / "switcher_eval" / "held_out_own.json",
            "random": root / "switcher_eval" / "held_out_random.json", "fine": root / "fine_tune" / "result.json"}
-    heavy, paper = race_values(_read(src["race_heavy"]), "heavy"), race_values(_read(src["race_paper"]), "paper")
-    fine = _read(src["fine"])
-    values = {
-        "race_heavy_uds_success": (heavy["race_heavy_uds_success"], src["race_heavy"]),
-        "race_heavy_uds_success_minus_best_fixed": (heavy["race_heavy_uds_success_minus_best_fixed"],
-                                                    src["race_heavy"]),
-        "race_paper_uds_success": (paper["race_paper_uds_success"], src["race_paper"]),
-        "race_paper_uds_lap_over_fastest_fixed": (paper["race_paper_uds_lap_over_fastest_fixed"], src["race_paper"]),
+    rows: dict[str, tuple[float | None, Path]] = {}
+    for noise in ("heavy", "paper"):
+        race = src[f"race_{noise}"]
+        rows.update({k: (v, race) for k, v in race_values(_read(race), noise).items()})
+    rows.update({
         "switcher_own_flights_cost_minus_best_single_class": (switcher_margin(_read(src["own"])), src["own"]),
         "switcher_random_flights_cost_minus_best_single_class": (switcher_margin(_read(src["random"])),
                                                                  src["random"]),
-        "fine_tuned_r_mae_over_in_distribution": ((fine or {}).get("ratio_after_to_in_distribution"), src["fine"]),
-    }
-    return {k: {**check_goal(v, SYSTEM_GOALS[k]), "source": str(p)} for k, (v, p) in values.items()}
+        "fine_tuned_r_mae_over_in_distribution": ((_read(src["fine"]) or {}).get("ratio_after_to_in_distribution"),
+                                                  src["fine"]),
+    })
+    # the race's rows include paper's margin over the best fixed planner, which is not a goal: only goals are kept
+    return {k: {**check_goal(rows[k][0], rule), "source": str(rows[k][1])} for k, rule in SYSTEM_GOALS.items()}

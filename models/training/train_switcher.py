@@ -117,6 +117,7 @@ COST_SCALE = 100.0  # realised costs are ~1–30, a crash adds 1000: scaled for 
 TIME_SCALE = 10.0  # label cost "time": ~1–5 s, a crash adds tens of seconds
 
 
+REGRESSION_OBJECTIVES = ("regress", "regress-l1")  # each class's cost regressed: they can join partial labels
 MASKED_LOGIT = -1.0e4  # a class left out by `classes`: its output bias gets this, so it never wins the argmax
 
 
@@ -129,14 +130,14 @@ def _loss(logits: Any, labels: Any, costs_scaled: Any, objective: str, allowed: 
     different `--classes`; each output learns from the samples that have its cost, and no others."""
     import torch
 
-    if labelled is not None and objective in ("regress", "regress-l1"):
+    if labelled is not None and objective in REGRESSION_OBJECTIVES:
         if objective == "regress":
             err = (logits + costs_scaled) ** 2
         else:
             err = torch.nn.functional.smooth_l1_loss(logits, -costs_scaled, beta=0.1, reduction="none")
         w = labelled.to(err.dtype)
         return (err * w).sum() / w.sum().clamp(min=1.0)
-    if allowed is not None and objective in ("regress", "regress-l1"):
+    if allowed is not None and objective in REGRESSION_OBJECTIVES:
         logits, costs_scaled = logits[:, allowed], costs_scaled[:, allowed]
     elif allowed is not None:
         logits = logits.masked_fill(~allowed, MASKED_LOGIT)
@@ -186,7 +187,7 @@ def train_switcher(data_dir: Path, out_dir: Path, cfg: SwitcherTrainConfig = Swi
     names = [c.value for c in SWITCHER_CLASSES]
     allowed_np = np.array([cfg.classes is None or n in cfg.classes for n in names])
     has = ~np.isnan(costs) & allowed_np  # the (sample, class) costs there are
-    regress = cfg.objective in ("regress", "regress-l1")
+    regress = cfg.objective in REGRESSION_OBJECTIVES
     unlabelled = [n for k, n in enumerate(names) if allowed_np[k] and not (has[:, k].any() if regress
                                                                            else has[:, k].all())]
     if unlabelled:
