@@ -186,7 +186,7 @@ def _init_job(payload: dict[str, Any]) -> None:
 
 
 def _write(out_dir: Path, cfg: PlannerDataConfig, parts: dict[int, dict[str, NDArray[Any]]], wall: float,
-           complete: bool) -> PlannerData:
+           complete: bool, files_sha: dict[str, str] | None = None) -> PlannerData:
     seeds = sorted(parts)
     keys = ("seed", "t_s", "features", "costs", "outcomes", "preset", "arrival_s", "crash_frac", "dist_m")
     data = {k: np.concatenate([parts[s][k] for s in seeds]) for k in keys}
@@ -206,7 +206,7 @@ def _write(out_dir: Path, cfg: PlannerDataConfig, parts: dict[int, dict[str, NDA
                                              for k, n in enumerate(names)}
                                 for p in range(len(PRESETS)) if np.any(data["preset"] == p)},
         wall_time_s=round(wall, 1), samples_per_min=round(60.0 * len(labels) / max(wall, 1e-9), 1),
-        crash_penalty=CRASH_PENALTY, horizon_s=cfg.horizon_s)
+        crash_penalty=CRASH_PENALTY, horizon_s=cfg.horizon_s, files_sha256=files_sha)
     save_npz(out_dir / "samples.npz", labels=labels, **data)  # the same bytes wherever the flights ran
     (out_dir / "meta.json").write_text(json.dumps(meta.to_json(), indent=2) + "\n")
     return meta
@@ -228,8 +228,9 @@ def generate_planner_data(cfg: PlannerDataConfig, out_dir: Path, weights_dir: st
     if fresh:
         shutil.rmtree(out_dir / JOBS_DIR, ignore_errors=True)
     settings = {k: v for k, v in asdict(cfg).items() if k not in ("flights", "seed0", "behaviour")}
+    file_hashes = files_sha256(payload["files"])
     store = JobStore(out_dir / JOBS_DIR, {"what": "planner labels", "version": DATA_VERSION, **settings,
-                                           "files_sha256": files_sha256(payload["files"])})
+                                           "files_sha256": file_hashes})
     parts: dict[int, dict[str, NDArray[Any]]] = {}
     bar = tqdm(total=len(seeds), unit="flight", desc="planner labels", disable=not progress,
                mininterval=0.1 if sys.stderr.isatty() else 30.0)
@@ -241,6 +242,6 @@ def generate_planner_data(cfg: PlannerDataConfig, out_dir: Path, weights_dir: st
         n += len(rows["seed"])
         bar.set_postfix(samples=n)
         if len(parts) % flush_every == 0 and len(parts) < len(seeds):
-            _write(out_dir, cfg, parts, time.perf_counter() - t0, complete=False)
+            _write(out_dir, cfg, parts, time.perf_counter() - t0, complete=False, files_sha=file_hashes)
     bar.close()
-    return _write(out_dir, cfg, parts, time.perf_counter() - t0, complete=True)
+    return _write(out_dir, cfg, parts, time.perf_counter() - t0, complete=True, files_sha=file_hashes)

@@ -98,6 +98,7 @@ class PlannerData(Result):
     samples_per_min: float
     crash_penalty: float
     horizon_s: float
+    files_sha256: dict[str, str] | None = None  # the networks and the behaviour switcher the flights flew
 
 
 @dataclass(frozen=True)
