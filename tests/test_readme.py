@@ -23,8 +23,10 @@ PARSED_ONLY = {
     "make test",
     "uds bench race --noise paper --jobs 2 --out models/cards/race/paper",
     "uds data perception --product dronet --split all --styles training --out data/perception",
-    "uds train dronet --data data/perception --out models/weights --init models/weights/classic/dronet.pt "
+    "uds train dronet --data data/perception --out models/weights/styles --init models/weights/classic/dronet.pt "
     "--epochs 3 --lr 5e-4 --fp32",
+    "uds train dronet --data data/perception --out models/weights --init models/weights/styles/dronet.pt "
+    "--epochs 5 --lr 3e-4 --fp32",
     "uds data planner --flights 250 --seed0 900000 --gates-ahead 2 --horizon 6 --classes "
     "min-acc,min-jerk,min-jerk-stop --out data/planner",
     "uds train switcher --data data/planner --out models/weights --objective regress --label-cost time "

@@ -20,8 +20,11 @@ REPRODUCE_DRONET = [
     "# 2. continued on every training style family (all but the held-out `shapes`)",
     "uds data perception --product dronet --split all --styles training --out data/perception",
     "uds data perception --product dronet --split test --styles shapes --out data/perception_shapes",
-    "uds train dronet --data data/perception --out models/weights --init models/weights/classic/dronet.pt "
+    "uds train dronet --data data/perception --out models/weights/styles --init models/weights/classic/dronet.pt "
     "--epochs 3 --lr 5e-4 --seed 0 --fp32",
+    "# 3. five more epochs on them at a lower rate",
+    "uds train dronet --data data/perception --out models/weights --init models/weights/styles/dronet.pt "
+    "--epochs 5 --lr 3e-4 --seed 0 --fp32",
 ]
 REPRODUCE_COVNET = [
     "uds data perception --product covnet --split train --sequences 8000 --styles training --out data/perception",

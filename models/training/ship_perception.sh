@@ -2,7 +2,8 @@
 # Usage: models/training/ship_perception.sh [train] nll mse
 #   train: first the data and the training (~75 min on 2 vCPU): DroNet continued from the classic-style
 #          DroNet (models/weights/classic/dronet.pt, 15 epochs on the classic style alone) on every training
-#          style family, CovNet on it with both losses, the novelty statistics;
+#          style family, 3 epochs (models/weights/styles) then 5 more at a lower rate, CovNet on it with both
+#          losses, the novelty statistics;
 #   then:  ship CovNet (loss $1), export ONNX, bench, evaluate on the test splits and the held-out family,
 #          write the model cards. The evaluation also reports the race, switcher and fine-tuning goals from
 #          the tables under models/cards, so run it again after ship_switcher.sh re-flies the races.
@@ -16,8 +17,11 @@ if [ "$1" = train ]; then
   $B/uds data perception --product covnet --split train --sequences 8000 --styles training --out data/perception
   $B/uds data perception --product covnet --split val --sequences 1000 --styles training --out data/perception
   $B/uds data perception --product covnet --split test --sequences 2000 --styles training --out data/perception
-  $B/uds train dronet --data data/perception --out models/weights --init models/weights/classic/dronet.pt \
-     --epochs 3 --lr 5e-4 --seed 0 --fp32  # fp32: bf16 autocast was 6x slower on this CPU (no bf16 units)
+  # fp32: bf16 autocast was 6x slower on this CPU (no bf16 units)
+  $B/uds train dronet --data data/perception --out models/weights/styles --init models/weights/classic/dronet.pt \
+     --epochs 3 --lr 5e-4 --seed 0 --fp32
+  $B/uds train dronet --data data/perception --out models/weights --init models/weights/styles/dronet.pt \
+     --epochs 5 --lr 3e-4 --seed 0 --fp32
   $B/uds train covnet --data data/perception --out models/weights --dronet models/weights/dronet.pt --loss nll
   $B/uds train covnet --data data/perception --out models/weights --dronet models/weights/dronet.pt --loss mse
   $B/uds train novelty --data data/perception --held-out data/perception_shapes --card models/weights/novelty.md

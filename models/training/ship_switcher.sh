@@ -2,10 +2,10 @@
 # Usage: models/training/ship_switcher.sh [labels]
 # Everything behind the shipped switcher and the race tables, in order. With `labels`, it also makes the
 # labels (about 55 + 45 min on 2 cores for the five-class rounds, 6 + 36 min for the two-class ones, 30 min
-# for the third round, 11 + 17 min for the fourth, 17 min for the fifth, 33 + 28 min for the three-class
-# sixth and seventh); without, it expects data/planner_r0, data/planner_r1, data/planner2_r0_78,
+# for the third round, 11 + 17 min for the fourth, 17 min for the fifth, 33 + 28 + 31 min for the
+# three-class sixth to eighth); without, it expects data/planner_r0, data/planner_r1, data/planner2_r0_78,
 # data/planner2_r2, data/planner4_r0, data/planner4_r1, data/planner5_h5, data/planner5_g2,
-# data/planner6_g2, data/planner7_g2s and data/planner8_g2s.
+# data/planner6_g2, data/planner7_g2s, data/planner8_g2s and data/planner9_g2s.
 #   1. DAgger, all five classes labelled: a random behaviour policy (500 flights), a behaviour switcher
 #      trained on them, on-policy labels flown by it (300 flights); the switcher those two rounds give
 #      (time to the gate + 30 s per crash, min-acc or min-jerk) flies the next round
@@ -76,12 +76,16 @@ if [ "$1" = labels ]; then
   behaviour 7 data/planner5_g2,data/planner6_g2,data/planner7_g2s $C3
   $B/uds data planner --flights 250 --seed0 924000 --jobs 2 --horizon 6 --gates-ahead 2 --behaviour \
      models/cards/dagger/behaviour_r7.npz --epsilon 0.25 --classes $C3 --out data/planner8_g2s
+  # the eighth, flown by the same switcher on the retrained DroNet (five more epochs; the rounds before it
+  # were flown on models/weights/styles/dronet.pt and the CovNet and novelty statistics fitted to it)
+  $B/uds data planner --flights 250 --seed0 925000 --jobs 2 --horizon 6 --gates-ahead 2 --behaviour \
+     models/cards/dagger/behaviour_r7.npz --epsilon 0.25 --classes $C3 --out data/planner9_g2s
 fi
 D3=data/planner4_r1
 D6=data/planner5_g2,data/planner6_g2
-# what the fourth to seventh rounds' labels say, per preset (models/cards/dagger/label_summary.md)
-L="data/planner5_h5 data/planner5_g2 data/planner6_g2 data/planner7_g2s data/planner8_g2s"
-{ printf '# The fourth to seventh label rounds, per disturbance preset\n\n'
+# what the fourth to eighth rounds' labels say, per preset (models/cards/dagger/label_summary.md)
+L="data/planner5_h5 data/planner5_g2 data/planner6_g2 data/planner7_g2s data/planner8_g2s data/planner9_g2s"
+{ printf '# The fourth to eighth label rounds, per disturbance preset\n\n'
   printf '`python -m models.training.label_summary %s --crash-penalty 60`\n\n' "$L"
   printf '%s\n\n' "$(cat models/cards/dagger/label_summary_legend.txt)"
   $B/python -m models.training.label_summary $L --crash-penalty 60; } > models/cards/dagger/label_summary.md
@@ -127,11 +131,19 @@ valrace models/cards/dagger/behaviour_r6.npz $W/g2r6 160 990040
 valrace models/cards/dagger/behaviour_r7.npz $W/joined3 160 990040
 # Switching less with it (uds-hyst, uds-dwell) on the same 200 courses (models/cards/hysteresis/validation_200.md)
 valrace models/cards/dagger/behaviour_r7.npz models/cards/hysteresis/validation_200 200 990000 uds-hyst,uds-dwell
-# The shipped switcher, chosen on those races: joined3 of the sixth round (the same bytes as behaviour_r7.npz)
+# The eighth round (flown by behaviour_r7 on the retrained DroNet) joined with the fourth to sixth, against
+# behaviour_r7, on 200 validation courses flown on the retrained DroNet (r9_validation/summary.md)
 D7=$D6,data/planner7_g2s
-train60 $D7 models/weights $C3
+D9=$D7,data/planner9_g2s
+train60 $D9 runs/behaviour_r8 $C3
+cp runs/behaviour_r8/switcher.npz models/cards/dagger/behaviour_r8.npz
+W=models/cards/switcher_variants/r9_validation
+valrace models/cards/dagger/behaviour_r7.npz $W/shipped 200 990000
+valrace models/cards/dagger/behaviour_r8.npz $W/joined 200 990000
+# The shipped switcher, chosen on those races: the fourth to sixth and eighth rounds (= behaviour_r8.npz)
+train60 $D9 models/weights $C3
 mkdir -p models/cards/switcher_eval
-$B/uds eval switcher --data $D7 --switcher models/weights/switcher.pt --json \
+$B/uds eval switcher --data $D9 --switcher models/weights/switcher.pt --json \
    --figure models/cards/switcher_confusion.png --card models/weights | tail -1 > models/cards/switcher_eval/result.json
 # decision by decision, on flights it never trained on, labelled as its own labels were
 # (models/cards/switcher_eval/held_out.md)
@@ -192,7 +204,7 @@ rm -rf $R && mkdir -p $R
 $B/uds bench race --noise paper --jobs 2 --out $R/paper
 $B/uds bench race --noise heavy --jobs 2 --out $R/heavy
 for n in heavy paper; do  # the switcher before the shipped one, on the same courses
-  $B/uds bench race --planners uds --switcher models/cards/dagger/behaviour_r6.npz --noise $n --jobs 2 \
+  $B/uds bench race --planners uds --switcher models/cards/dagger/behaviour_r7.npz --noise $n --jobs 2 \
      --out $R/previous_switcher/$n
 done
 $B/uds bench race --planners uds,uds-dwell,threshold --switcher models/weights/switcher_paper.pt --noise paper \
