@@ -130,9 +130,9 @@ def test_label_generation_and_training_smoke(tmp_path: Path, capsys: pytest.Capt
     onp = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert onp["config"]["behaviour"] == str(tmp_path / "r" / "switcher.npz")
     # The labels name the behaviour by its bytes too: a path can later hold another switcher.
-    import hashlib
+    from models.runtime.version import file_sha256
 
-    assert hashlib.sha256((tmp_path / "r" / "switcher.npz").read_bytes()).hexdigest() in onp["files_sha256"].values()
+    assert file_sha256(tmp_path / "r" / "switcher.npz") in onp["files_sha256"].values()
     assert json.loads((tmp_path / "onp" / "meta.json").read_text())["files_sha256"] == onp["files_sha256"]
 
 

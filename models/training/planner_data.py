@@ -186,7 +186,7 @@ def _init_job(payload: dict[str, Any]) -> None:
 
 
 def _write(out_dir: Path, cfg: PlannerDataConfig, parts: dict[int, dict[str, NDArray[Any]]], wall: float,
-           complete: bool, files_sha: dict[str, str] | None = None) -> PlannerData:
+           complete: bool, files_sha: dict[str, str]) -> PlannerData:
     seeds = sorted(parts)
     keys = ("seed", "t_s", "features", "costs", "outcomes", "preset", "arrival_s", "crash_frac", "dist_m")
     data = {k: np.concatenate([parts[s][k] for s in seeds]) for k in keys}

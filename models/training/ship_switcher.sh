@@ -19,9 +19,12 @@
 #      (250 flights), labelled twice: to the target gate, and on through the gate after it; the switcher
 #      the second labelling gives (behaviour_r5.npz) flies the fifth (250 flights, through two gates); the
 #      switcher trained on both (behaviour_r6.npz) flies the sixth, which labels min-jerk-stop as well; the
-#      three-class switcher trained on the fourth to sixth (behaviour_r7.npz) flies the seventh; the shipped
-#      switcher is behaviour_r7's recipe, each step chosen on 40 validation races; the paper's recipe
-#      beside it (switcher_paper.*, five classes);
+#      three-class switcher trained on the fourth to sixth (behaviour_r7.npz) flies the seventh and, on the
+#      retrained DroNet, the eighth; the shipped switcher is the fourth to sixth and eighth rounds
+#      (behaviour_r8.npz), each step chosen on validation races (40, then 200); the paper's recipe beside
+#      it (switcher_paper.*, five classes). The validation folders before the eighth round's were flown on
+#      the DroNet before (models/weights/styles/dronet.pt with its CovNet and novelty statistics): re-run
+#      on the shipped networks, they give other figures;
 #   3. the variants on the validation races (seeds 990,000…), then the race benchmark (seeds 1,000,000…).
 set -e
 cd "$(dirname "$0")/../.."
@@ -135,8 +138,7 @@ valrace models/cards/dagger/behaviour_r7.npz models/cards/hysteresis/validation_
 # behaviour_r7, on 200 validation courses flown on the retrained DroNet (r9_validation/summary.md)
 D7=$D6,data/planner7_g2s
 D9=$D7,data/planner9_g2s
-train60 $D9 runs/behaviour_r8 $C3
-cp runs/behaviour_r8/switcher.npz models/cards/dagger/behaviour_r8.npz
+behaviour 8 $D9 $C3
 W=models/cards/switcher_variants/r9_validation
 valrace models/cards/dagger/behaviour_r7.npz $W/shipped 200 990000
 valrace models/cards/dagger/behaviour_r8.npz $W/joined 200 990000
