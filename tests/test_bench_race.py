@@ -137,6 +137,30 @@ def test_smoke_outputs(bench: tuple[RaceBench, Path]) -> None:
 
 
 @pytest.mark.slow
+def test_weights_folder_flies_the_networks_it_holds(bench: tuple[RaceBench, Path], tmp_path: Path) -> None:
+    """--weights: a folder holding the shipped networks flies the same race as the default, and the result
+    names the folder and every file's bytes; without the novelty statistics it flies other networks' race."""
+    import hashlib
+    import shutil
+
+    from models.runtime.perception import DEFAULT_WEIGHTS, perception_files
+    from sim_bridge.bench.race import run_bench_race
+
+    shipped, _ = bench
+    for name, path in perception_files("onnx").items():
+        shutil.copy(path, tmp_path / name)
+    r = run_bench_race(1, ["uds"], seed0=1_000_003, jobs=1, progress=False, weights_dir=tmp_path)
+    assert r.weights == str(tmp_path) and shipped.weights is None
+    assert r.files_sha256 == shipped.files_sha256
+    assert r.files_sha256["dronet.onnx"] == hashlib.sha256((Path(DEFAULT_WEIGHTS) / "dronet.onnx").read_bytes()
+                                                           ).hexdigest()
+    assert r.runs == [run for run in shipped.runs if run["planner"] == "uds" and run["seed"] == 1_000_003]
+    (tmp_path / "novelty.npz").unlink()
+    bare = run_bench_race(1, ["uds"], seed0=1_000_003, jobs=1, progress=False, weights_dir=tmp_path)
+    assert "novelty.npz" not in bare.files_sha256 and "novelty.npz" in r.files_sha256
+
+
+@pytest.mark.slow
 def test_smoke_explains_every_crash(bench: tuple[RaceBench, Path]) -> None:
     """Every crash the referee calls gets a cause from the crash anatomy, in the result and in the table."""
     r, out = bench

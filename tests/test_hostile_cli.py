@@ -85,6 +85,10 @@ BENCH_VALUES = [
     ("seed0 -1", ["race", "--seed0", "-1"], "--seed0"),
     ("unknown planner", ["race", "--flights", "1", "--planners", "min-vel,warp"], "warp"),
     ("unknown benchmark", ["warp"], "warp"),
+    ("weights folder without networks", ["race", "--flights", "1", "--weights", "/nonexistent/weights"],
+     "/nonexistent/weights"),
+    ("weights folder of PyTorch checkpoints only", ["race", "--flights", "1", "--weights",
+                                                    str(WEIGHTS / "styles")], "uds export onnx"),
 ]
 
 

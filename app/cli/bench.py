@@ -48,6 +48,13 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                 raise UserError(f"unknown planner {p!r}; valid: {', '.join(PLANNERS)}")
         from sim_bridge.jobs import JOBS_DIR
 
+        if args.weights is not None:
+            from models.runtime.perception import default_paths
+
+            missing = [str(p) for p in default_paths("onnx", args.weights) if not p.is_file()]
+            if missing:
+                raise UserError(f"--weights {args.weights}: no {', '.join(missing)} (make them with uds export onnx)")
+
         store = None
         if args.out:  # each finished flight is kept there, so a stopped benchmark resumes
             store = Path(args.out) / JOBS_DIR
@@ -56,7 +63,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         rresult = run_bench_race(args.flights, planners, seed0=args.seed0, noise=args.noise, jobs=exec_config(args),
                                  use_filter=not args.no_filter, progress=not args.quiet,
                                  switcher=args.switcher, unfamiliar_nu=args.unfamiliar_nu, store=store,
-                                 max_var_sum=args.max_var_sum)
+                                 max_var_sum=args.max_var_sum, weights_dir=args.weights)
         rjson = rresult.to_json()
         print(table_md(rjson), end="", flush=True)
         if args.out:
@@ -127,6 +134,9 @@ def add_commands(sub: Any) -> None:
                    help=f"race: leave unused the measurements whose summed variance σ²_sum exceeds S (1e9: never; "
                    f"default {MAX_VAR_SUM:g})")
     b.add_argument("--switcher", default=None, help="race: switcher checkpoint for uds/threshold (default: shipped)")
+    b.add_argument("--weights", default=None, metavar="DIR",
+                   help="race: the folder of the networks to fly, DroNet, CovNet and novelty statistics as "
+                   "`uds export onnx` writes them (default: the shipped models/weights)")
     b.add_argument("--quiet", action="store_true")
     outputs(b)
     b.set_defaults(func=_cmd_bench)

@@ -168,6 +168,8 @@ class RaceBench(Result):
     unfamiliar_nu: float = UNFAMILIAR_NU  # the hold on unfamiliar frames the flights flew with
     max_var_sum: float = MAX_VAR_SUM  # measurements with a larger σ²_sum went unused
     executor: str = ""  # where the flights ran (`sim_bridge.jobs.ExecConfig.describe`)
+    weights: str | None = None  # the networks' folder (None: the shipped models/weights)
+    files_sha256: dict[str, str] = field(default_factory=dict)  # the networks and switcher flown, by their bytes
 
     # Where and how fast it ran: OUT/timing.json, not result.json, which is the same bytes wherever it ran.
     TIMING = ("wall_time_s", "executor")
@@ -186,10 +188,12 @@ VALIDATION_SEED0 = 990_000  # [990,000, 1,000,000): validation races; from 1,000
 def run_bench_race(flights: int, planners: list[str], seed0: int = 1_000_000, noise: str = "paper",
                    jobs: int | ExecConfig = 2, use_filter: bool = True, backend: str = "onnx",
                    progress: bool = True, switcher: str | None = None, unfamiliar_nu: float = UNFAMILIAR_NU,
-                   store: str | Path | None = None, max_var_sum: float = MAX_VAR_SUM) -> RaceBench:
+                   store: str | Path | None = None, max_var_sum: float = MAX_VAR_SUM,
+                   weights_dir: str | Path | None = None) -> RaceBench:
     """Fly `flights` seeds × `planners` and summarize. The result's `traces` (per flight: planner, seed,
     success, crash and the per-tick trace) is for the plots only. `jobs`: local processes, or where to run
-    (`sim_bridge.jobs`); `store`: a folder that keeps each finished flight, so a stopped run resumes."""
+    (`sim_bridge.jobs`); `store`: a folder that keeps each finished flight, so a stopped run resumes;
+    `weights_dir`: the folder of the networks to fly (default: the shipped ones)."""
     from tqdm import tqdm
 
 
@@ -200,11 +204,12 @@ def run_bench_race(flights: int, planners: list[str], seed0: int = 1_000_000, no
     t0 = time.perf_counter()
     work = [(f"{p}-{seed0 + k}", (seed0 + k, p, noise, use_filter, unfamiliar_nu, max_var_sum))
             for k in range(flights) for p in planners]
-    payload = race_payload(backend, switcher)
+    payload = race_payload(backend, switcher, weights_dir)
+    sha = files_sha256(payload["files"])
     js = None if store is None else JobStore(store, {
         "what": "race", "version": RACE_JOBS_VERSION, "noise": noise, "filter": use_filter,
         "unfamiliar_nu": unfamiliar_nu, "max_var_sum": max_var_sum, "backend": backend,
-        "files_sha256": files_sha256(payload["files"])})
+        "files_sha256": sha})
     bar = tqdm(total=len(work), unit="flight", desc="race", disable=not progress,
                mininterval=0.1 if sys.stderr.isatty() else 30.0)
     runs: list[dict[str, Any]] = []
@@ -224,7 +229,7 @@ def run_bench_race(flights: int, planners: list[str], seed0: int = 1_000_000, no
         runs=[{k: r.get(k) for k in ("planner", "seed", "success", "lap_time_s", "gates_passed", "crash",
                                      "mean_speed_m_s", "anatomy")} for r in runs],
         traces=[{k: r.get(k) for k in ("planner", "seed", "success", "crash", "trace")} for r in runs],
-        executor=cfg.describe())
+        executor=cfg.describe(), weights=None if weights_dir is None else str(weights_dir), files_sha256=sha)
 
 
 def _pct(x: float | None) -> str:
