@@ -117,6 +117,19 @@ def test_label_generation_and_training_smoke(tmp_path: Path, capsys: pytest.Capt
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert res["label_cost"] == "time"
     assert res["test"]["size"] == 0 or set(res["test_crash_rate"]) >= {"uds", "oracle", "min-acc"}
+    # Scored with another crash penalty: its own (30 s) gives the same figures; another is named in the result
+    # and leaves the recipe-free crash rates alone. A paper-label switcher has no crash penalty to change.
+    for penalty in ("30", "1000"):
+        assert main(["eval", "switcher", "--data", str(data), "--switcher", str(tmp_path / "r" / "switcher.pt"),
+                     "--json", "--crash-penalty", penalty]) == 0
+        other = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+        assert other["crash_penalty_s"] == float(penalty) and other["test_crash_rate"] == res["test_crash_rate"]
+        if penalty == "30":
+            assert other == res
+    assert main(["eval", "switcher", "--data", str(data), "--switcher", str(tmp_path / "w" / "switcher.pt"),
+                 "--crash-penalty", "60"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "time label only" in err[0]
     # Restricted to two classes: the others can never win the argmax, on the torch-free copy too.
     assert main(["train", "switcher", "--data", str(data), "--out", str(tmp_path / "a"), "--epochs", "2",
                  "--objective", "regress", "--label-cost", "time", "--classes", "min-acc,min-jerk", "--quiet"]) == 0

@@ -11,7 +11,16 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from app.cli.common import add_jobs_args, emit, exec_config, float_in, name_and_number, need_extra, outputs
+from app.cli.common import (
+    UserError,
+    add_jobs_args,
+    emit,
+    exec_config,
+    float_in,
+    name_and_number,
+    need_extra,
+    outputs,
+)
 
 # ------------------------------------------------------------------------ handlers
 
@@ -200,8 +209,11 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     if args.what == "switcher":
         from models.training.train_switcher import eval_switcher
 
-        sres = eval_switcher(args.data or "data/planner", args.switcher, figure=args.figure,
-                             held_out=args.held_out_flights)
+        try:
+            sres = eval_switcher(args.data or "data/planner", args.switcher, figure=args.figure,
+                                 held_out=args.held_out_flights, crash_penalty_s=args.crash_penalty)
+        except ValueError as exc:
+            raise UserError(str(exc)) from None
         if args.card:
             from models.training.switcher_card import write_switcher_card
 
@@ -360,6 +372,9 @@ def add_commands(sub: Any) -> None:
     e.add_argument("--goal-cards", default=None, metavar="DIR", help="perception: also report the race, "
                    "switcher and fine-tuning goals from the tables committed under DIR (race/{paper,heavy}/"
                    "result.json, switcher_eval/held_out_{own,random}.json, fine_tune/result.json)")
+    e.add_argument("--crash-penalty", type=float_in(0.0, 1e6), default=None, metavar="S",
+                   help="switcher: score the decisions with S seconds per crash instead of the switcher's own "
+                   "(time label only), to compare switchers trained with different penalties")
     e.add_argument("--quiet", action="store_true")
     outputs(e)
     e.set_defaults(func=_cmd_eval)

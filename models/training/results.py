@@ -128,6 +128,7 @@ class SwitcherEval(Result):
     prediction_share_by_var_sum_test: dict[str, Any] | None = None
     figure: str | None = None
     card: tuple[str, ...] | None = None
+    crash_penalty_s: float | None = None  # label cost time: the seconds a crash cost in these figures
 
 
 @dataclass(frozen=True)

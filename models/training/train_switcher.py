@@ -289,9 +289,11 @@ def _meta(data_dir: Path) -> list[dict[str, Any]]:
 
 
 def eval_switcher(data_dir: str | Path, weights: str | Path, figure: str | Path | None = None,
-                  held_out: bool = False) -> SwitcherEval:
+                  held_out: bool = False, crash_penalty_s: float | None = None) -> SwitcherEval:
     """The paper's table on the flight split the switcher was trained with; with `held_out`, every flight of
-    DATA is the test split (labels the switcher never trained on: other seeds, another behaviour)."""
+    DATA is the test split (labels the switcher never trained on: other seeds, another behaviour).
+    `crash_penalty_s`: score a `time`-label switcher with this crash penalty instead of its own, to compare
+    it with switchers trained on another."""
     data = load_samples(data_dir)
     w, ckpt = load_switcher(weights)
     if held_out:
@@ -300,7 +302,12 @@ def eval_switcher(data_dir: str | Path, weights: str | Path, figure: str | Path 
     else:
         masks = split_by_flight(data["seed"], int(ckpt.get("split_seed", 0)))
     x = data["features"].astype(np.float64)
-    costs = label_costs(data, str(ckpt.get("label_cost") or "paper"), float(ckpt.get("crash_penalty_s") or 30.0))
+    label_cost = str(ckpt.get("label_cost") or "paper")
+    if crash_penalty_s is not None and label_cost != "time":
+        raise ValueError(f"{weights}: a crash penalty applies to the time label only (this switcher's label cost "
+                         f"is {label_cost})")
+    penalty = float(ckpt.get("crash_penalty_s") or 30.0) if crash_penalty_s is None else float(crash_penalty_s)
+    costs = label_costs(data, label_cost, penalty)
     chosen_from = ckpt.get("classes")
     allowed = np.array([not chosen_from or s.value in chosen_from for s in SWITCHER_CLASSES])
     # Data joined from runs labelled with different classes: scored on the samples with every class it may pick
@@ -330,7 +337,8 @@ def eval_switcher(data_dir: str | Path, weights: str | Path, figure: str | Path 
                           "uds": float(costs[rows[test], pred[test]].mean()),
                           "oracle": float(costs[rows[test], best[test]].mean())})
     result["test_mean_cost"] = {k: round(c, 3) for k, c in mean_cost.items()}
-    result["label_cost"] = str(ckpt.get("label_cost") or "paper")
+    result["label_cost"] = label_cost
+    result["crash_penalty_s"] = penalty if label_cost == "time" else None
     if test.any() and "crash_frac" in data:
         # Recipe-free figures, comparable across label recipes: how often the chosen class crashed in its
         # rollout, and how long it took to reach the gate (or the horizon).
