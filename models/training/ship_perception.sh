@@ -1,5 +1,6 @@
 #!/bin/bash
 # Usage: models/training/ship_perception.sh [train] nll mse
+#        models/training/ship_perception.sh longer
 #   train: first the data and the training (~75 min on 2 vCPU): DroNet continued from the classic-style
 #          DroNet (models/weights/classic/dronet.pt, 15 epochs on the classic style alone) on every training
 #          style family, 3 epochs (models/weights/styles) then 5 more at a lower rate, CovNet on it with both
@@ -7,9 +8,30 @@
 #   then:  ship CovNet (loss $1), export ONNX, bench, evaluate on the test splits and the held-out family,
 #          write the model cards. The evaluation also reports the race, switcher and fine-tuning goals from
 #          the tables under models/cards, so run it again after ship_switcher.sh re-flies the races.
+#   longer: the DroNet continued for eight more epochs and flown on the validation courses, not shipped
+#           (models/cards/dronet_longer/README.md; ~50 min on 2 vCPU, after `train`'s data)
 set -e
 cd "$(dirname "$0")/../.."
 B=.venv/bin
+if [ "$1" = longer ]; then
+  C=runs/dronet_s3
+  K=models/cards/dronet_longer
+  $B/uds train dronet --data data/perception --out $C --init models/weights/dronet.pt --epochs 8 --lr 3e-4 --seed 0 --fp32
+  $B/uds train covnet --data data/perception --out $C --dronet $C/dronet.pt --loss nll
+  $B/uds train covnet --data data/perception --out $C --dronet $C/dronet.pt --loss mse
+  cp $C/covnet_nll.pt $C/covnet.pt
+  $B/uds train novelty --data data/perception --held-out data/perception_shapes --dronet $C/dronet.pt --out $C \
+     --card $C/novelty.md
+  $B/uds export onnx --dronet $C/dronet.pt --covnet $C/covnet.pt --out-dir $C
+  for n in heavy paper; do
+    $B/uds bench race --flights 200 --seed0 990000 --planners uds --noise $n --jobs 2 --fresh \
+       --switcher models/cards/dagger/behaviour_r8.npz --weights $C --out $K/validation_$n
+  done
+  $B/uds eval perception --out $K/eval --dronet $C/dronet.pt --covnet $C/covnet.pt --held-out data/perception_shapes \
+     --quiet
+  cp $C/dronet_log.jsonl $C/novelty.card.json $K/
+  exit 0
+fi
 if [ "$1" = train ]; then
   shift
   $B/uds data perception --product dronet --split all --styles training --out data/perception
