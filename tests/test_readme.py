@@ -30,7 +30,7 @@ PARSED_ONLY = {
     "uds data planner --flights 250 --seed0 900000 --gates-ahead 2 --horizon 6 --classes "
     "min-acc,min-jerk,min-jerk-stop --out data/planner",
     "uds train switcher --data data/planner --out models/weights --objective regress --label-cost time "
-    "--crash-penalty 60 --classes min-acc,min-jerk,min-jerk-stop",
+    "--crash-penalty 240 --classes min-acc,min-jerk,min-jerk-stop",
     "uds train novelty --data data/perception",
     # fine-tuning on a user's recorded flight (`tests/test_label_recording.py` runs the labelling and a
     # fine-tuning step on a simulated recording)

@@ -20,8 +20,9 @@
 #      the second labelling gives (behaviour_r5.npz) flies the fifth (250 flights, through two gates); the
 #      switcher trained on both (behaviour_r6.npz) flies the sixth, which labels min-jerk-stop as well; the
 #      three-class switcher trained on the fourth to sixth (behaviour_r7.npz) flies the seventh and, on the
-#      retrained DroNet, the eighth; the shipped switcher is the fourth to sixth and eighth rounds
-#      (behaviour_r8.npz), each step chosen on validation races (40, then 200); the paper's recipe beside
+#      retrained DroNet, the eighth; the switcher of the fourth to sixth and eighth rounds (behaviour_r8.npz)
+#      is trained again with 240 s per crash and shipped, each step chosen on validation races (40, then
+#      200); the paper's recipe beside
 #      it (switcher_paper.*, five classes). The validation folders before the eighth round's were flown on
 #      the DroNet before (models/weights/styles/dronet.pt with its CovNet and novelty statistics): re-run
 #      on the shipped networks, they give other figures;
@@ -142,11 +143,24 @@ behaviour 8 $D9 $C3
 W=models/cards/switcher_variants/r9_validation
 valrace models/cards/dagger/behaviour_r7.npz $W/shipped 200 990000
 valrace models/cards/dagger/behaviour_r8.npz $W/joined 200 990000
-# The shipped switcher, chosen on those races: the fourth to sixth and eighth rounds (= behaviour_r8.npz)
-train60 $D9 models/weights $C3
+# The same labels with a larger crash penalty, 120 s and 240 s, on the same 200 courses beside behaviour_r8
+# (60 s), and min-jerk and min-jerk-stop on the `heavy` ones (crash_penalty/summary.md)
+W=models/cards/switcher_variants/crash_penalty
+for P in 120 240; do
+  $B/uds train switcher --data $D9 --out runs/sw_p$P --seed 0 --objective regress --label-cost time \
+     --crash-penalty $P --classes $C3
+  valrace runs/sw_p$P/switcher.npz $W/p$P 200 990000
+done
+$B/uds bench race --flights 200 --seed0 990000 --planners min-jerk,min-jerk-stop --noise heavy --jobs 2 --fresh \
+   --out $W/fixed_heavy
+# The shipped switcher, chosen on those races: the fourth to sixth and eighth rounds, 240 s per crash
+$B/uds train switcher --data $D9 --out models/weights --seed 0 --objective regress --label-cost time \
+   --crash-penalty 240 --classes $C3
 mkdir -p models/cards/switcher_eval
 $B/uds eval switcher --data $D9 --switcher models/weights/switcher.pt --json \
    --figure models/cards/switcher_confusion.png --card models/weights | tail -1 > models/cards/switcher_eval/result.json
+$B/uds eval switcher --data $D9 --switcher models/weights/switcher.pt --json --crash-penalty 60 | tail -1 \
+   > models/cards/switcher_eval/result_60s.json  # on the 60 s scale of the switchers before it
 # decision by decision, on flights it never trained on, labelled as its own labels were
 # (models/cards/switcher_eval/held_out.md)
 $B/uds data planner --flights 40 --seed0 905000 --jobs 2 --fresh --horizon 6 --gates-ahead 2 \
@@ -156,6 +170,9 @@ $B/uds data planner --flights 40 --seed0 905100 --jobs 2 --fresh --horizon 6 --g
 for d in random own; do
   $B/uds eval switcher --data data/planner_heldout_$d --switcher models/weights/switcher.pt --held-out-flights --json \
      | tail -1 > models/cards/switcher_eval/held_out_$d.json
+  # on the 60 s scale the switchers before it were scored on
+  $B/uds eval switcher --data data/planner_heldout_$d --switcher models/weights/switcher.pt --held-out-flights --json \
+     --crash-penalty 60 | tail -1 > models/cards/switcher_eval/held_out_${d}_60s.json
 done
 $B/uds train switcher --data $D --out runs/paper_recipe --seed 0
 cp runs/paper_recipe/switcher.pt models/weights/switcher_paper.pt
@@ -206,7 +223,7 @@ rm -rf $R && mkdir -p $R
 $B/uds bench race --noise paper --jobs 2 --out $R/paper
 $B/uds bench race --noise heavy --jobs 2 --out $R/heavy
 for n in heavy paper; do  # the switcher before the shipped one, on the same courses
-  $B/uds bench race --planners uds --switcher models/cards/dagger/behaviour_r7.npz --noise $n --jobs 2 \
+  $B/uds bench race --planners uds --switcher models/cards/dagger/behaviour_r8.npz --noise $n --jobs 2 \
      --out $R/previous_switcher/$n
 done
 $B/uds bench race --planners uds,uds-dwell,threshold --switcher models/weights/switcher_paper.pt --noise paper \
