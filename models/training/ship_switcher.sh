@@ -144,7 +144,7 @@ W=models/cards/switcher_variants/r9_validation
 valrace models/cards/dagger/behaviour_r7.npz $W/shipped 200 990000
 valrace models/cards/dagger/behaviour_r8.npz $W/joined 200 990000
 # The same labels with a larger crash penalty, 120 s and 240 s, on the same 200 courses beside behaviour_r8
-# (60 s), and min-jerk and min-jerk-stop on the `heavy` ones (crash_penalty/summary.md)
+# (60 s), and the fixed planners on the `heavy` ones (crash_penalty/summary.md)
 W=models/cards/switcher_variants/crash_penalty
 for P in 120 240; do
   $B/uds train switcher --data $D9 --out runs/sw_p$P --seed 0 --objective regress --label-cost time \
@@ -153,6 +153,8 @@ for P in 120 240; do
 done
 $B/uds bench race --flights 200 --seed0 990000 --planners min-jerk,min-jerk-stop --noise heavy --jobs 2 --fresh \
    --out $W/fixed_heavy
+$B/uds bench race --flights 200 --seed0 990000 --planners min-vel,min-acc,ruckig --noise heavy --jobs 2 --fresh \
+   --out $W/fixed3_heavy
 # The shipped switcher, chosen on those races: the fourth to sixth and eighth rounds, 240 s per crash
 $B/uds train switcher --data $D9 --out models/weights --seed 0 --objective regress --label-cost time \
    --crash-penalty 240 --classes $C3
