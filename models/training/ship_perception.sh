@@ -26,6 +26,9 @@ if [ "$1" = longer ]; then
   for n in heavy paper; do
     $B/uds bench race --flights 200 --seed0 990000 --planners uds --noise $n --jobs 2 --fresh \
        --switcher models/cards/dagger/behaviour_r8.npz --weights $C --out $K/validation_$n
+    # the 240 s switcher shipped after it, on the same courses
+    $B/uds bench race --flights 200 --seed0 990000 --planners uds --noise $n --jobs 2 --fresh \
+       --switcher models/weights/switcher.npz --weights $C --out $K/validation_p240_$n
   done
   $B/uds eval perception --out $K/eval --dronet $C/dronet.pt --covnet $C/covnet.pt --held-out data/perception_shapes \
      --quiet
