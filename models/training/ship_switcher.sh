@@ -34,11 +34,12 @@ D=data/planner_r0,data/planner_r1
 D2=data/planner2_r0_78,data/planner2_r2
 C=min-acc,min-jerk
 C3=min-acc,min-jerk,min-jerk-stop
-# The recipe (time to the gate + 60 s per crash, each class's cost regressed), over classes $3 (default $C)
-train60() { $B/uds train switcher --data "$1" --out "$2" --seed 0 --objective regress --label-cost time \
-  --crash-penalty 60 --classes "${3:-$C}"; }
+# The recipe (time to the gate + $4 s per crash, default 60, each class's cost regressed), over classes $3
+# (default $C)
+trainrec() { $B/uds train switcher --data "$1" --out "$2" --seed 0 --objective regress --label-cost time \
+  --crash-penalty "${4:-60}" --classes "${3:-$C}"; }
 # A round's behaviour switcher: trained with that recipe, kept in the dagger card (the label flights name it)
-behaviour() { train60 "$2" runs/behaviour_r$1 "${3:-$C}" &&
+behaviour() { trainrec "$2" runs/behaviour_r$1 "${3:-$C}" &&
   cp runs/behaviour_r$1/switcher.npz models/cards/dagger/behaviour_r$1.npz; }
 if [ "$1" = labels ]; then
   $B/uds data planner --flights 500 --seed0 900000 --jobs 2 --out data/planner_r0
@@ -97,7 +98,7 @@ L="data/planner5_h5 data/planner5_g2 data/planner6_g2 data/planner7_g2s data/pla
 # valrace SWITCHER OUT [FLIGHTS (40) SEED0 (990000) PLANNERS (uds)]
 valrace() { for n in heavy paper; do $B/uds bench race --flights "${3:-40}" --seed0 "${4:-990000}" \
   --planners "${5:-uds}" --noise $n --jobs 2 --fresh --switcher "$1" --out "$2_$n"; done; }
-train60 data/planner4_r0,$D3 runs/sw4_random
+trainrec data/planner4_r0,$D3 runs/sw4_random
 W=models/cards/switcher_variants/r4_validation
 valrace models/cards/dagger/behaviour_r4.npz $W/round3
 valrace runs/sw4_random/switcher.npz $W/round3_random
@@ -105,7 +106,7 @@ valrace models/cards/dagger/behaviour_r3.npz $W/behaviour_r3
 # The fourth round's labels through the gate after the target, chosen on 40 validation races beside the
 # switcher that flew the round and the 5 s labels to the target gate alone (behaviour_r5.npz: it flew the
 # fifth round)
-train60 data/planner5_h5 runs/sw_h5
+trainrec data/planner5_h5 runs/sw_h5
 W=models/cards/switcher_variants/r5_validation
 valrace models/cards/dagger/behaviour_r4.npz $W/shipped
 valrace runs/sw_h5/switcher.npz $W/h5
@@ -115,16 +116,16 @@ valrace models/cards/dagger/behaviour_r5.npz $W/g2
 valrace models/cards/dagger/behaviour_r6.npz models/cards/switcher_variants/r6_validation/g2r6
 # The sixth round's three classes: joined with the two-class rounds (each output learns from the labels
 # that have its cost), or alone; and the two-class recipe on all three rounds (behaviour_r7.npz = joined3)
-train60 data/planner7_g2s runs/sw7_only3 $C3
-train60 $D6,data/planner7_g2s runs/sw7_joined2
+trainrec data/planner7_g2s runs/sw7_only3 $C3
+trainrec $D6,data/planner7_g2s runs/sw7_joined2
 W=models/cards/switcher_variants/r7_validation
 valrace models/cards/dagger/behaviour_r7.npz $W/joined3
 valrace runs/sw7_only3/switcher.npz $W/only3
 valrace runs/sw7_joined2/switcher.npz $W/joined2
 # The seventh round (flown by joined3): joined with the rest, or the three-class rounds alone
 D8=$D6,data/planner7_g2s,data/planner8_g2s
-train60 $D8 runs/sw8_joined3 $C3
-train60 data/planner7_g2s,data/planner8_g2s runs/sw8_only3 $C3
+trainrec $D8 runs/sw8_joined3 $C3
+trainrec data/planner7_g2s,data/planner8_g2s runs/sw8_only3 $C3
 W=models/cards/switcher_variants/r8_validation
 valrace runs/sw8_joined3/switcher.npz $W/joined3
 valrace runs/sw8_only3/switcher.npz $W/only3
@@ -147,8 +148,7 @@ valrace models/cards/dagger/behaviour_r8.npz $W/joined 200 990000
 # (60 s), and the fixed planners on the `heavy` ones (crash_penalty/summary.md)
 W=models/cards/switcher_variants/crash_penalty
 for P in 120 240; do
-  $B/uds train switcher --data $D9 --out runs/sw_p$P --seed 0 --objective regress --label-cost time \
-     --crash-penalty $P --classes $C3
+  trainrec $D9 runs/sw_p$P $C3 $P
   valrace runs/sw_p$P/switcher.npz $W/p$P 200 990000
 done
 $B/uds bench race --flights 200 --seed0 990000 --planners min-jerk,min-jerk-stop --noise heavy --jobs 2 --fresh \
@@ -156,8 +156,7 @@ $B/uds bench race --flights 200 --seed0 990000 --planners min-jerk,min-jerk-stop
 $B/uds bench race --flights 200 --seed0 990000 --planners min-vel,min-acc,ruckig --noise heavy --jobs 2 --fresh \
    --out $W/fixed3_heavy
 # The shipped switcher, chosen on those races: the fourth to sixth and eighth rounds, 240 s per crash
-$B/uds train switcher --data $D9 --out models/weights --seed 0 --objective regress --label-cost time \
-   --crash-penalty 240 --classes $C3
+trainrec $D9 models/weights $C3 240
 mkdir -p models/cards/switcher_eval
 $B/uds eval switcher --data $D9 --switcher models/weights/switcher.pt --json \
    --figure models/cards/switcher_confusion.png --card models/weights | tail -1 > models/cards/switcher_eval/result.json
