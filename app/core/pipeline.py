@@ -23,8 +23,12 @@ Rules the paper leaves open (decided as a user flying a real drone would expect)
   errors grow, so the estimate is frozen and the current trajectory flown through the gate unchanged.
   After a pass, a measurement within `previous_gate_m` of the gate just passed is that gate seen again,
   not the next one, and is dropped; so is a first sighting closer than `first_range_min_m` (the next gate
-  is never that close after a pass). If the gate just passed is seen again *ahead* of the drone, the pass
-  was counted too early: the target goes back to it.
+  is never that close after a pass, and DroNet's range is at its worst there). If the gate just passed is
+  seen again *ahead* of the drone, the pass was counted too early: the target goes back to it. Only that
+  gate, seen again, does this: a close first sighting of the next gate is dropped but never sends the
+  target back. And "ahead" is judged along the passed gate's own facing, not the sighting's: a gate looks
+  the same from behind, so a drone that has turned round beyond it would otherwise read it as still to pass
+  and fly back through the course.
 - **No gate in view.** When DroNet's visibility output is below 0.5 (or the frame is missing), the last
   estimate is flown for `coast_s`; after that, or when the target has never been seen, the strategy is
   `safe` (brake to a hover) with yaw toward the filter's estimate (the prior until a measurement arrives),
@@ -35,7 +39,9 @@ Rules the paper leaves open (decided as a user flying a real drone would expect)
   `search_period_s`, starting on the bearing itself: the gate moves across the image and is looked at anew.
   If a whole swing finds nothing, the drone also creeps toward the estimate at `creep_speed_m_s` (at the
   estimate's height), stopping `creep_stop_m` short of it, so the gate is seen from nearer as well. It never
-  closes in further on a gate it has not seen.
+  closes in further on a gate it has not seen. A drone that came to rest closer than `first_range_min_m` to
+  the estimate (braking blind through a disturbance after a pass can leave it a metre from the next gate,
+  where its sightings do not count) backs away along the same line to `back_off_m` instead.
 - **An unfamiliar scene flies safe.** DroNet's unfamiliarity score ν_all (1 = the 99th percentile of all
   training frames, disturbed ones included) at or above `unfamiliar_nu` says the frame looks like nothing it
   was trained on, so its pose is likely wrong however confident CovNet is: the pose is not used, and the
@@ -124,6 +130,7 @@ class PipelineConfig:
     search_period_s: float = 6.0  # ... once per this period (peak rate 2π·A/T ≈ 21 °/s)
     creep_speed_m_s: float = 0.5  # after a whole swing with nothing seen: creep toward the estimate this fast
     creep_stop_m: float = 4.0  # ... stopping this far from it (beyond `first_range_min_m`, where sightings count)
+    back_off_m: float = 3.0  # closer than `first_range_min_m`: back away to this far (under the 3.5 m between gates)
     filter: FilterConfig = field(default_factory=FilterConfig)
 
 
@@ -186,7 +193,7 @@ class Pipeline:
         self._last_raw: tuple[FloatArray, float] | None = None
         self._out: TickOutput | None = None
         self._prev_side: float | None = None
-        self._passed: FloatArray | None = None  # estimated centre of the gate passed last
+        self._passed: tuple[FloatArray, float] | None = None  # estimated centre and yaw of the gate passed last
         self._confirming: tuple[FloatArray, float] | None = None  # the last gate's estimate, plane crossed
         self._search_since_t: float | None = None  # when the current search began
         self._last_gate_reverted = False  # the last gate's pass has been taken back once already
@@ -221,7 +228,7 @@ class Pipeline:
             # tick that sees it.
             if side >= -CONFIRM_TOL_M:
                 self._confirming = None
-                self._advance(gate_pos)
+                self._advance(gate_pos, gate_yaw)
             return
         crossed = self._prev_side is not None and self._prev_side < 0.0 <= side
         self._prev_side = side
@@ -229,10 +236,10 @@ class Pipeline:
             if self.target == len(self.priors) - 1:
                 self._confirming = (np.array(gate_pos, float), float(gate_yaw))
                 return
-            self._advance(gate_pos)
+            self._advance(gate_pos, gate_yaw)
 
-    def _advance(self, gate_pos: FloatArray) -> None:
-        self._passed = gate_pos
+    def _advance(self, gate_pos: FloatArray, gate_yaw_rad: float) -> None:
+        self._passed = (np.array(gate_pos, float), float(gate_yaw_rad))
         self.target += 1
         self._prev_side = None
         self._seen_target = False
@@ -241,11 +248,18 @@ class Pipeline:
         if not self.done:
             self.filter.reset(*self.priors[self.target])
 
+    def _seen_again(self, m: GateMeasurement) -> bool:
+        """`m` lies within `previous_gate_m` of the gate passed last: that gate, not the next."""
+        return self._passed is not None and \
+            float(np.linalg.norm(m.pos_ned_m - self._passed[0])) < self.config.previous_gate_m
+
     def _still_ahead(self, m: GateMeasurement, pos_ned_m: FloatArray) -> bool:
-        """The gate counted as passed is seen again ahead of the drone: the pass was counted too early."""
-        if self._passed is None or self.target == 0:
+        """The gate counted as passed is seen again ahead of the drone: the pass was counted too early.
+        Ahead along the passed gate's passage direction (the sighting's own yaw may be flipped: seen from
+        behind, a gate looks as it does from the front)."""
+        if self._passed is None or self.target == 0 or not self._seen_again(m):
             return False
-        normal = passage_dir(m.yaw_rad)
+        normal = passage_dir(self._passed[1])
         return float((np.asarray(pos_ned_m) - m.pos_ned_m) @ normal) < -self.config.revert_margin_m
 
     def _last_gate_ahead(self, m: GateMeasurement, pos_ned_m: FloatArray) -> bool:
@@ -307,9 +321,7 @@ class Pipeline:
         if est is not None and est.gate_visible and not unfamiliar and not hopeless:
             var = est.var if est.var is not None else WARMUP_VARIANCE
             m = measurement(est.pose, var, state.pos_ned_m, rot, self.config.filter.min_var)
-            stale = (self._passed is not None and float(np.linalg.norm(m.pos_ned_m - self._passed))
-                     < self.config.previous_gate_m) or (not self._seen_target
-                                                        and est.pose[0] < self.config.first_range_min_m)
+            stale = self._seen_again(m) or (not self._seen_target and est.pose[0] < self.config.first_range_min_m)
             if self._confirming is not None:
                 if self._last_gate_ahead(m, state.pos_ned_m):
                     self._confirming = None
@@ -349,13 +361,17 @@ class Pipeline:
 
     def _creep_goal(self, pos_ned_m: FloatArray, gate_pos_ned_m: FloatArray) -> FloatArray | None:
         """Where the creep goes: on the line to the estimate, `creep_stop_m` short of it (horizontally), at its
-        height; None when the drone is that close already."""
+        height; `back_off_m` short of it when nearer than `first_range_min_m`; None in between."""
         d = np.asarray(gate_pos_ned_m, float) - np.asarray(pos_ned_m, float)
         horiz = math.hypot(float(d[0]), float(d[1]))
-        if horiz <= self.config.creep_stop_m:
+        if horiz > self.config.creep_stop_m:
+            stop_m = self.config.creep_stop_m
+        elif self.config.first_range_min_m > horiz > 1e-3:
+            stop_m = self.config.back_off_m
+        else:
             return None
         goal = np.asarray(gate_pos_ned_m, float).copy()
-        goal[:2] -= d[:2] / horiz * self.config.creep_stop_m
+        goal[:2] -= d[:2] / horiz * stop_m
         return goal
 
     def _feats(self, state: VehicleState, rot: FloatArray, est: PerceptionEstimate | None) -> FloatArray:

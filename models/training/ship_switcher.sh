@@ -219,6 +219,14 @@ for S in 1e9 8 4 2; do
        --switcher models/cards/dagger/behaviour_r3.npz --out models/cards/max_var_sum/${S}_$n
   done
 done
+# The flight's pass bookkeeping (only the gate just passed, seen again ahead along its own facing, takes a pass
+# back; a drone at rest too near an unseen gate backs off): the shipped switcher on the 200 validation courses
+# per noise level, against crash_penalty/p240_*, and the fixed planners on the `heavy` ones
+# (models/cards/pass_bookkeeping/summary.md)
+W=models/cards/pass_bookkeeping
+valrace models/weights/switcher.npz $W/uds 200 990000
+$B/uds bench race --flights 200 --seed0 990000 --planners min-jerk,min-jerk-stop,min-vel,min-acc,ruckig --noise heavy \
+   --jobs 2 --fresh --out $W/fixed_heavy
 R=models/cards/race
 rm -rf $R && mkdir -p $R
 $B/uds bench race --noise paper --jobs 2 --out $R/paper

@@ -1,0 +1,122 @@
+"""Which gate the pipeline flies to after a pass: when a sighting takes the pass back, and when it must not.
+
+A scripted perception stands in for DroNet + CovNet (the subject is the pipeline's bookkeeping): it sees the
+nearest gate in front of the camera, exactly, and reports its yaw as a symmetric gate looks, folded into
+±90° (seen from behind, a gate looks as it does from the front). The drone's states are given tick by tick,
+or, for the back-off, it tracks the pipeline's setpoints exactly.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from app.core.frames import gate_pose_body, rot_to_quat, rot_z, wrap_pi
+from app.core.pipeline import FixedSelector, Pipeline, VehicleState
+from app.core.planners import Strategy
+from models.runtime.perception import PerceptionEstimate
+
+GATE_A = np.array([10.0, 0.0, -2.0])
+GATE_B = np.array([14.0, 0.0, -2.0])  # 4 m on: gates stand at least 3.5 m apart
+IMAGE = np.zeros((200, 200, 3), np.uint8)
+VAR = (0.01, 1e-4, 1e-4, 1e-4)
+DT = 1.0 / 15.0
+
+
+class SeesGates:
+    """Sees the nearest of `gates` (all facing north) that lies in front of the camera within ±45°; a gate
+    whose `reported` position is set is seen there instead (a DroNet that misjudges its range)."""
+
+    def __init__(self, gates: list[np.ndarray], blind: bool = False) -> None:
+        self.gates, self.blind = gates, blind
+        self.reported: dict[int, np.ndarray] = {}
+        self.state: VehicleState | None = None
+
+    def reset(self) -> None:
+        pass
+
+    def step(self, image_rgb: object) -> PerceptionEstimate:
+        assert self.state is not None
+        w, x, y, z = self.state.quat_wxyz
+        rot = rot_z(math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+        seen = []
+        for k, g in enumerate(self.gates):
+            r, theta, psi, phi = gate_pose_body(self.state.pos_ned_m, rot, self.reported.get(k, g), 0.0)
+            if abs(psi) < math.radians(45.0) and r > 0.3:
+                folded = float(wrap_pi(phi - math.copysign(math.pi, phi))) if abs(phi) > math.pi / 2 else phi
+                seen.append((r, (r, theta, psi, folded)))
+        if self.blind or not seen:
+            return PerceptionEstimate((5.0, math.pi / 2, 0.0, 0.0), 0.02, VAR, False)
+        return PerceptionEstimate(min(seen)[1], 0.95, VAR, False)
+
+
+def _state(north_m: float, yaw_rad: float = 0.0) -> VehicleState:
+    return VehicleState(np.array([north_m, 0.0, -2.0]), np.zeros(3), rot_to_quat(rot_z(yaw_rad)), np.zeros(3))
+
+
+def _ticks(pipe: Pipeline, seer: SeesGates, states: list[VehicleState]) -> None:
+    for k, state in enumerate(states):
+        seer.state = state
+        pipe.tick(k * DT, IMAGE, state)
+
+
+def _two_gates(seer: SeesGates) -> Pipeline:
+    return Pipeline(seer, FixedSelector(Strategy.MIN_JERK), [(GATE_A, 0.0), (GATE_B, 0.0)])  # type: ignore[arg-type]
+
+
+def test_a_pass_counted_short_of_the_gate_is_taken_back_when_the_gate_is_seen_ahead() -> None:
+    seer = SeesGates([GATE_A, GATE_B])
+    seer.reported[0] = GATE_A - np.array([1.5, 0.0, 0.0])  # read 1.5 m short: its plane is "crossed" at 8.5 m
+    pipe = _two_gates(seer)
+    _ticks(pipe, seer, [_state(5.0), _state(5.2)])
+    seer.reported.clear()  # from here the gate is seen where it is, 1.3 m ahead
+    _ticks(pipe, seer, [_state(8.7)])
+    assert pipe.reverts == 1 and pipe.target == 0
+
+
+def test_a_close_first_sighting_of_the_next_gate_does_not_take_the_pass_back() -> None:
+    # Past gate A, blind (a disturbance) until the drone is 1.5 m from gate B: that sighting is too close to
+    # count as B's first, and it is not gate A either, so the target stays B.
+    seer = SeesGates([GATE_A, GATE_B])
+    pipe = _two_gates(seer)
+    _ticks(pipe, seer, [_state(5.0), _state(5.2)])
+    seer.blind = True
+    _ticks(pipe, seer, [_state(10.3), _state(11.5)])
+    assert pipe.target == 1
+    seer.blind = False
+    _ticks(pipe, seer, [_state(12.5), _state(12.5)])
+    assert pipe.target == 1 and pipe.reverts == 0
+
+
+def test_the_gate_just_passed_seen_from_behind_does_not_take_the_pass_back() -> None:
+    # Past gate A the drone has turned round (yaw 180°) 2 m beyond it: A, seen from behind, looks as if it
+    # faced the drone, so along its own apparent facing the drone stands in front of it. It has passed it.
+    seer = SeesGates([GATE_A])
+    pipe = _two_gates(seer)
+    _ticks(pipe, seer, [_state(5.0), _state(5.2), _state(10.3)])
+    assert pipe.target == 1
+    _ticks(pipe, seer, [_state(12.0, math.pi), _state(12.0, math.pi)])
+    assert pipe.target == 1 and pipe.reverts == 0
+
+
+def test_a_drone_at_rest_too_near_an_unseen_gate_backs_off_and_flies_through() -> None:
+    # At rest 1 m in front of the gate: its sightings there are too close to count as a first, so the drone
+    # searches, then backs away until they count, and flies through.
+    seer = SeesGates([GATE_A])
+    pipe = Pipeline(seer, FixedSelector(Strategy.MIN_JERK), [(GATE_A, 0.0)])  # type: ignore[arg-type]
+    pos, vel, yaw = np.array([9.0, 0.0, -2.0]), np.zeros(3), 0.0
+    norths = []
+    for k in range(15 * 40):
+        t = k * DT
+        state = VehicleState(pos, vel, rot_to_quat(rot_z(yaw)), np.zeros(3))
+        seer.state = state
+        out = pipe.tick(t, IMAGE, state)
+        if pipe.done:
+            break
+        sp = out.setpoint(t + DT)
+        pos, vel, yaw = sp.pos_ned_m.copy(), sp.vel_ned_m_s.copy(), out.trajectory.yaw_rad
+        norths.append(float(pos[0]))
+    assert pipe.done, f"never flew through; stayed between {min(norths):.1f} and {max(norths):.1f} m north"
+    assert min(norths) < GATE_A[0] - 2.5  # it backed away to where a sighting counts
+    assert pos[0] > GATE_A[0]
