@@ -75,6 +75,18 @@ def test_a_pass_counted_short_of_the_gate_is_taken_back_when_the_gate_is_seen_ah
     assert pipe.reverts == 1 and pipe.target == 0
 
 
+def test_a_pass_counted_well_short_is_taken_back_by_a_close_sighting_at_the_gates_place_on_the_course() -> None:
+    # Read 2.5 m short, so the sighting of the real gate lies beyond `previous_gate_m` of its estimate; it is
+    # nearer gate A's place on the course than B's, so it is A, still ahead.
+    seer = SeesGates([GATE_A, GATE_B])
+    seer.reported[0] = GATE_A - np.array([2.5, 0.0, 0.0])
+    pipe = _two_gates(seer)
+    _ticks(pipe, seer, [_state(4.0), _state(4.2)])
+    seer.reported.clear()
+    _ticks(pipe, seer, [_state(7.7), _state(8.5)])
+    assert pipe.reverts == 1 and pipe.target == 0
+
+
 def test_a_close_first_sighting_of_the_next_gate_does_not_take_the_pass_back() -> None:
     # Past gate A, blind (a disturbance) until the drone is 1.5 m from gate B: that sighting is too close to
     # count as B's first, and it is not gate A either, so the target stays B.

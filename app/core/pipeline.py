@@ -24,11 +24,12 @@ Rules the paper leaves open (decided as a user flying a real drone would expect)
   After a pass, a measurement within `previous_gate_m` of the gate just passed is that gate seen again,
   not the next one, and is dropped; so is a first sighting closer than `first_range_min_m` (the next gate
   is never that close after a pass, and DroNet's range is at its worst there). If the gate just passed is
-  seen again *ahead* of the drone, the pass was counted too early: the target goes back to it. Only that
-  gate, seen again, does this: a close first sighting of the next gate is dropped but never sends the
-  target back. And "ahead" is judged along the passed gate's own facing, not the sighting's: a gate looks
-  the same from behind, so a drone that has turned round beyond it would otherwise read it as still to pass
-  and fly back through the course.
+  seen again *ahead* of the drone (within `previous_gate_m` of its estimate, or, an estimate short by more,
+  a close sighting nearer its approximate position on the course than any other gate's), the pass was
+  counted too early: the target goes back to it. Only that gate does this: a close first sighting of the
+  next gate is dropped but never sends the target back. And "ahead" is judged along the passed gate's own
+  facing, not the sighting's: a gate looks the same from behind, so a drone that has turned round beyond it
+  would otherwise read it as still to pass and fly back through the course.
 - **No gate in view.** When DroNet's visibility output is below 0.5 (or the frame is missing), the last
   estimate is flown for `coast_s`; after that, or when the target has never been seen, the strategy is
   `safe` (brake to a hover) with yaw toward the filter's estimate (the prior until a measurement arrives),
@@ -255,9 +256,14 @@ class Pipeline:
 
     def _still_ahead(self, m: GateMeasurement, pos_ned_m: FloatArray) -> bool:
         """The gate counted as passed is seen again ahead of the drone: the pass was counted too early.
-        Ahead along the passed gate's passage direction (the sighting's own yaw may be flipped: seen from
-        behind, a gate looks as it does from the front)."""
-        if self._passed is None or self.target == 0 or not self._seen_again(m):
+
+        That gate: within `previous_gate_m` of its estimate, or (an estimate short by more than that) nearer
+        its approximate position on the course than any other gate's. Ahead along the passed gate's passage
+        direction, not the sighting's (seen from behind, a gate looks as it does from the front)."""
+        if self._passed is None or self.target == 0:
+            return False
+        dist = [float(np.linalg.norm(m.pos_ned_m - p)) for p, _ in self.priors]
+        if not (self._seen_again(m) or int(np.argmin(dist)) == self.target - 1):
             return False
         normal = passage_dir(self._passed[1])
         return float((np.asarray(pos_ned_m) - m.pos_ned_m) @ normal) < -self.config.revert_margin_m
