@@ -3,7 +3,7 @@
 A scripted perception stands in for DroNet + CovNet (the subject is the pipeline's bookkeeping): it sees the
 nearest gate in front of the camera, exactly, and reports its yaw as a symmetric gate looks, folded into
 ±90° (seen from behind, a gate looks as it does from the front). The drone's states are given tick by tick,
-or, for the back-off, it tracks the pipeline's setpoints exactly.
+the pipeline's setpoints are not flown.
 """
 
 from __future__ import annotations
@@ -110,25 +110,3 @@ def test_the_gate_just_passed_seen_from_behind_does_not_take_the_pass_back() -> 
     assert pipe.target == 1
     _ticks(pipe, seer, [_state(12.0, math.pi), _state(12.0, math.pi)])
     assert pipe.target == 1 and pipe.reverts == 0
-
-
-def test_a_drone_at_rest_too_near_an_unseen_gate_backs_off_and_flies_through() -> None:
-    # At rest 1 m in front of the gate: its sightings there are too close to count as a first, so the drone
-    # searches, then backs away until they count, and flies through.
-    seer = SeesGates([GATE_A])
-    pipe = Pipeline(seer, FixedSelector(Strategy.MIN_JERK), [(GATE_A, 0.0)])  # type: ignore[arg-type]
-    pos, vel, yaw = np.array([9.0, 0.0, -2.0]), np.zeros(3), 0.0
-    norths = []
-    for k in range(15 * 40):
-        t = k * DT
-        state = VehicleState(pos, vel, rot_to_quat(rot_z(yaw)), np.zeros(3))
-        seer.state = state
-        out = pipe.tick(t, IMAGE, state)
-        if pipe.done:
-            break
-        sp = out.setpoint(t + DT)
-        pos, vel, yaw = sp.pos_ned_m.copy(), sp.vel_ned_m_s.copy(), out.trajectory.yaw_rad
-        norths.append(float(pos[0]))
-    assert pipe.done, f"never flew through; stayed between {min(norths):.1f} and {max(norths):.1f} m north"
-    assert min(norths) < GATE_A[0] - 2.5  # it backed away to where a sighting counts
-    assert pos[0] > GATE_A[0]

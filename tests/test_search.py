@@ -47,11 +47,13 @@ def bearing_off_rad(pos_ned_m: np.ndarray, yaw_rad: float, target_ned_m: np.ndar
     return float(wrap_pi(yaw_rad - math.atan2(float(d[1]), float(d[0]))))
 
 
-def fly(seen: Seen, seconds: float = 40.0) -> tuple[Pipeline, list[tuple[float, np.ndarray, float, TickReason]]]:
-    """Fly the one-gate course from the origin; returns the pipeline and each tick's (t, pos, yaw, reason)."""
+def fly(seen: Seen, seconds: float = 40.0, start_ned_m: tuple[float, float, float] = (0.0, 0.0, -2.0)
+        ) -> tuple[Pipeline, list[tuple[float, np.ndarray, float, TickReason]]]:
+    """Fly the one-gate course from `start_ned_m` (at rest, facing north); returns the pipeline and each tick's
+    (t, pos, yaw, reason)."""
     perception = ScriptedPerception(seen)
     pipe = Pipeline(perception, FixedSelector(Strategy.MIN_JERK), [(PRIOR, 0.0)])  # type: ignore[arg-type]
-    pos, vel, yaw = np.array([0.0, 0.0, -2.0]), np.zeros(3), 0.0
+    pos, vel, yaw = np.array(start_ned_m, float), np.zeros(3), 0.0
     ticks: list[tuple[float, np.ndarray, float, TickReason]] = []
     for k in range(int(seconds / DT_S)):
         t = k * DT_S
@@ -100,3 +102,13 @@ def test_the_creep_stops_short_of_a_gate_never_seen() -> None:
     assert horiz[-1] <= cfg.creep_stop_m + 0.2, f"stopped {horiz[-1]:.2f} m away: the creep did not go on"
     speeds = [float(np.linalg.norm(b[1] - a[1])) / DT_S for a, b in zip(ticks, ticks[1:], strict=False)]
     assert max(speeds) < 2.0 * cfg.creep_speed_m_s, f"crept at up to {max(speeds):.2f} m/s"
+
+
+def test_a_drone_at_rest_too_near_an_unseen_gate_backs_off_and_flies_through() -> None:
+    # At rest 1 m in front of the gate, which it sees plainly: sightings that close do not count as a first, so
+    # the drone searches, then backs away until they count, and flies through.
+    pipe, ticks = fly(lambda pos, yaw: True, start_ned_m=(GATE[0] - 1.0, GATE[1], GATE[2]))
+    norths = [float(pos[0]) for _, pos, _, _ in ticks]
+    assert pipe.done, f"never flew through; stayed between {min(norths):.1f} and {max(norths):.1f} m north"
+    assert min(norths) < GATE[0] - PipelineConfig().first_range_min_m  # it backed away to where a sighting counts
+    assert norths[-1] > GATE[0]

@@ -197,6 +197,7 @@ class Pipeline:
         self._passed: tuple[FloatArray, float] | None = None  # estimated centre and yaw of the gate passed last
         self._confirming: tuple[FloatArray, float] | None = None  # the last gate's estimate, plane crossed
         self._search_since_t: float | None = None  # when the current search began
+        self._back_off_to: FloatArray | None = None  # where this search backs away to, once it has begun to
         self._last_gate_reverted = False  # the last gate's pass has been taken back once already
         self.reverts = 0
 
@@ -254,6 +255,10 @@ class Pipeline:
         return self._passed is not None and \
             float(np.linalg.norm(m.pos_ned_m - self._passed[0])) < self.config.previous_gate_m
 
+    def _nearest_gate(self, m: GateMeasurement) -> int:
+        """The index of the gate whose approximate position on the course lies nearest the sighting."""
+        return int(np.argmin([float(np.linalg.norm(m.pos_ned_m - p)) for p, _ in self.priors]))
+
     def _still_ahead(self, m: GateMeasurement, pos_ned_m: FloatArray) -> bool:
         """The gate counted as passed is seen again ahead of the drone: the pass was counted too early.
 
@@ -262,8 +267,7 @@ class Pipeline:
         direction, not the sighting's (seen from behind, a gate looks as it does from the front)."""
         if self._passed is None or self.target == 0:
             return False
-        dist = [float(np.linalg.norm(m.pos_ned_m - p)) for p, _ in self.priors]
-        if not (self._seen_again(m) or int(np.argmin(dist)) == self.target - 1):
+        if not (self._seen_again(m) or self._nearest_gate(m) == self.target - 1):
             return False
         normal = passage_dir(self._passed[1])
         return float((np.asarray(pos_ned_m) - m.pos_ned_m) @ normal) < -self.config.revert_margin_m
@@ -277,8 +281,7 @@ class Pipeline:
         near = float(np.linalg.norm(m.pos_ned_m - est_pos)) <= self.config.revert_within_m
         # ... and not another gate of the course (the first of a circuit may stand just past the last):
         # of all the course's approximate positions, the last gate's is the nearest to the sighting.
-        dist = [float(np.linalg.norm(m.pos_ned_m - p)) for p, _ in self.priors]
-        ours = dist[self.target] <= min(dist) + 1e-9
+        ours = self._nearest_gate(m) == self.target
         ahead = float((np.asarray(pos_ned_m) - m.pos_ned_m) @ normal) < -self.config.revert_margin_m
         believable = float(np.linalg.norm(m.pos_ned_m - np.asarray(pos_ned_m))) >= self.config.commit_within_m
         return facing and near and ours and ahead and believable and not self._last_gate_reverted
@@ -367,15 +370,21 @@ class Pipeline:
 
     def _creep_goal(self, pos_ned_m: FloatArray, gate_pos_ned_m: FloatArray) -> FloatArray | None:
         """Where the creep goes: on the line to the estimate, `creep_stop_m` short of it (horizontally), at its
-        height; `back_off_m` short of it when nearer than `first_range_min_m`; None in between."""
+        height; None when the drone is that close already. Nearer than `first_range_min_m` it backs away to
+        `back_off_m` short of it instead, and keeps going there for the rest of the search (the range that
+        counts is the gate's, which can lie a prior's error beyond the estimate)."""
         d = np.asarray(gate_pos_ned_m, float) - np.asarray(pos_ned_m, float)
         horiz = math.hypot(float(d[0]), float(d[1]))
-        if horiz > self.config.creep_stop_m:
-            stop_m = self.config.creep_stop_m
-        elif self.config.first_range_min_m > horiz > 1e-3:
-            stop_m = self.config.back_off_m
-        else:
-            return None
+        if self._back_off_to is None and self.config.first_range_min_m > horiz > 1e-3:
+            self._back_off_to = self._short_of(gate_pos_ned_m, d, horiz, self.config.back_off_m)
+        if self._back_off_to is not None:
+            return self._back_off_to
+        return self._short_of(gate_pos_ned_m, d, horiz, self.config.creep_stop_m) \
+            if horiz > self.config.creep_stop_m else None
+
+    @staticmethod
+    def _short_of(gate_pos_ned_m: FloatArray, d: FloatArray, horiz: float, stop_m: float) -> FloatArray:
+        """The point `stop_m` short of the gate (horizontally) on the line `d` toward it, at its height."""
         goal = np.asarray(gate_pos_ned_m, float).copy()
         goal[:2] -= d[:2] / horiz * stop_m
         return goal
@@ -401,6 +410,7 @@ class Pipeline:
                 approach(start, goal, self.config.creep_speed_m_s, TIME_ALLOCATION[Strategy.SAFE].accel_m_s2, yaw)
         else:
             self._search_since_t = None
+            self._back_off_to = None
         self._out = TickOutput(traj, t_s, strategy, chosen, probs, est, feats, self.target, gate_pos, gate_yaw,
                                reason)
         return self._out
