@@ -30,7 +30,8 @@ Rules the paper leaves open (decided as a user flying a real drone would expect)
   next gate is dropped but never sends the target back. And "ahead" is judged along the passed gate's own
   facing, not the sighting's: a gate looks the same from behind, so a drone that has turned round beyond it
   would otherwise read it as still to pass and fly back through the course.
-- **No gate in view.** When DroNet's visibility output is below 0.5 (or the frame is missing), the last
+- **No gate in view.** When DroNet's visibility output is below 0.5, the frame is blank (washed out: it
+  shows nothing, and DroNet's answer to it is a fixed pose; `PerceptionEstimate.blank`) or missing, the last
   estimate is flown for `coast_s`; after that, or when the target has never been seen, the strategy is
   `safe` (brake to a hover) with yaw toward the filter's estimate (the prior until a measurement arrives),
   so the camera turns to find the gate. A perception fault (NaN) is treated the same way.

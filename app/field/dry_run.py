@@ -16,7 +16,7 @@ ahead: without a course the pipeline keeps its first gate, which is the gate it 
 Outputs in `--out DIR`: `frames.csv` (one row per frame: `t`, the newest tick's pose `r, theta, psi, phi`,
 `var_r, var_theta, var_psi, var_phi`, `var_sum`, the `strategy` that flies, the switcher's pick `chosen`, the
 tick's `reason`, the class probabilities `p_<strategy>`, then `frame`, `ticked`, `gate_prob`, `novelty`,
-`unfamiliarity`),
+`unfamiliarity`, `contrast` (the frame's block contrast, grey levels; under 1 the frame is blank: no gate)),
 `annotated.mp4` (the frame with the gate estimate, the variance bars and the strategy), `timeline.png` (the
 variances and the strategy over time) and `summary.json` (also `result.json`, as every command's result).
 """
@@ -129,7 +129,8 @@ def _row(t_s: float, seq: int, ticked: bool, out: TickOutput | None) -> dict[str
     row.update({f"p_{c.value}": float(p) for c, p in zip(SWITCHER_CLASSES, probs, strict=True)})
     row.update({"frame": seq, "ticked": int(ticked), "gate_prob": None if est is None else round(est.gate_prob, 4),
                 "novelty": None if est is None or est.novelty is None else round(est.novelty, 4),
-                "unfamiliarity": None if est is None or est.unfamiliarity is None else round(est.unfamiliarity, 4)})
+                "unfamiliarity": None if est is None or est.unfamiliarity is None else round(est.unfamiliarity, 4),
+                "contrast": None if est is None or est.contrast is None else round(est.contrast, 2)})
     return row
 
 

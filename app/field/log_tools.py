@@ -22,8 +22,8 @@ from app.flight.flight_log import read_log
 
 CSV_COLUMNS = ("t_s", "kind", "north_m", "east_m", "down_m", "vn_m_s", "ve_m_s", "vd_m_s", "speed_m_s", "mode",
                "armed", "phase", "gate_prob", "r_m", "theta_rad", "psi_rad", "phi_rad", "var_r_m2",
-               "var_theta_rad2", "var_psi_rad2", "var_phi_rad2", "var_sum", "novelty", "unfamiliarity", "strategy",
-               "chosen", "target_gate")
+               "var_theta_rad2", "var_psi_rad2", "var_phi_rad2", "var_sum", "novelty", "unfamiliarity", "contrast",
+               "strategy", "chosen", "target_gate")
 
 
 class LogError(ValueError):
@@ -78,7 +78,8 @@ def rows(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
                         "r_m": pose[0], "theta_rad": pose[1], "psi_rad": pose[2], "phi_rad": pose[3],
                         "var_r_m2": var[0], "var_theta_rad2": var[1], "var_psi_rad2": var[2], "var_phi_rad2": var[3],
                         "var_sum": vs if math.isfinite(vs) else None, "novelty": r.get("novelty"),
-                        "unfamiliarity": r.get("unfamiliarity"), "strategy": r.get("strategy"),
+                        "unfamiliarity": r.get("unfamiliarity"), "contrast": r.get("contrast"),
+                        "strategy": r.get("strategy"),
                         "chosen": r.get("chosen"), "target_gate": r.get("target_gate")})
     return out
 

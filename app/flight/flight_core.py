@@ -183,6 +183,7 @@ class FlightCore:
             gate_prob=None if est is None else est.gate_prob, var=None if est is None else est.var,
             novelty=None if est is None else est.novelty,
             unfamiliarity=None if est is None else est.unfamiliarity,
+            contrast=None if est is None or est.contrast is None else round(est.contrast, 2),
             fault=None if est is None else est.fault, features=out.features, strategy=out.strategy,
             chosen=out.chosen, probs=out.probs, reason=out.reason, target_gate=out.target_gate,
             gate_pos_ned_m=out.gate_pos_ned_m,

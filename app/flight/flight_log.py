@@ -11,7 +11,9 @@ simulator seconds in the lock-step race):
 - `tick`:    one perception + planning tick: `phase`, `frame_seq`, `frame_age_s`, `pose` [r m, θ, ψ, φ rad],
              `gate_prob`, `var` [σ²_r m², σ²_θ, σ²_ψ, σ²_φ rad²] (null while warming up), `novelty` (ν, how
              unlike clean training frames the frame looks; ≤ 1 on 99 % of them), `unfamiliarity` (ν_all, the
-             same against every training frame, disturbed ones included: the hold's), `features` (17),
+             same against every training frame, disturbed ones included: the hold's), `contrast` (the frame's
+             block contrast in grey levels; under 1 the frame is blank and counts as showing no gate),
+             `features` (17),
              `strategy` (what flies), `chosen` (the selector's pick), `probs`, `reason` (track, coast,
              commit, search, fault, done), `target_gate`, `gate_pos_ned_m`, `setpoint` {pos, vel, acc, yaw},
              `limited` (the setpoint limits that acted), `latency_ms` {perception, pipeline, tick};

@@ -14,7 +14,11 @@ variances σ²_r (m²), σ²_θ, σ²_ψ, σ²_φ (rad²) of the newest predicti
 frame looks (`novelty`, ν: ≤ 1 on 99 % of clean training frames; `models.runtime.novelty`). The variances
 are CovNet's times max(1, ν): in distribution CovNet's own, raised on a frame unlike the training world,
 which CovNet, reading only DroNet's predictions, cannot see. Without a `novelty.npz` beside the weights ν is
-None and the variances are CovNet's. While fewer than 12
+None and the variances are CovNet's. `contrast` is the frame's block contrast (`block_contrast`: the spread
+of its 8×8-pixel block means, in grey levels); below one grey level (`BLANK_CONTRAST`) the frame is *blank*
+(washed out to white, black or one flat grey: it shows nothing, gate or not) and `gate_visible` is false
+whatever DroNet says, for DroNet answers such a frame with one fixed "gate ahead" pose and P(gate) ≈ 0.8.
+Its prediction still enters CovNet's buffer, as such frames did in CovNet's training sequences. While fewer than 12
 predictions exist `warming_up` is true and `var` is None (the switcher then uses its maximal-uncertainty
 ceiling, `app.core.features.WARMUP_VARIANCE`). A non-finite network output is not pushed into the buffer; it
 comes back as `fault` (one line), and the caller goes to its safe state.
@@ -50,6 +54,12 @@ from models.runtime.version import ModelLoadError, check_weights_file
 SEQ_LEN = 12
 IMAGE_SHAPE = (200, 200, 3)
 ONNX_DOMAIN = "uds"
+CONTRAST_BLOCK_PX = 8
+# Below this spread of the block means (grey levels) the frame is blank: a frame flat to within one step of
+# the camera's 8-bit quantisation shows nothing. On the validation split no clean frame comes near it (the
+# lowest, 5.6); the frames under it are washed out, and DroNet's range error on them is 1.9 m (eval card).
+BLANK_CONTRAST = 1.0
+_LUMA = np.array([0.299, 0.587, 0.114], np.float32)  # ITU-R 601
 
 
 class PerceptionLoadError(ModelLoadError):
@@ -75,10 +85,16 @@ class PerceptionEstimate:
     fault: str | None = None  # set when a network returned non-finite numbers; nothing else is valid then
     novelty: float | None = None  # ν = d²/d²_ref of this frame; None without novelty statistics
     unfamiliarity: float | None = None  # ν_all, the hold's statistic (≤ 1 on 99 % of all training frames)
+    contrast: float | None = None  # the frame's block contrast, grey levels (`block_contrast`); None: not measured
+
+    @property
+    def blank(self) -> bool:
+        """The frame shows nothing (contrast under `BLANK_CONTRAST`): no gate, whatever DroNet says."""
+        return self.contrast is not None and self.contrast < BLANK_CONTRAST
 
     @property
     def gate_visible(self) -> bool:
-        return self.fault is None and self.gate_prob >= 0.5
+        return self.fault is None and self.gate_prob >= 0.5 and not self.blank
 
     @property
     def var_sum(self) -> float | None:
@@ -114,6 +130,20 @@ def check_image(image_rgb: NDArray[Any]) -> None:
         shape = getattr(image_rgb, "shape", None)
         dtype = getattr(image_rgb, "dtype", type(image_rgb).__name__)
         raise ValueError(f"perception expects a (200, 200, 3) uint8 RGB frame, got {shape} {dtype}")
+
+
+def block_contrast(image_rgb: NDArray[np.uint8]) -> float:
+    """The standard deviation, in grey levels, of the frame's 8×8-pixel block means of luminance.
+
+    Averaging over a block takes the sensor's per-pixel noise down eightfold while keeping any structure a
+    gate or a background would show, so a washed-out frame reads near 0 however noisy the sensor.
+    """
+    import cv2  # the flight path has it (the camera); imported here so that importing this module stays cheap
+
+    h, w = image_rgb.shape[:2]
+    blocks = cv2.resize(image_rgb.astype(np.float32), (w // CONTRAST_BLOCK_PX, h // CONTRAST_BLOCK_PX),
+                        interpolation=cv2.INTER_AREA)
+    return float((blocks @ _LUMA).std())
 
 
 # ------------------------------------------------------------------------ backends
@@ -264,11 +294,12 @@ class Perception:
 
     def step(self, image_rgb: NDArray[np.uint8]) -> PerceptionEstimate:
         check_image(image_rgb)
+        contrast = block_contrast(image_rgb)
         with self._lock:
             out = self.backend.dronet(image_rgb)
             if not np.all(np.isfinite(out)):
                 return PerceptionEstimate((math.nan,) * 4, 0.0, None, len(self._buffer) < SEQ_LEN,
-                                          "DroNet returned non-finite output")
+                                          "DroNet returned non-finite output", contrast=contrast)
             pose_n = np.asarray(out[:4], np.float32)
             nu = None if self.novelty is None or len(out) <= 5 else self.novelty.score(out[5:])
             nu_all = None if self.novelty is None or len(out) <= 5 else self.novelty.unfamiliarity(out[5:])
@@ -277,16 +308,18 @@ class Perception:
             gate_prob = float(1.0 / (1.0 + math.exp(-float(np.clip(out[4], -60.0, 60.0)))))
             pose_t = (float(pose[0]), float(pose[1]), float(pose[2]), float(pose[3]))
             if len(self._buffer) < SEQ_LEN:
-                return PerceptionEstimate(pose_t, gate_prob, None, True, novelty=nu, unfamiliarity=nu_all)
+                return PerceptionEstimate(pose_t, gate_prob, None, True, novelty=nu, unfamiliarity=nu_all,
+                                          contrast=contrast)
             var_n = self.backend.covnet(np.stack(self._buffer))
             if not np.all(np.isfinite(var_n)) or np.any(var_n <= 0):
                 return PerceptionEstimate(pose_t, gate_prob, None, False, "CovNet returned non-finite output", nu,
-                                          nu_all)
+                                          nu_all, contrast)
             var = var_n * self._std**2  # σ²_phys = σ²_norm · std²
             if nu is not None and nu > 1.0:
                 var = var * np.float32(nu)  # σ² · max(1, ν): the frame is unlike the training world
             return PerceptionEstimate(pose_t, gate_prob, (float(var[0]), float(var[1]), float(var[2]),
-                                                          float(var[3])), False, novelty=nu, unfamiliarity=nu_all)
+                                                          float(var[3])), False, novelty=nu, unfamiliarity=nu_all,
+                                      contrast=contrast)
 
 
 BACKENDS = ("onnx", "torch")

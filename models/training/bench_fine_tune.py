@@ -40,8 +40,8 @@ def _score(weights: Path, folder: Path) -> dict[str, Any]:
 
     model, norm, _ = load_dronet(weights)
     fs = load_frames(folder)
-    pose, prob, _ = predict_with_novelty(model, norm, fs, None)
-    return style_block(fs, pose, prob, None, None, np.full(len(fs), "all"))["all"]
+    p = predict_with_novelty(model, norm, fs, None)
+    return style_block(fs, p.pose, p.prob, None, None, np.full(len(fs), "all"))["all"]
 
 
 def run(work: Path, data: Path, held_out: Path, init: Path, seed: int = 0, epochs: int = 3) -> dict[str, Any]:

@@ -149,6 +149,9 @@ def write_cards(result: dict[str, Any], out_dir: Path, bench: dict[str, Any] | N
         "",
         "## \"No gate\" (the fifth output, P(gate in view))",
         "",
+        "As the flight uses it: *no gate* on a blank frame (block contrast under one grey level), whatever "
+        "the output says.",
+        "",
         f"Accuracy {dr['visibility']['accuracy']}; says *gate* on {dr['visibility']['recall_gate']} of frames "
         f"with a visible or partial gate and *no gate* on {dr['visibility']['no_gate_recall']} of frames without.",
         "", "| visibility label | frames | share said 'gate' |", "| --- | --- | --- |",
@@ -161,6 +164,15 @@ def write_cards(result: dict[str, Any], out_dir: Path, bench: dict[str, Any] | N
                   f"{vis['other_gate_frames']} show only another gate: it says *gate* on "
                   f"{vis['other_gate_said_gate']} of those. It says *gate* on {vis['gate_said_gate']} "
                   "of the frames showing the next gate (goal ≥ 0.99)."]
+    blank = dr.get("blank_frames")
+    if blank:
+        lines += ["", f"**Blank frames.** {blank['frames']} frames ({blank['share']}) are blank, washed out by a "
+                  f"disturbance ({blank['clean']} of them clean); {blank['gate_frames']} of them are labelled with the "
+                  f"next gate in view, for the labels come from the scene before the disturbance. DroNet alone "
+                  f"says *gate* on {blank['dronet_said_gate']} of them, with a range error of "
+                  f"{blank['r_mae_seen_m']} m where the label has the gate (against "
+                  f"{blank['r_mae_seen_not_blank_m']} m on the other frames). Of the gate frames that are not "
+                  f"blank the flight says *gate* on {blank['gate_said_gate_not_blank']}."]
     lines += _style_lines(dr)
     other = result.get("dronet_other")
     if other:

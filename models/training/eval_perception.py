@@ -32,6 +32,7 @@ from models.runtime.version import file_sha256
 from models.training.covnet_data import label_sequences, load_predictions
 from models.training.dataset import DISTANCE_BANDS_M, DataError, load_frames, load_sequences
 from models.training.eval_styles import (
+    blank_frames,
     goals_by_style,
     held_out_block,
     perception_goals,
@@ -64,7 +65,8 @@ def eval_dronet(dronet_path: str | Path, data_dir: Path, held_out: str | Path | 
     model, norm, _ = load_dronet(dronet_path)
     fs = load_frames(data_dir / "dronet_test")
     novelty = _novelty_beside(dronet_path)
-    pose, prob, nu = predict_with_novelty(model, norm, fs, novelty)
+    pred = predict_with_novelty(model, norm, fs, novelty)
+    pose, prob, nu = pred.pose, pred.prob, pred.nu  # P(gate) as the flight uses it: 0 on a blank frame
     lab = fs.labels
     reg, vis_t = masks(lab)
     true = lab["pose"].astype(np.float64)
@@ -104,6 +106,7 @@ def eval_dronet(dronet_path: str | Path, data_dir: Path, held_out: str | Path | 
                          for k, name in enumerate(VIS_CODES)},
             **visibility_split(lab, prob),
         },
+        "blank_frames": blank_frames(lab, pred),
         "nu_mean_clean": _round(nu_ref),
         "by_style": style_block(fs, pose, prob, nu, nu_ref),
         "held_out": None if held_out is None else held_out_block(model, norm, Path(held_out), novelty, nu_ref),

@@ -3,7 +3,8 @@
 A frame set's flights are each drawn in one style family (`models.training.flights.family_of`, from the
 set's `styles`); the held-out family's frames come from another folder (`uds data perception --styles
 shapes --split test`). For each family: the pose errors (clean, fully visible, 2–10 m; disturbed) and
-the visibility output on
+the visibility output as the flight uses it (*no gate* on a blank frame, whatever DroNet says:
+`models.runtime.perception.block_contrast`) on
 
 - *empty* frames, which show no gate at all (`gate_pixels_any` = 0): the share it calls *no gate*;
 - *other gate* frames, where the next gate is out of view but another is in it: the share it calls *gate*;
@@ -16,12 +17,14 @@ their `novelty.npz`: the unfamiliar-scene goal asks that on held-out-style frame
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from models.runtime.perception import BLANK_CONTRAST, block_contrast
 from models.training.dataset import FrameSet
 from models.training.train_dronet import clean_mask, mae_dict, masks, pose_errors, predict_features
 
@@ -38,11 +41,46 @@ GOALS: dict[str, tuple[str, float]] = {
 }
 
 
-def predict_with_novelty(model: Any, norm: Any, fs: FrameSet, novelty: Any | None
-                         ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64] | None]:
-    """(poses (N, 4) physical, P(gate) (N,), ν (N,) or None) in one DroNet pass per batch."""
+@dataclass(frozen=True)
+class Predictions:
+    """DroNet on a frame set: poses (N, 4) physical, its P(gate) (N,), ν (N,) or None, and each frame's block
+    contrast (N,, grey levels)."""
+
+    pose: NDArray[np.float64]
+    prob_dronet: NDArray[np.float64]
+    nu: NDArray[np.float64] | None
+    contrast: NDArray[np.float64]
+
+    @property
+    def blank(self) -> NDArray[np.bool_]:
+        return self.contrast < BLANK_CONTRAST
+
+    @property
+    def prob(self) -> NDArray[np.float64]:
+        """P(gate) as the flight uses it: 0 on a blank frame (`PerceptionEstimate.gate_visible`)."""
+        return np.where(self.blank, 0.0, self.prob_dronet)
+
+
+def predict_with_novelty(model: Any, norm: Any, fs: FrameSet, novelty: Any | None) -> Predictions:
+    """DroNet's poses, P(gate) and ν in one pass per batch, and the frames' block contrasts."""
     pose, prob, feats = predict_features(model, norm, fs, BATCH)
-    return pose, prob, None if novelty is None else novelty.d2_batch(feats) / novelty.d2_ref
+    contrast = np.array([block_contrast(np.asarray(fs.images[i])) for i in range(len(fs))], np.float64)
+    return Predictions(pose, prob, None if novelty is None else novelty.d2_batch(feats) / novelty.d2_ref, contrast)
+
+
+def blank_frames(lab: dict[str, NDArray[Any]], pred: Predictions) -> dict[str, Any]:
+    """The blank frames (block contrast under one grey level): how many, how many of them clean or labelled
+    *gate*, what DroNet alone says of them, and its range error on those where the gate is seen."""
+    reg, gate = masks(lab)
+    b = pred.blank
+    err = np.abs(pred.pose[:, 0] - lab["pose"][:, 0].astype(np.float64))
+    return {"frames": int(b.sum()), "share": _share(b), "clean": int((b & clean_mask(lab["levels"])).sum()),
+            "gate_frames": int((b & gate).sum()), "dronet_said_gate": _share(pred.prob_dronet[b] >= 0.5),
+            "r_mae_seen_m": round(float(err[b & reg].mean()), 3) if (b & reg).any() else None,
+            "r_mae_seen_not_blank_m": round(float(err[~b & reg].mean()), 3) if (~b & reg).any() else None,
+            # the gate frames that show something: the share of them the flight calls *gate*
+            "gate_said_gate_not_blank": _share(pred.prob[gate & ~b] >= 0.5),
+            "threshold_grey": BLANK_CONTRAST}
 
 
 def _share(mask: NDArray[np.bool_]) -> float | None:
@@ -143,7 +181,7 @@ def held_out_block(model: Any, norm: Any, folder: Path, novelty: Any | None,
     from models.training.dataset import load_frames
 
     fs = load_frames(folder / "dronet_test")
-    pose, prob, nu = predict_with_novelty(model, norm, fs, novelty)
-    per = style_block(fs, pose, prob, nu, nu_clean_ref)
-    whole = style_block(fs, pose, prob, nu, nu_clean_ref, np.full(len(fs), "all"))
-    return {"folder": str(folder), "by_style": per, "all": whole["all"]}
+    p = predict_with_novelty(model, norm, fs, novelty)
+    per = style_block(fs, p.pose, p.prob, p.nu, nu_clean_ref)
+    whole = style_block(fs, p.pose, p.prob, p.nu, nu_clean_ref, np.full(len(fs), "all"))
+    return {"folder": str(folder), "by_style": per, "all": whole["all"], "blank_frames": blank_frames(fs.labels, p)}

@@ -227,6 +227,13 @@ W=models/cards/pass_bookkeeping
 valrace models/weights/switcher.npz $W/uds 200 990000
 $B/uds bench race --flights 200 --seed0 990000 --planners min-jerk,min-jerk-stop,min-vel,min-acc,ruckig --noise heavy \
    --jobs 2 --fresh --out $W/fixed_heavy
+# Blank frames (washed out: no gate, whatever DroNet says): the shipped switcher on the 200 validation courses
+# per noise level and the fixed planners on the `heavy` ones, each against the commit before the change flown
+# on the same machine (before_*: the same commands in a checkout of a81536e; models/cards/blank_frames/summary.md)
+W=models/cards/blank_frames
+valrace models/weights/switcher.npz $W/uds 200 990000
+$B/uds bench race --flights 200 --seed0 990000 --planners min-jerk,min-jerk-stop,min-vel,min-acc,ruckig --noise heavy \
+   --jobs 2 --fresh --out $W/fixed_heavy
 R=models/cards/race
 rm -rf $R && mkdir -p $R
 $B/uds bench race --noise paper --jobs 2 --out $R/paper
@@ -240,8 +247,11 @@ $B/uds bench race --planners uds,uds-dwell,threshold --switcher models/weights/s
 $B/uds bench race --planners uds,uds-dwell,threshold --switcher models/weights/switcher_paper.pt --noise heavy \
    --jobs 2 --out $R/heavy_paper_recipe
 $B/python -m sim_bridge.bench.plots tradeoff $R/tradeoff.png $R/paper/result.json $R/heavy/result.json
-# the packages the tables were made with: a flight's figures move a little with opencv, onnxruntime or ruckig
+# the packages and the CPU the tables were made with: a flight's figures move a little with opencv, onnxruntime
+# or ruckig, and with the CPU (the same code and packages on another CPU fly other flights: the networks'
+# last bits differ, and a flight is chaotic)
 { echo "# Python $($B/python -c 'import sys; print(sys.version.split()[0])'), $(uname -m); the packages the race tables here were made with (pip freeze)"
+  echo "# CPU: $(lscpu | sed -n 's/^Model name: *//p'), $(nproc) cores; vector extensions: $(grep -o -w 'avx[0-9a-z_]*' /proc/cpuinfo | sort -u | tr '\n' ' ')"
   $B/pip freeze | grep -v '^-e'; } > $R/environment.txt
 $B/python -m sim_bridge.bench.switch_steps --flights 8 --planners uds,min-acc,min-jerk > models/cards/switch_steps.md
 $B/uds bench planner --seconds 0.5 --out models/cards/bench_planner
