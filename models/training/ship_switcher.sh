@@ -252,7 +252,7 @@ $B/python -m sim_bridge.bench.plots tradeoff $R/tradeoff.png $R/paper/result.jso
 # last bits differ, and a flight is chaotic)
 { echo "# Python $($B/python -c 'import sys; print(sys.version.split()[0])'), $(uname -m); the packages the race tables here were made with (pip freeze)"
   echo "# CPU: $(lscpu | sed -n 's/^Model name: *//p'), $(nproc) cores; vector extensions: $(grep -o -w 'avx[0-9a-z_]*' /proc/cpuinfo | sort -u | tr '\n' ' ')"
-  $B/pip freeze | grep -v '^-e'; } > $R/environment.txt
+  $B/pip freeze | grep -v -e '^-e' -e '^# Editable'; } > $R/environment.txt
 $B/python -m sim_bridge.bench.switch_steps --flights 8 --planners uds,min-acc,min-jerk > models/cards/switch_steps.md
 $B/uds bench planner --seconds 0.5 --out models/cards/bench_planner
 echo FINISH_DONE
