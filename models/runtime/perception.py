@@ -57,7 +57,8 @@ ONNX_DOMAIN = "uds"
 CONTRAST_BLOCK_PX = 8
 # Below this spread of the block means (grey levels) the frame is blank: a frame flat to within one step of
 # the camera's 8-bit quantisation shows nothing. On the validation split no clean frame comes near it (the
-# lowest, 5.6); the frames under it are washed out, and DroNet's range error on them is 1.9 m (eval card).
+# lowest, 5.6); the frames under it are washed out, and DroNet's range error on them is 1.4 m on the test
+# split (`uds eval perception`: `blank_frames`).
 BLANK_CONTRAST = 1.0
 _LUMA = np.array([0.299, 0.587, 0.114], np.float32)  # ITU-R 601
 
@@ -136,7 +137,9 @@ def block_contrast(image_rgb: NDArray[np.uint8]) -> float:
     """The standard deviation, in grey levels, of the frame's 8×8-pixel block means of luminance.
 
     Averaging over a block takes the sensor's per-pixel noise down eightfold while keeping any structure a
-    gate or a background would show, so a washed-out frame reads near 0 however noisy the sensor.
+    gate or a background would show, so a washed-out frame reads near 0 through ordinary sensor noise (σ of
+    a few grey levels; on mid-grey a noise burst of σ 15 or more reads above the blank threshold, and the
+    frame is used).
     """
     import cv2  # the flight path has it (the camera); imported here so that importing this module stays cheap
 
