@@ -51,3 +51,4 @@ def test_a_blank_frame_counts_as_no_gate_and_is_reported_apart() -> None:
     b = blank_frames(lab, pred)
     assert (b["frames"], b["clean"], b["gate_frames"], b["dronet_said_gate"]) == (2, 1, 1, 1.0)
     assert b["r_mae_seen_m"] == 2.5 and b["r_mae_seen_not_blank_m"] == 0.2 and b["gate_said_gate_not_blank"] == 1.0
+    assert b["clean_contrast_min_grey"] == 0.3  # frame 2: clean, yet blank (a flat scene)

@@ -56,9 +56,9 @@ IMAGE_SHAPE = (200, 200, 3)
 ONNX_DOMAIN = "uds"
 CONTRAST_BLOCK_PX = 8
 # Below this spread of the block means (grey levels) the frame is blank: a frame flat to within one step of
-# the camera's 8-bit quantisation shows nothing. On the validation split no clean frame comes near it (the
-# lowest, 5.6); the frames under it are washed out, and DroNet's range error on them is 1.4 m on the test
-# split (`uds eval perception`: `blank_frames`).
+# the camera's 8-bit quantisation shows nothing. No clean test frame comes near it (the lowest reads 4.75),
+# the frames under it are washed out, and DroNet's range error on them is 1.4 m (`uds eval perception`:
+# `blank_frames`).
 BLANK_CONTRAST = 1.0
 _LUMA = np.array([0.299, 0.587, 0.114], np.float32)  # ITU-R 601
 

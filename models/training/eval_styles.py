@@ -44,7 +44,7 @@ GOALS: dict[str, tuple[str, float]] = {
 @dataclass(frozen=True)
 class Predictions:
     """DroNet on a frame set: poses (N, 4) physical, its P(gate) (N,), ν (N,) or None, and each frame's block
-    contrast (N,, grey levels)."""
+    contrast (N,) in grey levels."""
 
     pose: NDArray[np.float64]
     prob_dronet: NDArray[np.float64]
@@ -70,11 +70,14 @@ def predict_with_novelty(model: Any, norm: Any, fs: FrameSet, novelty: Any | Non
 
 def blank_frames(lab: dict[str, NDArray[Any]], pred: Predictions) -> dict[str, Any]:
     """The blank frames (block contrast under one grey level): how many, how many of them clean or labelled
-    *gate*, what DroNet alone says of them, and its range error on those where the gate is seen."""
+    *gate*, what DroNet alone says of them, its range error on those where the gate is seen, and the lowest
+    contrast of any clean frame (how far the threshold lies from an undisturbed scene)."""
     reg, gate = masks(lab)
     b = pred.blank
-    err = np.abs(pred.pose[:, 0] - lab["pose"][:, 0].astype(np.float64))
-    return {"frames": int(b.sum()), "share": _share(b), "clean": int((b & clean_mask(lab["levels"])).sum()),
+    clean = clean_mask(lab["levels"])
+    err = pose_errors(pred.pose, lab["pose"].astype(np.float64))[:, 0]
+    return {"frames": int(b.sum()), "share": _share(b), "clean": int((b & clean).sum()),
+            "clean_contrast_min_grey": round(float(pred.contrast[clean].min()), 2) if clean.any() else None,
             "gate_frames": int((b & gate).sum()), "dronet_said_gate": _share(pred.prob_dronet[b] >= 0.5),
             "r_mae_seen_m": round(float(err[b & reg].mean()), 3) if (b & reg).any() else None,
             "r_mae_seen_not_blank_m": round(float(err[~b & reg].mean()), 3) if (~b & reg).any() else None,

@@ -229,7 +229,9 @@ $B/uds bench race --flights 200 --seed0 990000 --planners min-jerk,min-jerk-stop
    --jobs 2 --fresh --out $W/fixed_heavy
 # Blank frames (washed out: no gate, whatever DroNet says): the shipped switcher on the 200 validation courses
 # per noise level and the fixed planners on the `heavy` ones, each against the commit before the change flown
-# on the same machine (before_*: the same commands in a checkout of a81536e; models/cards/blank_frames/summary.md)
+# on the same machine (before_*: the same commands in a checkout of a81536e, and there the benchmark's UDS,
+# `uds bench race --planners uds --noise heavy|paper --jobs 2 --fresh --out $W/before_race_uds_N`;
+# models/cards/blank_frames/summary.md)
 W=models/cards/blank_frames
 valrace models/weights/switcher.npz $W/uds 200 990000
 $B/uds bench race --flights 200 --seed0 990000 --planners min-jerk,min-jerk-stop,min-vel,min-acc,ruckig --noise heavy \
