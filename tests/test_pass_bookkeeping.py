@@ -110,3 +110,29 @@ def test_the_gate_just_passed_seen_from_behind_does_not_take_the_pass_back() -> 
     assert pipe.target == 1
     _ticks(pipe, seer, [_state(12.0, math.pi), _state(12.0, math.pi)])
     assert pipe.target == 1 and pipe.reverts == 0
+
+
+def test_a_drone_at_rest_in_the_targets_opening_that_sees_the_next_gate_counts_the_pass() -> None:
+    # Braked blind through a disturbance, the drone came to rest 0.2 m short of gate A's plane, in its
+    # opening: the plane is never crossed, and from there, the disturbance over, it sees gate B ahead.
+    seer = SeesGates([GATE_A, GATE_B])
+    pipe = _two_gates(seer)
+    _ticks(pipe, seer, [_state(5.0), _state(5.2)])
+    seer.blind = True
+    _ticks(pipe, seer, [_state(5.2 + 0.1 * k) for k in range(12)] + [_state(9.8)] * 12)  # coast over at 6 m
+    assert pipe.target == 0
+    seer.blind = False
+    _ticks(pipe, seer, [_state(9.8), _state(9.8)])
+    assert pipe.target == 1 and pipe.reverts == 0
+    assert float(np.linalg.norm(pipe.filter.pos_ned_m - GATE_B)) < 0.1  # B's sighting went to B's estimate
+
+
+def test_the_next_gate_seen_from_short_of_the_targets_opening_does_not_count_the_pass() -> None:
+    # 1.5 m short of gate A, which this perception does not see there (DroNet misses it), with gate B in view
+    # beyond it: the drone has not reached A, so the target stays A.
+    seer = SeesGates([GATE_A, GATE_B])
+    pipe = _two_gates(seer)
+    _ticks(pipe, seer, [_state(5.0), _state(5.2)])
+    seer.reported[0] = GATE_A + np.array([0.0, 30.0, 0.0])  # out of view
+    _ticks(pipe, seer, [_state(8.5)] * 24)
+    assert pipe.target == 0

@@ -112,3 +112,12 @@ def test_a_drone_at_rest_too_near_an_unseen_gate_backs_off_and_flies_through() -
     assert pipe.done, f"never flew through; stayed between {min(norths):.1f} and {max(norths):.1f} m north"
     assert min(norths) < GATE[0] - PipelineConfig().first_range_min_m  # it backed away to where a sighting counts
     assert norths[-1] > GATE[0]
+
+
+def test_a_drone_that_comes_to_rest_near_the_gate_backs_off_before_a_whole_swing() -> None:
+    # Blind throughout (P(gate) 0.3), at rest 1 m from the gate: it backs away at once, not after a swing.
+    cfg = PipelineConfig()
+    _, ticks = fly(lambda pos, yaw: False, seconds=cfg.search_period_s - 1.0,
+                   start_ned_m=(PRIOR[0] - 1.0, PRIOR[1], PRIOR[2]))
+    horiz = [math.hypot(*(PRIOR - tk[1])[:2]) for tk in ticks]
+    assert horiz[-1] > cfg.first_range_min_m, f"still {horiz[-1]:.2f} m from the gate after {ticks[-1][0]:.1f} s"

@@ -12,6 +12,9 @@ Rules the paper leaves open (decided as a user flying a real drone would expect)
 - **Target gate.** The core keeps its own index of the gate it is flying to. It advances when the drone
   crosses the estimated gate plane (forward, within `pass_radius_m` of the estimated centre); then the
   filter restarts from the track file's approximate position of the next gate, used only as a prior.
+  It also advances when the drone stands in the target's opening (within `at_gate_m` of its estimated
+  centre) and sees the next gate ahead: a drone that braked blind can come to rest in the opening short
+  of the estimated plane, and the next gate's sightings would otherwise be taken for the target's.
 - **The last gate is passed, not assumed.** Crossing the last gate's *estimated* plane does not end the
   course: the drone flies on to a point `confirm_beyond_m` beyond it, and the course is done when it
   crosses that point's plane. Should the gate be seen ahead of the drone meanwhile (within
@@ -41,9 +44,10 @@ Rules the paper leaves open (decided as a user flying a real drone would expect)
   `search_period_s`, starting on the bearing itself: the gate moves across the image and is looked at anew.
   If a whole swing finds nothing, the drone also creeps toward the estimate at `creep_speed_m_s` (at the
   estimate's height), stopping `creep_stop_m` short of it, so the gate is seen from nearer as well. It never
-  closes in further on a gate it has not seen. A drone that came to rest closer than `first_range_min_m` to
-  the estimate (braking blind through a disturbance after a pass can leave it a metre from the next gate,
-  where its sightings do not count) backs away along the same line to `back_off_m` instead.
+  closes in further on a gate it has not seen. A drone that has come to rest closer than `first_range_min_m`
+  to the estimate backs away along the same line to `back_off_m` at once, without waiting for a swing:
+  braking blind through a disturbance can leave it a metre from the next gate, where its sightings do not
+  count, and beside the gate's post, which a hover's drift can touch.
 - **An unfamiliar scene flies safe.** DroNet's unfamiliarity score ν_all (1 = the 99th percentile of all
   training frames, disturbed ones included) at or above `unfamiliar_nu` says the frame looks like nothing it
   was trained on, so its pose is likely wrong however confident CovNet is: the pose is not used, and the
@@ -133,6 +137,8 @@ class PipelineConfig:
     creep_speed_m_s: float = 0.5  # after a whole swing with nothing seen: creep toward the estimate this fast
     creep_stop_m: float = 4.0  # ... stopping this far from it (beyond `first_range_min_m`, where sightings count)
     back_off_m: float = 3.0  # closer than `first_range_min_m`: back away to this far (under the 3.5 m between gates)
+    rest_speed_m_s: float = 0.3  # searching: commanded slower than this, the drone has come to rest
+    at_gate_m: float = 0.75  # this close to the target's estimated centre the drone stands in its opening
     filter: FilterConfig = field(default_factory=FilterConfig)
 
 
@@ -273,6 +279,21 @@ class Pipeline:
         normal = passage_dir(self._passed[1])
         return float((np.asarray(pos_ned_m) - m.pos_ned_m) @ normal) < -self.config.revert_margin_m
 
+    def _next_seen_from_target(self, m: GateMeasurement, pos_ned_m: FloatArray) -> bool:
+        """The drone stands in the target's opening (within `at_gate_m` of its estimated centre) and `m` is the
+        next gate, ahead: nearer the next gate's approximate position on the course than any other's, beyond
+        `previous_gate_m` of the target's estimate, in front of the drone along the target's facing."""
+        if self._confirming is not None or not self._seen_target or self.target >= len(self.priors) - 1:
+            return False
+        gate_pos, gate_yaw = self._gate()
+        pos = np.asarray(pos_ned_m, float)
+        if float(np.linalg.norm(pos - gate_pos)) > self.config.at_gate_m:
+            return False
+        if self._nearest_gate(m) != self.target + 1 or \
+                float(np.linalg.norm(m.pos_ned_m - gate_pos)) < self.config.previous_gate_m:
+            return False
+        return float((m.pos_ned_m - pos) @ passage_dir(gate_yaw)) > self.config.revert_margin_m
+
     def _last_gate_ahead(self, m: GateMeasurement, pos_ned_m: FloatArray) -> bool:
         """While confirming: `m` is the last gate, still ahead of the drone (its estimate was short)."""
         assert self._confirming is not None
@@ -331,6 +352,8 @@ class Pipeline:
         if est is not None and est.gate_visible and not unfamiliar and not hopeless:
             var = est.var if est.var is not None else WARMUP_VARIANCE
             m = measurement(est.pose, var, state.pos_ned_m, rot, self.config.filter.min_var)
+            if self._next_seen_from_target(m, state.pos_ned_m):
+                self._advance(*self._gate())  # it stands in the target's opening: that gate is reached
             stale = self._seen_again(m) or (not self._seen_target and est.pose[0] < self.config.first_range_min_m)
             if self._confirming is not None:
                 if self._last_gate_ahead(m, state.pos_ned_m):
@@ -369,19 +392,24 @@ class Pipeline:
             return 0.0
         return math.radians(self.config.search_sweep_deg) * math.sin(2.0 * math.pi * searching_s / period)
 
-    def _creep_goal(self, pos_ned_m: FloatArray, gate_pos_ned_m: FloatArray) -> FloatArray | None:
-        """Where the creep goes: on the line to the estimate, `creep_stop_m` short of it (horizontally), at its
-        height; None when the drone is that close already. Nearer than `first_range_min_m` it backs away to
-        `back_off_m` short of it instead, and keeps going there for the rest of the search (the range that
-        counts is the gate's, which can lie a prior's error beyond the estimate)."""
-        d = np.asarray(gate_pos_ned_m, float) - np.asarray(pos_ned_m, float)
+    def _search_goal(self, start: KinematicState, gate_pos_ned_m: FloatArray, searching_s: float
+                     ) -> FloatArray | None:
+        """Where the search moves to, or None to hold position. Come to rest (commanded slower than
+        `rest_speed_m_s`) nearer than `first_range_min_m` to the estimate, horizontally, it backs away at once,
+        along the line from the estimate, to `back_off_m` short of it, and keeps going there for the rest of the
+        search (the range that counts is the gate's, which can lie a prior's error beyond the estimate; and a
+        drone hovering that near a gate may be beside its post). Otherwise, after a whole swing, it creeps to
+        `creep_stop_m` short of the estimate, at its height; None when it is that close already."""
+        d = np.asarray(gate_pos_ned_m, float) - start.pos_ned_m
         horiz = math.hypot(float(d[0]), float(d[1]))
-        if self._back_off_to is None and self.config.first_range_min_m > horiz > 1e-3:
+        at_rest = float(np.linalg.norm(start.vel_ned_m_s)) < self.config.rest_speed_m_s
+        if self._back_off_to is None and at_rest and self.config.first_range_min_m > horiz > 1e-3:
             self._back_off_to = self._short_of(gate_pos_ned_m, d, horiz, self.config.back_off_m)
         if self._back_off_to is not None:
             return self._back_off_to
-        return self._short_of(gate_pos_ned_m, d, horiz, self.config.creep_stop_m) \
-            if horiz > self.config.creep_stop_m else None
+        if searching_s < self.config.search_period_s or horiz <= self.config.creep_stop_m:
+            return None
+        return self._short_of(gate_pos_ned_m, d, horiz, self.config.creep_stop_m)
 
     @staticmethod
     def _short_of(gate_pos_ned_m: FloatArray, d: FloatArray, horiz: float, stop_m: float) -> FloatArray:
@@ -405,8 +433,7 @@ class Pipeline:
                 self._search_since_t = t_s
             searching_s = t_s - self._search_since_t
             yaw = float(wrap_pi(traj.yaw_rad + self._sweep_rad(searching_s)))
-            goal = self._creep_goal(start.pos_ned_m, gate_pos) if searching_s >= self.config.search_period_s \
-                else None
+            goal = self._search_goal(start, gate_pos, searching_s)
             traj = replace(traj, yaw_rad=yaw) if goal is None else \
                 approach(start, goal, self.config.creep_speed_m_s, TIME_ALLOCATION[Strategy.SAFE].accel_m_s2, yaw)
         else:
