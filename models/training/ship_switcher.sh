@@ -236,6 +236,13 @@ W=models/cards/blank_frames
 valrace models/weights/switcher.npz $W/uds 200 990000
 $B/uds bench race --flights 200 --seed0 990000 --planners min-jerk,min-jerk-stop,min-vel,min-acc,ruckig --noise heavy \
    --jobs 2 --fresh --out $W/fixed_heavy
+# Passes at a standstill and the back-off at rest (a drone at rest in the target's opening that sees the next gate
+# counts the pass; one at rest nearer than 2.5 m to the estimate backs off at once): the same, against blank_frames/
+# (models/cards/at_rest/summary.md)
+W=models/cards/at_rest
+valrace models/weights/switcher.npz $W/uds 200 990000
+$B/uds bench race --flights 200 --seed0 990000 --planners min-jerk,min-jerk-stop,min-vel,min-acc,ruckig --noise heavy \
+   --jobs 2 --fresh --out $W/fixed_heavy
 R=models/cards/race
 rm -rf $R && mkdir -p $R
 $B/uds bench race --noise paper --jobs 2 --out $R/paper
