@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from app.core.frames import gate_pose_body, rot_to_quat, rot_z, wrap_pi
-from app.core.pipeline import FixedSelector, Pipeline, VehicleState
+from app.core.pipeline import FixedSelector, Pipeline, TickReason, VehicleState
 from app.core.planners import Strategy
 from models.runtime.perception import PerceptionEstimate
 
@@ -112,27 +112,45 @@ def test_the_gate_just_passed_seen_from_behind_does_not_take_the_pass_back() -> 
     assert pipe.target == 1 and pipe.reverts == 0
 
 
+def _at_rest_after_a_white_out(pipe: Pipeline, seer: SeesGates, north_m: float) -> None:
+    """Gate A tracked from 5 m, then a white-out: the last estimate is flown for `coast_s` (to 6.3 m), then the
+    drone searches, at rest at `north_m`; the white-out ends there."""
+    _ticks(pipe, seer, [_state(5.0), _state(5.2)])
+    seer.blind = True
+    _ticks(pipe, seer, [_state(5.2 + 0.1 * k) for k in range(12)] + [_state(north_m)] * 12)
+    assert pipe.target == 0
+    seer.blind = False
+
+
 def test_a_drone_at_rest_in_the_targets_opening_that_sees_the_next_gate_counts_the_pass() -> None:
     # Braked blind through a disturbance, the drone came to rest 0.2 m short of gate A's plane, in its
     # opening: the plane is never crossed, and from there, the disturbance over, it sees gate B ahead.
     seer = SeesGates([GATE_A, GATE_B])
     pipe = _two_gates(seer)
-    _ticks(pipe, seer, [_state(5.0), _state(5.2)])
-    seer.blind = True
-    _ticks(pipe, seer, [_state(5.2 + 0.1 * k) for k in range(12)] + [_state(9.8)] * 12)  # coast over at 6 m
-    assert pipe.target == 0
-    seer.blind = False
+    _at_rest_after_a_white_out(pipe, seer, 9.8)
     _ticks(pipe, seer, [_state(9.8), _state(9.8)])
     assert pipe.target == 1 and pipe.reverts == 0
     assert float(np.linalg.norm(pipe.filter.pos_ned_m - GATE_B)) < 0.1  # B's sighting went to B's estimate
 
 
 def test_the_next_gate_seen_from_short_of_the_targets_opening_does_not_count_the_pass() -> None:
-    # 1.5 m short of gate A, which this perception does not see there (DroNet misses it), with gate B in view
-    # beyond it: the drone has not reached A, so the target stays A.
+    # At rest 1.7 m short of gate A (outside the commit distance, so the tick is a search), A not seen from
+    # there (DroNet misses it) and gate B in view beyond it: the drone has not reached A.
     seer = SeesGates([GATE_A, GATE_B])
     pipe = _two_gates(seer)
-    _ticks(pipe, seer, [_state(5.0), _state(5.2)])
+    _at_rest_after_a_white_out(pipe, seer, 8.3)
     seer.reported[0] = GATE_A + np.array([0.0, 30.0, 0.0])  # out of view
-    _ticks(pipe, seer, [_state(8.5)] * 24)
+    seer.state = _state(8.3)
+    out = pipe.tick(100.0, IMAGE, seer.state)
+    assert out.reason is not TickReason.COMMIT and pipe.target == 0
+
+
+def test_the_next_gate_seen_behind_from_the_targets_opening_does_not_count_the_pass() -> None:
+    # A hairpin: gate B stands behind gate A's plane, off to the side. At rest in A's opening, short of its
+    # plane, the drone turns and sees B: B is behind it along A's facing, so A is not passed.
+    gate_b = np.array([8.0, 4.0, -2.0])
+    seer = SeesGates([GATE_A, gate_b])
+    pipe = Pipeline(seer, FixedSelector(Strategy.MIN_JERK), [(GATE_A, 0.0), (gate_b, math.pi)])  # type: ignore[arg-type]
+    _at_rest_after_a_white_out(pipe, seer, 9.8)
+    _ticks(pipe, seer, [_state(9.8, math.atan2(4.0, -1.8))])
     assert pipe.target == 0

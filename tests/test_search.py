@@ -121,3 +121,17 @@ def test_a_drone_that_comes_to_rest_near_the_gate_backs_off_before_a_whole_swing
                    start_ned_m=(PRIOR[0] - 1.0, PRIOR[1], PRIOR[2]))
     horiz = [math.hypot(*(PRIOR - tk[1])[:2]) for tk in ticks]
     assert horiz[-1] > cfg.first_range_min_m, f"still {horiz[-1]:.2f} m from the gate after {ticks[-1][0]:.1f} s"
+
+
+def test_a_drone_still_moving_near_the_gate_brakes_before_it_backs_off() -> None:
+    # Blind, passing 1 m in front of the gate sideways at 3 m/s: the search brakes to a hover first (backing
+    # off from there would only re-aim a drone still moving); the back-off waits until it has come to rest.
+    cfg = PipelineConfig()
+    perception = ScriptedPerception(lambda pos, yaw: False)
+    pipe = Pipeline(perception, FixedSelector(Strategy.MIN_JERK), [(PRIOR, 0.0)])  # type: ignore[arg-type]
+    pos = PRIOR - np.array([1.0, 0.0, 0.0])
+    perception.pos_ned_m = pos
+    out = pipe.tick(0.0, IMAGE, VehicleState(pos, np.array([0.0, 3.0, 0.0]), rot_to_quat(rot_z(0.0)), np.zeros(3)))
+    assert out.reason is TickReason.SEARCH
+    end = out.setpoint(30.0).pos_ned_m
+    assert math.hypot(*(PRIOR - end)[:2]) < cfg.first_range_min_m, "backed off while still moving"
