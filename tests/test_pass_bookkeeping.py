@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from app.core.frames import gate_pose_body, rot_to_quat, rot_z, wrap_pi
-from app.core.pipeline import FixedSelector, Pipeline, TickReason, VehicleState
+from app.core.pipeline import FixedSelector, Pipeline, PipelineConfig, TickReason, VehicleState
 from app.core.planners import Strategy
 from models.runtime.perception import PerceptionEstimate
 
@@ -154,3 +154,37 @@ def test_the_next_gate_seen_behind_from_the_targets_opening_does_not_count_the_p
     _at_rest_after_a_white_out(pipe, seer, 9.8)
     _ticks(pipe, seer, [_state(9.8, math.atan2(4.0, -1.8))])
     assert pipe.target == 0
+
+
+
+def test_a_pass_at_a_standstill_starts_the_next_search_afresh() -> None:
+    # Gate A's estimate is 1.3 m long. Tracked from 3 m, then lost: the drone brakes blind, comes to rest
+    # past the real gate, in the estimate's opening, and starts backing away from the estimate. As it starts,
+    # it sees gate B once, 2.3 m ahead (too near to count as B's first sighting), and loses it again. The pass
+    # counts; B's search must not go on backing away toward A: it backs off from B, along B's axis, and
+    # never goes back through A. (The drone flies the setpoints exactly.)
+    gate_b = np.array([13.5, 0.0, -2.0])
+    seer = SeesGates([GATE_A, gate_b])
+    pipe = Pipeline(seer, FixedSelector(Strategy.MIN_JERK), [(GATE_A, 0.0), (gate_b, 0.0)])  # type: ignore[arg-type]
+    seer.reported[0] = GATE_A + np.array([1.3, 0.0, 0.0])
+    pos, vel = np.array([3.0, 0.0, -2.0]), np.zeros(3)
+    glimpse_k: int | None = None
+    norths_after: list[float] = []
+    prev_north = pos[0]
+    for k in range(200):
+        backing_away = k > 30 and pos[0] < prev_north - 1e-3
+        if glimpse_k is None and backing_away:
+            glimpse_k = k
+        seer.blind = k >= 26 and k != glimpse_k  # seen until tick 26, then once more: the glimpse of B
+        seer.state = VehicleState(pos, vel, rot_to_quat(rot_z(0.0)), np.zeros(3))
+        out = pipe.tick(k * DT, IMAGE, seer.state)
+        if glimpse_k is not None:
+            norths_after.append(float(pos[0]))
+        prev_north = pos[0]
+        sp = out.setpoint((k + 1) * DT)
+        pos, vel = sp.pos_ned_m.copy(), sp.vel_ned_m_s.copy()
+    assert glimpse_k is not None and 10.8 < norths_after[0] < GATE_A[0] + 1.3, "the scene did not come about"
+    assert pipe.target == 1, "the pass at a standstill did not count"
+    assert min(norths_after) > GATE_A[0] + 0.3, f"went back to {min(norths_after):.2f} m north, through gate A"
+    assert abs(norths_after[-1] - (gate_b[0] - PipelineConfig().back_off_m)) < 0.2, \
+        f"ended at {norths_after[-1]:.2f} m north: it did not back off from gate B"

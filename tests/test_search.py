@@ -17,6 +17,7 @@ from app.core.frames import gate_pose_body, rot_to_quat, rot_z, wrap_pi
 from app.core.pipeline import FixedSelector, Pipeline, PipelineConfig, TickReason, VehicleState
 from app.core.planners import Strategy
 from models.runtime.perception import PerceptionEstimate
+from sim_bridge.world.tracks import GATE_BAR_M, GATE_OPENING_M
 
 GATE = np.array([12.0, 1.0, -2.0])
 PRIOR = GATE + np.array([0.4, -0.3, 0.1])
@@ -135,3 +136,18 @@ def test_a_drone_still_moving_near_the_gate_brakes_before_it_backs_off() -> None
     assert out.reason is TickReason.SEARCH
     end = out.setpoint(30.0).pos_ned_m
     assert math.hypot(*(PRIOR - end)[:2]) < cfg.first_range_min_m, "backed off while still moving"
+
+
+def test_a_drone_at_rest_beside_the_opening_backs_off_along_the_gate_axis() -> None:
+    # Blind, at rest in the gate's plane 0.5 m off its centre (0.3 m from the side bar): it backs away
+    # straight out of the opening, along the gate's axis, not sideways along the line from the estimate
+    # through the drone, which would run it past the side bar.
+    cfg = PipelineConfig()
+    _, ticks = fly(lambda pos, yaw: False, seconds=cfg.search_period_s - 1.0,
+                   start_ned_m=(PRIOR[0] - 0.05, PRIOR[1] + 0.5, PRIOR[2]))
+    near_plane = [tk[1] for tk in ticks if abs(float(tk[1][0] - PRIOR[0])) <= GATE_BAR_M / 2 + 0.2]
+    lateral = max(abs(float(p[1] - PRIOR[1])) for p in near_plane)
+    assert lateral <= 0.5 + 0.05, f"moved {lateral:.2f} m sideways while still within the gate's depth"
+    assert lateral < GATE_OPENING_M / 2
+    end = ticks[-1][1]
+    assert PRIOR[0] - end[0] > cfg.first_range_min_m, f"backed off only to {PRIOR[0] - end[0]:.2f} m in front"

@@ -45,7 +45,9 @@ Rules the paper leaves open (decided as a user flying a real drone would expect)
   If a whole swing finds nothing, the drone also creeps toward the estimate at `creep_speed_m_s` (at the
   estimate's height), stopping `creep_stop_m` short of it, so the gate is seen from nearer as well. It never
   closes in further on a gate it has not seen. A drone that has come to rest closer than `first_range_min_m`
-  to the estimate backs away along the same line to `back_off_m` at once, without waiting for a swing:
+  to the estimate backs away to `back_off_m` from it at once, along the gate's axis on its own side of the
+  plane (not along the line through the drone, which from beside the opening runs past the side bar),
+  without waiting for a swing:
   braking blind through a disturbance can leave it a metre from the next gate, where its sightings do not
   count, and beside the gate's post, which a hover's drift can touch.
 - **An unfamiliar scene flies safe.** DroNet's unfamiliarity score ν_all (1 = the 99th percentile of all
@@ -254,6 +256,8 @@ class Pipeline:
         self._seen_target = False
         self._last_seen_t = None
         self._last_raw = None
+        self._search_since_t = None  # a search for the gate passed is over; the next one starts afresh
+        self._back_off_to = None
         if not self.done:
             self.filter.reset(*self.priors[self.target])
 
@@ -392,19 +396,26 @@ class Pipeline:
             return 0.0
         return math.radians(self.config.search_sweep_deg) * math.sin(2.0 * math.pi * searching_s / period)
 
-    def _search_goal(self, start: KinematicState, gate_pos_ned_m: FloatArray, searching_s: float
-                     ) -> FloatArray | None:
+    def _search_goal(self, start: KinematicState, gate_pos_ned_m: FloatArray, gate_yaw_rad: float,
+                     searching_s: float) -> FloatArray | None:
         """Where the search moves to, or None to hold position. Come to rest (commanded slower than
-        `rest_speed_m_s`) nearer than `first_range_min_m` to the estimate, horizontally, it backs away at once,
-        along the line from the estimate, to `back_off_m` short of it, and keeps going there for the rest of the
-        search (the range that counts is the gate's, which can lie a prior's error beyond the estimate; and a
-        drone hovering that near a gate may be beside its post). Otherwise, after a whole swing, it creeps to
+        `rest_speed_m_s`) nearer than `first_range_min_m` to the estimate, horizontally, it backs away at once
+        to `back_off_m` from it along the gate's axis, on the side of the plane it stands on, and keeps going
+        there for the rest of the search (the range that counts is the gate's, which can lie a prior's error
+        beyond the estimate; and a drone hovering that near a gate may be beside its post). Otherwise, after a
+        whole swing, it creeps to
         `creep_stop_m` short of the estimate, at its height; None when it is that close already."""
         d = np.asarray(gate_pos_ned_m, float) - start.pos_ned_m
         horiz = math.hypot(float(d[0]), float(d[1]))
         at_rest = float(np.linalg.norm(start.vel_ned_m_s)) < self.config.rest_speed_m_s
         if self._back_off_to is None and at_rest and self.config.first_range_min_m > horiz > 1e-3:
-            self._back_off_to = self._short_of(gate_pos_ned_m, d, horiz, self.config.back_off_m)
+            # Along the gate's axis, on the drone's side of its plane: from beside the opening the line from
+            # the estimate through the drone would run past the side bar.
+            normal = passage_dir(gate_yaw_rad)
+            side = -1.0 if float(-d @ normal) <= 0.0 else 1.0
+            goal = np.asarray(gate_pos_ned_m, float).copy()
+            goal[:2] += side * self.config.back_off_m * normal[:2]
+            self._back_off_to = goal
         if self._back_off_to is not None:
             return self._back_off_to
         if searching_s < self.config.search_period_s or horiz <= self.config.creep_stop_m:
@@ -433,7 +444,7 @@ class Pipeline:
                 self._search_since_t = t_s
             searching_s = t_s - self._search_since_t
             yaw = float(wrap_pi(traj.yaw_rad + self._sweep_rad(searching_s)))
-            goal = self._search_goal(start, gate_pos, searching_s)
+            goal = self._search_goal(start, gate_pos, gate_yaw, searching_s)
             traj = replace(traj, yaw_rad=yaw) if goal is None else \
                 approach(start, goal, self.config.creep_speed_m_s, TIME_ALLOCATION[Strategy.SAFE].accel_m_s2, yaw)
         else:
