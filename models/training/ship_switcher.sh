@@ -243,6 +243,12 @@ W=models/cards/at_rest
 valrace models/weights/switcher.npz $W/uds 200 990000
 $B/uds bench race --flights 200 --seed0 990000 --planners min-jerk,min-jerk-stop,min-vel,min-acc,ruckig --noise heavy \
    --jobs 2 --fresh --out $W/fixed_heavy
+# Backing off along the gate's axis (not along the line through the drone), and a pass at a standstill ending the
+# search under way: the same, against at_rest/ (models/cards/axis_back_off/summary.md)
+W=models/cards/axis_back_off
+valrace models/weights/switcher.npz $W/uds 200 990000
+$B/uds bench race --flights 200 --seed0 990000 --planners min-jerk,min-jerk-stop,min-vel,min-acc,ruckig --noise heavy \
+   --jobs 2 --fresh --out $W/fixed_heavy
 R=models/cards/race
 rm -rf $R && mkdir -p $R
 $B/uds bench race --noise paper --jobs 2 --out $R/paper
