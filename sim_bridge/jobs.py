@@ -21,7 +21,8 @@ Resumable: with a `JobStore`, each finished job is written (atomically) as it fi
 again over the same store skips the jobs it holds. A worker that dies (killed, out of memory, its node
 lost) costs its job one retry; a job whose worker dies twice is reported (`JobsFailed`) after every other
 job has finished and been stored. It is never dropped silently. A Python exception inside a job is a bug
-or bad input, not bad luck: it stops the run at once, naming the job.
+or bad input, not bad luck: it stops the run at once, naming the job. A local worker whose driver is killed
+(a signal, out of memory) ends within about a second, mid-flight; the store keeps what had finished.
 """
 
 from __future__ import annotations
@@ -33,6 +34,8 @@ import os
 import pickle
 import shutil
 import tempfile
+import threading
+import time
 from collections.abc import Callable, Hashable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -268,7 +271,20 @@ class WorkerInitError(RuntimeError):
     """Raised by a job in a worker whose init failed (bad weights): not a death, nothing to retry."""
 
 
+PARENT_POLL_S = 1.0  # how often a worker checks that the driver that started it is still alive
+
+
+def _exit_with_parent(parent_pid: int) -> None:
+    """End this worker once the driver is gone. A driver killed by a signal runs no `finally` and never shuts
+    its pool down; a spawned worker would fly its flight to the end, then wait for the next one forever."""
+    while True:
+        time.sleep(PARENT_POLL_S)
+        if os.getppid() != parent_pid:  # re-parented: the driver has died
+            os._exit(1)
+
+
 def _call_init(init: Callable[[Any], None] | None, payload: Any) -> None:
+    threading.Thread(target=_exit_with_parent, args=(os.getppid(),), name="parent-watch", daemon=True).start()
     # An exception here would break the pool, as a death does; kept, it fails each job with its reason.
     try:
         if init is not None:

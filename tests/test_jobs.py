@@ -1,9 +1,13 @@
 """The executor of independent flight jobs (`sim_bridge.jobs`): the same results in one process, on two
-local processes and on Ray; a store that resumes; a dead worker retried once, then reported."""
+local processes and on Ray; a store that resumes; a dead worker retried once, then reported;
+workers that end with a killed driver."""
 
 from __future__ import annotations
 
 import os
+import signal
+import subprocess
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -53,6 +57,14 @@ def _always_die(x: int) -> int:
 def _raise(x: int) -> int:
     if x == 1:
         raise ValueError("bad seed")
+    return x
+
+
+def _note_pid_and_wait(args: tuple[int, str]) -> int:
+    """Writes its worker's pid to a file, then waits long past the test."""
+    x, pid_dir = args
+    (Path(pid_dir) / f"{x}.pid").write_text(str(os.getpid()))
+    time.sleep(120.0)
     return x
 
 
@@ -173,3 +185,42 @@ def test_in_order_a_job_starts_at_most_two_per_worker_past_the_one_awaited(tmp_p
     ran = len(list(tmp_path.glob("ran-*")))
     assert ran <= 2 * 2, f"{ran} jobs ran while the first was awaited"
     assert [k for k, _ in it] == list(range(1, 30))
+
+
+def _alive(pid: int) -> bool:
+    """Running, not a zombie (an exited worker whose new parent has not reaped it yet has ended)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    stat = Path(f"/proc/{pid}/stat")
+    try:
+        return stat.read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return not stat.parent.parent.exists()  # no /proc: kill(pid, 0) is all there is
+
+
+def test_the_workers_end_when_the_driver_is_killed(tmp_path: Path) -> None:
+    # A driver killed by a signal never shuts its pool down; its two workers, each mid-job, must not go on.
+    driver = (f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r})\n"
+              "from sim_bridge.jobs import ExecConfig, run_jobs\n"
+              "from test_jobs import _note_pid_and_wait\n"
+              f"list(run_jobs(_note_pid_and_wait, [(i, (i, {str(tmp_path)!r})) for i in range(2)], "
+              "cfg=ExecConfig(jobs=2)))\n")
+    proc = subprocess.Popen([sys.executable, "-c", driver], start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while len(list(tmp_path.glob("*.pid"))) < 2:
+            assert proc.poll() is None, "the driver ended before its workers started"
+            assert time.monotonic() < deadline, "the workers did not start in 120 s"
+            time.sleep(0.05)
+        pids = [int(p.read_text()) for p in tmp_path.glob("*.pid")]
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=30)
+        deadline = time.monotonic() + 30
+        while any(_alive(p) for p in pids) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not any(_alive(p) for p in pids), "a worker outlived its driver by 30 s"
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
