@@ -156,7 +156,6 @@ def test_the_next_gate_seen_behind_from_the_targets_opening_does_not_count_the_p
     assert pipe.target == 0
 
 
-
 def test_a_pass_at_a_standstill_starts_the_next_search_afresh() -> None:
     # Gate A's estimate is 1.3 m long. Tracked from 3 m, then lost: the drone brakes blind, comes to rest
     # past the real gate, in the estimate's opening, and starts backing away from the estimate. As it starts,

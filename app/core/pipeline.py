@@ -403,8 +403,8 @@ class Pipeline:
         to `back_off_m` from it along the gate's axis, on the side of the plane it stands on, and keeps going
         there for the rest of the search (the range that counts is the gate's, which can lie a prior's error
         beyond the estimate; and a drone hovering that near a gate may be beside its post). Otherwise, after a
-        whole swing, it creeps to
-        `creep_stop_m` short of the estimate, at its height; None when it is that close already."""
+        whole swing, it creeps to `creep_stop_m` short of the estimate, at its height; None when it is that close
+        already."""
         d = np.asarray(gate_pos_ned_m, float) - start.pos_ned_m
         horiz = math.hypot(float(d[0]), float(d[1]))
         at_rest = float(np.linalg.norm(start.vel_ned_m_s)) < self.config.rest_speed_m_s

@@ -219,36 +219,29 @@ for S in 1e9 8 4 2; do
        --switcher models/cards/dagger/behaviour_r3.npz --out models/cards/max_var_sum/${S}_$n
   done
 done
+# a flight rule's validation: the shipped switcher on the 200 validation courses per noise level, the fixed
+# planners on the `heavy` ones, into $1/uds_* and $1/fixed_heavy
+valrule() { valrace models/weights/switcher.npz "$1/uds" 200 990000
+  $B/uds bench race --flights 200 --seed0 990000 --planners min-jerk,min-jerk-stop,min-vel,min-acc,ruckig \
+     --noise heavy --jobs 2 --fresh --out "$1/fixed_heavy"; }
 # The flight's pass bookkeeping (only the gate just passed, seen again ahead along its own facing, takes a pass
 # back; a drone at rest too near an unseen gate backs off): the shipped switcher on the 200 validation courses
 # per noise level, against crash_penalty/p240_*, and the fixed planners on the `heavy` ones
 # (models/cards/pass_bookkeeping/summary.md)
-W=models/cards/pass_bookkeeping
-valrace models/weights/switcher.npz $W/uds 200 990000
-$B/uds bench race --flights 200 --seed0 990000 --planners min-jerk,min-jerk-stop,min-vel,min-acc,ruckig --noise heavy \
-   --jobs 2 --fresh --out $W/fixed_heavy
+valrule models/cards/pass_bookkeeping
 # Blank frames (washed out: no gate, whatever DroNet says): the shipped switcher on the 200 validation courses
 # per noise level and the fixed planners on the `heavy` ones, each against the commit before the change flown
 # on the same machine (before_*: the same commands in a checkout of a81536e, and there the benchmark's UDS,
-# `uds bench race --planners uds --noise heavy|paper --jobs 2 --fresh --out $W/before_race_uds_N`;
-# models/cards/blank_frames/summary.md)
-W=models/cards/blank_frames
-valrace models/weights/switcher.npz $W/uds 200 990000
-$B/uds bench race --flights 200 --seed0 990000 --planners min-jerk,min-jerk-stop,min-vel,min-acc,ruckig --noise heavy \
-   --jobs 2 --fresh --out $W/fixed_heavy
+# `uds bench race --planners uds --noise heavy|paper --jobs 2 --fresh
+#  --out models/cards/blank_frames/before_race_uds_N`; models/cards/blank_frames/summary.md)
+valrule models/cards/blank_frames
 # Passes at a standstill and the back-off at rest (a drone at rest in the target's opening that sees the next gate
 # counts the pass; one at rest nearer than 2.5 m to the estimate backs off at once): the same, against blank_frames/
 # (models/cards/at_rest/summary.md)
-W=models/cards/at_rest
-valrace models/weights/switcher.npz $W/uds 200 990000
-$B/uds bench race --flights 200 --seed0 990000 --planners min-jerk,min-jerk-stop,min-vel,min-acc,ruckig --noise heavy \
-   --jobs 2 --fresh --out $W/fixed_heavy
+valrule models/cards/at_rest
 # Backing off along the gate's axis (not along the line through the drone), and a pass at a standstill ending the
 # search under way: the same, against at_rest/ (models/cards/axis_back_off/summary.md)
-W=models/cards/axis_back_off
-valrace models/weights/switcher.npz $W/uds 200 990000
-$B/uds bench race --flights 200 --seed0 990000 --planners min-jerk,min-jerk-stop,min-vel,min-acc,ruckig --noise heavy \
-   --jobs 2 --fresh --out $W/fixed_heavy
+valrule models/cards/axis_back_off
 R=models/cards/race
 rm -rf $R && mkdir -p $R
 $B/uds bench race --noise paper --jobs 2 --out $R/paper
