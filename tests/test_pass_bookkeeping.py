@@ -30,6 +30,7 @@ class SeesGates:
 
     def __init__(self, gates: list[np.ndarray], blind: bool = False) -> None:
         self.gates, self.blind = gates, blind
+        self.unfamiliar = False  # the frames look like nothing DroNet was trained on: its pose is not used
         self.reported: dict[int, np.ndarray] = {}
         self.state: VehicleState | None = None
 
@@ -46,6 +47,8 @@ class SeesGates:
             if abs(psi) < math.radians(45.0) and r > 0.3:
                 folded = float(wrap_pi(phi - math.copysign(math.pi, phi))) if abs(phi) > math.pi / 2 else phi
                 seen.append((r, (r, theta, psi, folded)))
+        if self.unfamiliar:
+            return PerceptionEstimate((5.0, 0.0, 0.0, 0.0), 0.95, VAR, False, unfamiliarity=2.0)
         if self.blind or not seen:
             return PerceptionEstimate((5.0, math.pi / 2, 0.0, 0.0), 0.02, VAR, False)
         return PerceptionEstimate(min(seen)[1], 0.95, VAR, False)
@@ -157,7 +160,8 @@ def test_the_next_gate_seen_behind_from_the_targets_opening_does_not_count_the_p
 
 
 def test_a_pass_at_a_standstill_starts_the_next_search_afresh() -> None:
-    # Gate A's estimate is 1.3 m long. Tracked from 3 m, then lost: the drone brakes blind, comes to rest
+    # Gate A's estimate is 1.3 m long. Tracked from 3 m, then lost; the coast over, the scene turns unfamiliar
+    # (so the drone brakes rather than coast through), and it comes to rest
     # past the real gate, in the estimate's opening, and starts backing away from the estimate. As it starts,
     # it sees gate B once, 2.3 m ahead (too near to count as B's first sighting), and loses it again. The pass
     # counts; B's search must not go on backing away toward A: it backs off from B, along B's axis, and
@@ -174,7 +178,8 @@ def test_a_pass_at_a_standstill_starts_the_next_search_afresh() -> None:
         backing_away = k > 30 and pos[0] < prev_north - 1e-3
         if glimpse_k is None and backing_away:
             glimpse_k = k
-        seer.blind = k >= 26 and k != glimpse_k  # seen until tick 26, then once more: the glimpse of B
+        seer.blind = k >= 26 and k != glimpse_k  # seen through tick 25, then once more: the glimpse of B
+        seer.unfamiliar = 35 <= k < 65  # from where the coast would end, until it has come to rest
         seer.state = VehicleState(pos, vel, rot_to_quat(rot_z(0.0)), np.zeros(3))
         out = pipe.tick(k * DT, IMAGE, seer.state)
         if glimpse_k is not None:

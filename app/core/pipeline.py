@@ -38,6 +38,13 @@ Rules the paper leaves open (decided as a user flying a real drone would expect)
   estimate is flown for `coast_s`; after that, or when the target has never been seen, the strategy is
   `safe` (brake to a hover) with yaw toward the filter's estimate (the prior until a measurement arrives),
   so the camera turns to find the gate. A perception fault (NaN) is treated the same way.
+- **Coasting through, not braking into the gate.** When the `coast_s` run out while the drone is coasting
+  toward a gate it has seen and is too fast to stop short of it (v²/2a at `safe`'s deceleration reaches past
+  `commit_within_m` from the estimate), braking would end the flight in the gate's frame or opening. It
+  flies the last estimate on instead, through the gate: the ticks stay coasts, re-planned each tick with the
+  chosen strategy, blind until the gate is seen again or passed. At the last gate it does so only
+  when the last two sightings came within `coast_s` of each other: a single sighting of the last gate may be
+  a false one, and flying through it would end the course on a phantom.
 - **Searching sweeps.** A drone hovering still sees the same frame tick after tick, so a gate DroNet misses
   from there stays missed for good (it happens: a gate in plain view, P(gate) 0.2–0.4). While searching, the
   yaw setpoint swings `search_sweep_deg` either side of the bearing to the estimate, one swing per
@@ -199,6 +206,7 @@ class Pipeline:
         self.filter.reset(*self.priors[0])
         self._seen_target = False
         self._last_seen_t: float | None = None
+        self._prev_seen_t: float | None = None  # the accepted sighting before the last one
         self._last_t: float | None = None
         self._last_raw: tuple[FloatArray, float] | None = None
         self._out: TickOutput | None = None
@@ -255,6 +263,7 @@ class Pipeline:
         self._prev_side = None
         self._seen_target = False
         self._last_seen_t = None
+        self._prev_seen_t = None
         self._last_raw = None
         self._search_since_t = None  # a search for the gate passed is over; the next one starts afresh
         self._back_off_to = None
@@ -375,19 +384,43 @@ class Pipeline:
             elif not stale and self.filter.update(m):
                 self._last_raw = (m.pos_ned_m, m.yaw_rad)
                 self._seen_target = True
+                self._prev_seen_t = self._last_seen_t
                 self._last_seen_t = t_s
         feats = self._feats(state, rot, est)
         chosen, probs = self.selector.select(feats, est)
         visible_recently = self._last_seen_t is not None and t_s - self._last_seen_t <= self.config.coast_s
-        visible_recently = visible_recently or self._confirming is not None  # the gate is behind: fly on
+        # the gate is behind (confirming the last one), or braking now would end in it: fly the estimate on
+        fly_on = visible_recently or self._confirming is not None or self._coasts_through(start)
         if fault:
             return self._emit(t_s, start, Strategy.SAFE, None, probs, est, feats, TickReason.FAULT)
         if unfamiliar:
             return self._emit(t_s, start, Strategy.SAFE, None, probs, est, feats, TickReason.UNFAMILIAR)
-        if not visible_recently:
+        if not fly_on:
             return self._emit(t_s, start, Strategy.SAFE, None, probs, est, feats, TickReason.SEARCH)
         reason = TickReason.TRACK if self._last_seen_t == t_s else TickReason.COAST
         return self._emit(t_s, start, chosen, chosen, probs, est, feats, reason)
+
+    def _coasts_through(self, start: KinematicState) -> bool:
+        """The coast has run out on a gate seen, and a brake would not stop short of it; at the last gate only
+        when its last two sightings came within `coast_s` of each other (one may be false)."""
+        if not self._seen_target or self._out is None or self._out.reason is not TickReason.COAST:
+            return False
+        if self.target == len(self.priors) - 1 and (
+                self._prev_seen_t is None or self._last_seen_t is None
+                or self._last_seen_t - self._prev_seen_t > self.config.coast_s):
+            return False
+        return self._cannot_stop_short(start)
+
+    def _cannot_stop_short(self, start: KinematicState) -> bool:
+        """At the commanded speed toward the estimate, a brake at `safe`'s rate would not stop the drone short
+        of `commit_within_m` from it: v² / 2a ≥ d − commit_within_m."""
+        d = self._gate()[0] - start.pos_ned_m
+        dist = float(np.linalg.norm(d))
+        if dist <= 1e-6:
+            return False
+        v_toward = float(start.vel_ned_m_s @ d) / dist
+        a = TIME_ALLOCATION[Strategy.SAFE].accel_m_s2
+        return v_toward > 0.0 and v_toward**2 / (2.0 * a) >= dist - self.config.commit_within_m
 
     def _sweep_rad(self, searching_s: float) -> float:
         """The yaw offset after searching this long: A·sin(2π·t/T)."""

@@ -1,0 +1,111 @@
+"""Coasting through a gate the drone cannot stop short of, rather than braking into it.
+
+When the gate leaves the view the last estimate is flown for `coast_s`; after that the drone brakes and
+searches. Braking from where the coast ends can leave it in the gate's frame: too fast to stop short of the
+estimate, it flies the estimate on instead. At the last gate only when its last two sightings came within
+`coast_s` of each other (a single sighting may be false, and flying through it would end the course on a
+phantom).
+
+A scripted perception stands in for DroNet + CovNet (the subject is the pipeline's rule, not the networks): on
+the ticks the script names it sees the nearest gate ahead exactly; otherwise it sees nothing. The drone flies
+the pipeline's setpoints exactly (a kinematic vehicle), so the test is deterministic.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from app.core.frames import gate_pose_body, rot_to_quat, rot_z
+from app.core.pipeline import FixedSelector, Pipeline, PipelineConfig, TickReason, VehicleState
+from app.core.planners import Strategy
+from models.runtime.perception import PerceptionEstimate
+
+GATE_A = np.array([10.0, 0.0, -2.0])
+GATE_B = np.array([15.0, 0.0, -2.0])
+IMAGE = np.zeros((200, 200, 3), np.uint8)
+DT_S = 1.0 / 15.0
+START_VEL_M_S = np.array([3.3, 0.0, 0.0])  # flying at gate A: v²/2a = 2.2 m at `safe`'s 2.5 m/s²
+
+
+class SeesOnCue:
+    """Sees the nearest gate ahead (within ±45° of the camera) on the ticks in `seen_ticks`, exactly."""
+
+    def __init__(self, gates: list[np.ndarray], seen_ticks: set[int]) -> None:
+        self.gates, self.seen_ticks = gates, seen_ticks
+        self.tick = 0
+        self.pos_ned_m = np.zeros(3)
+        self.yaw_rad = 0.0
+
+    def reset(self) -> None:
+        pass
+
+    def step(self, image_rgb: object) -> PerceptionEstimate:
+        seen = []
+        for g in self.gates:
+            r, theta, psi, phi = gate_pose_body(self.pos_ned_m, rot_z(self.yaw_rad), g, 0.0)
+            if abs(psi) < math.radians(45.0) and r > 0.3 and (g - self.pos_ned_m)[0] > 0.0:
+                seen.append((r, theta, psi, phi))
+        if self.tick not in self.seen_ticks or not seen:
+            return PerceptionEstimate((5.0, math.pi / 2, 0.0, 0.0), 0.02, (0.01, 1e-4, 1e-4, 1e-4), False)
+        return PerceptionEstimate(min(seen), 0.95, (0.01, 1e-4, 1e-4, 1e-4), False)
+
+
+def fly(gates: list[np.ndarray], seen_ticks: set[int], start_north_m: float = 5.0, seconds: float = 3.0
+        ) -> tuple[Pipeline, list[tuple[np.ndarray, np.ndarray, TickReason]]]:
+    """From `start_north_m` at `START_VEL_M_S`, facing north; each tick's (pos, vel, reason)."""
+    seer = SeesOnCue(gates, seen_ticks)
+    pipe = Pipeline(seer, FixedSelector(Strategy.MIN_JERK), [(g, 0.0) for g in gates])  # type: ignore[arg-type]
+    pos, vel, yaw = np.array([start_north_m, 0.0, -2.0]), START_VEL_M_S.copy(), 0.0
+    ticks: list[tuple[np.ndarray, np.ndarray, TickReason]] = []
+    for k in range(int(seconds / DT_S)):
+        seer.tick, seer.pos_ned_m, seer.yaw_rad = k, pos, yaw
+        out = pipe.tick(k * DT_S, IMAGE, VehicleState(pos, vel, rot_to_quat(rot_z(yaw)), np.zeros(3)))
+        ticks.append((pos.copy(), vel.copy(), out.reason))
+        sp = out.setpoint((k + 1) * DT_S)
+        pos, vel, yaw = sp.pos_ned_m.copy(), sp.vel_ned_m_s.copy(), out.trajectory.yaw_rad
+    return pipe, ticks
+
+
+def _coast_ends_at(ticks: list[tuple[np.ndarray, np.ndarray, TickReason]], last_seen_tick: int
+                   ) -> tuple[np.ndarray, np.ndarray, TickReason]:
+    """The first tick more than `coast_s` after the last sighting."""
+    return ticks[last_seen_tick + math.floor(PipelineConfig().coast_s / DT_S) + 1]
+
+
+def test_a_gate_lost_too_close_to_stop_short_of_is_flown_through() -> None:
+    pipe, ticks = fly([GATE_A, GATE_B], {0})
+    pos, vel, reason = _coast_ends_at(ticks, 0)
+    to_gate_m = float(GATE_A[0] - pos[0])
+    assert to_gate_m > PipelineConfig().commit_within_m, "the scene did not come about: committed already"
+    assert vel[0] ** 2 / (2 * 2.5) >= to_gate_m - PipelineConfig().commit_within_m, "it could have stopped short"
+    assert reason is TickReason.COAST, f"{reason.value} where the coast ran out: it braked toward the gate"
+    assert pipe.target == 1, "gate A's pass did not count"
+    crossing = next(v for p, v, _ in ticks if p[0] >= GATE_A[0])
+    assert crossing[0] > 2.0, f"through gate A at {crossing[0]:.2f} m/s: it braked into it"
+
+
+def test_a_gate_lost_far_enough_out_to_stop_short_of_is_braked_for() -> None:
+    # The same, from 2 m farther out: the coast runs out where a brake stops short of the gate.
+    _, ticks = fly([GATE_A, GATE_B], {0}, start_north_m=3.0, seconds=4.0)
+    pos, vel, reason = _coast_ends_at(ticks, 0)
+    assert vel[0] ** 2 / (2 * 2.5) < float(GATE_A[0] - pos[0]) - PipelineConfig().commit_within_m
+    assert reason is TickReason.SEARCH
+    assert max(p[0] for p, _, _ in ticks) < GATE_A[0] - PipelineConfig().commit_within_m + 0.1
+
+
+def test_the_last_gate_seen_twice_is_flown_through_and_seen_once_is_braked_for() -> None:
+    # The same flight toward the last gate: on two sightings within the coast it flies on through; on one
+    # (which may have been a false one), or two further apart, it brakes.
+    pipe, ticks = fly([GATE_A], {0, 1})
+    assert _coast_ends_at(ticks, 1)[2] is TickReason.COAST
+    assert pipe.done, "the course did not end beyond the gate"
+    _, ticks = fly([GATE_A], {0})
+    assert _coast_ends_at(ticks, 0)[2] is TickReason.SEARCH, "it flew a single sighting of the last gate through"
+    # Two sightings 0.67 s apart are not two within the coast: it brakes, too fast as it is to stop short.
+    _, ticks = fly([GATE_A], {0, 10}, start_north_m=2.0, seconds=4.0)
+    pos, vel, reason = _coast_ends_at(ticks, 10)
+    assert vel[0] ** 2 / (2 * 2.5) >= float(GATE_A[0] - pos[0]) - PipelineConfig().commit_within_m, \
+        "the scene did not come about: it could stop short"
+    assert reason is TickReason.SEARCH, "it flew the last gate through on sightings 0.67 s apart"
