@@ -175,6 +175,7 @@ for d in random own; do
   $B/uds eval switcher --data data/planner_heldout_$d --switcher models/weights/switcher.pt --held-out-flights --json \
      --crash-penalty 60 | tail -1 > models/cards/switcher_eval/held_out_${d}_60s.json
 done
+$B/python -m models.training.held_out_table models/cards/switcher_eval  # the table of held_out.md
 $B/uds train switcher --data $D --out runs/paper_recipe --seed 0
 cp runs/paper_recipe/switcher.pt models/weights/switcher_paper.pt
 cp runs/paper_recipe/switcher.npz models/weights/switcher_paper.npz
@@ -242,6 +243,9 @@ valrule models/cards/at_rest
 # Backing off along the gate's axis (not along the line through the drone), and a pass at a standstill ending the
 # search under way: the same, against at_rest/ (models/cards/axis_back_off/summary.md)
 valrule models/cards/axis_back_off
+# Coasting through a gate it cannot stop short of, when the coast runs out (at the last gate only on two sightings
+# within the coast): the same, against axis_back_off/ (models/cards/coast_through/summary.md)
+valrule models/cards/coast_through
 R=models/cards/race
 rm -rf $R && mkdir -p $R
 $B/uds bench race --noise paper --jobs 2 --out $R/paper
