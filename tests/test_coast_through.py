@@ -52,12 +52,28 @@ class SeesOnCue:
         return PerceptionEstimate(min(seen), 0.95, (0.01, 1e-4, 1e-4, 1e-4), False)
 
 
-def fly(gates: list[np.ndarray], seen_ticks: set[int], start_north_m: float = 5.0, seconds: float = 3.0
+class SeesPlaced(SeesOnCue):
+    """On each tick `cues` names, sees a gate standing where the cue puts it (true or not), exactly."""
+
+    def __init__(self, cues: dict[int, np.ndarray]) -> None:
+        super().__init__([], set())
+        self.cues = cues
+
+    def step(self, image_rgb: object) -> PerceptionEstimate:
+        g = self.cues.get(self.tick)
+        if g is None:
+            return super().step(image_rgb)
+        pose = gate_pose_body(self.pos_ned_m, rot_z(self.yaw_rad), g, 0.0)
+        return PerceptionEstimate(pose, 0.95, (0.01, 1e-4, 1e-4, 1e-4), False)
+
+
+def fly(gates: list[np.ndarray], seen_ticks: set[int], start_north_m: float = 5.0, seconds: float = 3.0,
+        seer: SeesOnCue | None = None, start_vel_m_s: np.ndarray = START_VEL_M_S,
         ) -> tuple[Pipeline, list[tuple[np.ndarray, np.ndarray, TickReason]]]:
-    """From `start_north_m` at `START_VEL_M_S`, facing north; each tick's (pos, vel, reason)."""
-    seer = SeesOnCue(gates, seen_ticks)
+    """From `start_north_m` at `start_vel_m_s`, facing north; each tick's (pos, vel, reason)."""
+    seer = seer if seer is not None else SeesOnCue(gates, seen_ticks)
     pipe = Pipeline(seer, FixedSelector(Strategy.MIN_JERK), [(g, 0.0) for g in gates])  # type: ignore[arg-type]
-    pos, vel, yaw = np.array([start_north_m, 0.0, -2.0]), START_VEL_M_S.copy(), 0.0
+    pos, vel, yaw = np.array([start_north_m, 0.0, -2.0]), start_vel_m_s.copy(), 0.0
     ticks: list[tuple[np.ndarray, np.ndarray, TickReason]] = []
     for k in range(int(seconds / DT_S)):
         seer.tick, seer.pos_ned_m, seer.yaw_rad = k, pos, yaw
@@ -109,3 +125,24 @@ def test_the_last_gate_seen_twice_is_flown_through_and_seen_once_is_braked_for()
     assert vel[0] ** 2 / (2 * 2.5) >= float(GATE_A[0] - pos[0]) - PipelineConfig().commit_within_m, \
         "the scene did not come about: it could stop short"
     assert reason is TickReason.SEARCH, "it flew the last gate through on sightings 0.67 s apart"
+
+
+def test_a_last_gate_found_still_ahead_on_one_sighting_is_braked_for() -> None:
+    # The last gate's estimate was short (three sightings placed it at 7.2 m; it stands at 11.15 m): the drone
+    # crosses the estimate's plane and, confirming, sees the gate still ahead, once. The estimate is reset
+    # there; the sightings before belong to the short one, so this one is a single sighting of the last gate
+    # (it may be false) and, when the coast runs out too fast to stop short, the drone brakes.
+    short, true = np.array([7.2, 0.0, -2.0]), np.array([11.15, 0.0, -2.0])
+    placed = {0: short, 7: short, 8: short, 16: true}
+    pipe, ticks = fly([true], set(), start_north_m=4.0, seconds=3.0, seer=SeesPlaced(placed),
+                      start_vel_m_s=np.array([2.5, 0.0, 0.0]))
+    assert pipe.reverts == 1, "the scene did not come about: the gate still ahead was not taken up"
+    assert (16 - 8) * DT_S <= PipelineConfig().coast_s, "the scene did not come about: sightings too far apart"
+    pos, vel, reason = _coast_ends_at(ticks, 16)
+    assert vel[0] ** 2 / (2 * 2.5) >= float(true[0] - pos[0]) - PipelineConfig().commit_within_m, \
+        "the scene did not come about: it could stop short"
+    assert reason is TickReason.SEARCH, "it flew through on one sighting and the short estimate's"
+    # Seen twice once found ahead, it flies on through, as at any last gate seen twice.
+    pipe, ticks = fly([true], set(), start_north_m=4.0, seconds=3.0, seer=SeesPlaced({**placed, 17: true}),
+                      start_vel_m_s=np.array([2.5, 0.0, 0.0]))
+    assert ticks[25][2] in (TickReason.COAST, TickReason.COMMIT) and pipe.done

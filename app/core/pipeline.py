@@ -43,8 +43,8 @@ Rules the paper leaves open (decided as a user flying a real drone would expect)
   `commit_within_m` from the estimate), braking would end the flight in the gate's frame or opening. It
   flies the last estimate on instead, through the gate: the ticks stay coasts, re-planned each tick with the
   chosen strategy, blind until the gate is seen again or passed. At the last gate it does so only
-  when the last two sightings came within `coast_s` of each other: a single sighting of the last gate may be
-  a false one, and flying through it would end the course on a phantom.
+  when the last two sightings came within `coast_s` of each other (both since its estimate was last reset): a
+  single sighting of the last gate may be a false one, and flying through it would end the course on a phantom.
 - **Searching sweeps.** A drone hovering still sees the same frame tick after tick, so a gate DroNet misses
   from there stays missed for good (it happens: a gate in plain view, P(gate) 0.2–0.4). While searching, the
   yaw setpoint swings `search_sweep_deg` either side of the bearing to the estimate, one swing per
@@ -375,6 +375,7 @@ class Pipeline:
                     self.filter.update(m)
                     self._last_raw = (m.pos_ned_m, m.yaw_rad)
                     self._prev_side = None
+                    self._prev_seen_t = None  # sightings before the reset were of the short estimate: one so far
                     self._last_seen_t = t_s
                     self.reverts += 1
                     self._last_gate_reverted = True
