@@ -69,10 +69,11 @@ class SeesPlaced(SeesOnCue):
 
 def fly(gates: list[np.ndarray], seen_ticks: set[int], start_north_m: float = 5.0, seconds: float = 3.0,
         seer: SeesOnCue | None = None, start_vel_m_s: np.ndarray = START_VEL_M_S,
+        strategy: Strategy = Strategy.MIN_JERK,
         ) -> tuple[Pipeline, list[tuple[np.ndarray, np.ndarray, TickReason]]]:
-    """From `start_north_m` at `start_vel_m_s`, facing north; each tick's (pos, vel, reason)."""
+    """From `start_north_m` at `start_vel_m_s`, facing north, flying `strategy`; each tick's (pos, vel, reason)."""
     seer = seer if seer is not None else SeesOnCue(gates, seen_ticks)
-    pipe = Pipeline(seer, FixedSelector(Strategy.MIN_JERK), [(g, 0.0) for g in gates])  # type: ignore[arg-type]
+    pipe = Pipeline(seer, FixedSelector(strategy), [(g, 0.0) for g in gates])  # type: ignore[arg-type]
     pos, vel, yaw = np.array([start_north_m, 0.0, -2.0]), start_vel_m_s.copy(), 0.0
     ticks: list[tuple[np.ndarray, np.ndarray, TickReason]] = []
     for k in range(int(seconds / DT_S)):
@@ -86,8 +87,9 @@ def fly(gates: list[np.ndarray], seen_ticks: set[int], start_north_m: float = 5.
 
 def _coast_ends_at(ticks: list[tuple[np.ndarray, np.ndarray, TickReason]], last_seen_tick: int
                    ) -> tuple[np.ndarray, np.ndarray, TickReason]:
-    """The first tick more than `coast_s` after the last sighting."""
-    return ticks[last_seen_tick + math.floor(PipelineConfig().coast_s / DT_S) + 1]
+    """The first tick more than `coast_s` after the last sighting, in the pipeline's own arithmetic."""
+    coast_s = PipelineConfig().coast_s
+    return next(t for k, t in enumerate(ticks) if k * DT_S - last_seen_tick * DT_S > coast_s)
 
 
 def test_a_gate_lost_too_close_to_stop_short_of_is_flown_through() -> None:
@@ -117,6 +119,8 @@ def test_the_last_gate_seen_twice_is_flown_through_and_seen_once_is_braked_for()
     pipe, ticks = fly([GATE_A], {0, 1})
     assert _coast_ends_at(ticks, 1)[2] is TickReason.COAST
     assert pipe.done, "the course did not end beyond the gate"
+    crossing = next(v for p, v, _ in ticks if p[0] >= GATE_A[0])
+    assert crossing[0] > 2.0, f"through the last gate at {crossing[0]:.2f} m/s: it braked into it"
     _, ticks = fly([GATE_A], {0})
     assert _coast_ends_at(ticks, 0)[2] is TickReason.SEARCH, "it flew a single sighting of the last gate through"
     # Two sightings 0.67 s apart are not two within the coast: it brakes, too fast as it is to stop short.
@@ -142,7 +146,15 @@ def test_a_last_gate_found_still_ahead_on_one_sighting_is_braked_for() -> None:
     assert vel[0] ** 2 / (2 * 2.5) >= float(true[0] - pos[0]) - PipelineConfig().commit_within_m, \
         "the scene did not come about: it could stop short"
     assert reason is TickReason.SEARCH, "it flew through on one sighting and the short estimate's"
-    # Seen twice once found ahead, it flies on through, as at any last gate seen twice.
-    pipe, ticks = fly([true], set(), start_north_m=4.0, seconds=3.0, seer=SeesPlaced({**placed, 17: true}),
-                      start_vel_m_s=np.array([2.5, 0.0, 0.0]))
-    assert ticks[25][2] in (TickReason.COAST, TickReason.COMMIT) and pipe.done
+    # Seen twice once found ahead, it flies on through, as at any last gate seen twice (at ruckig's 3 m/s,
+    # so the coast runs out before the commit radius).
+    pipe, ticks = fly([true], set(), start_north_m=4.0, seconds=4.0, seer=SeesPlaced({0: short, 17: true, 18: true}),
+                      start_vel_m_s=np.array([2.5, 0.0, 0.0]), strategy=Strategy.RUCKIG)
+    assert pipe.reverts == 1, "the scene did not come about: the gate still ahead was not taken up"
+    pos, vel, reason = _coast_ends_at(ticks, 18)
+    to_gate_m = float(true[0] - pos[0])
+    assert to_gate_m > PipelineConfig().commit_within_m, "the scene did not come about: committed already"
+    assert vel[0] ** 2 / (2 * 2.5) >= to_gate_m - PipelineConfig().commit_within_m, \
+        "the scene did not come about: it could stop short"
+    assert reason is TickReason.COAST, f"{reason.value} where the coast ran out, on two sightings since the reset"
+    assert pipe.done

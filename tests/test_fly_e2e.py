@@ -46,7 +46,7 @@ def test_lockstep_and_mavlink_fly_the_same_program() -> None:
     names = set(lock.planner_share) | set(mav.planner_share)
     tv = 0.5 * sum(abs(lock.planner_share.get(n, 0.0) - mav.planner_share.get(n, 0.0)) for n in names)
     assert tv <= 0.25, (lock.planner_share, mav.planner_share)
-    # Each strategy that flies a fifth of either flight flies in the other too. (Not "the same strategies over
+    # Each strategy that flies a fifth of either flight flies over 5 % of the other. (Not "the same strategies over
     # 10 % in both": lock-step flies min-acc 14 % of this one, and on a loaded machine the real-time race's
     # jitter took it under 10 %.)
     for a, b in ((lock.planner_share, mav.planner_share), (mav.planner_share, lock.planner_share)):

@@ -174,6 +174,7 @@ def test_a_pass_at_a_standstill_starts_the_next_search_afresh() -> None:
     glimpse_k: int | None = None
     norths_after: list[float] = []
     prev_north = pos[0]
+    reasons: list[TickReason] = []
     for k in range(200):
         backing_away = k > 30 and pos[0] < prev_north - 1e-3
         if glimpse_k is None and backing_away:
@@ -182,12 +183,15 @@ def test_a_pass_at_a_standstill_starts_the_next_search_afresh() -> None:
         seer.unfamiliar = 35 <= k < 65  # from where the coast would end, until it has come to rest
         seer.state = VehicleState(pos, vel, rot_to_quat(rot_z(0.0)), np.zeros(3))
         out = pipe.tick(k * DT, IMAGE, seer.state)
+        reasons.append(out.reason)
         if glimpse_k is not None:
             norths_after.append(float(pos[0]))
         prev_north = pos[0]
         sp = out.setpoint((k + 1) * DT)
         pos, vel = sp.pos_ned_m.copy(), sp.vel_ned_m_s.copy()
     assert glimpse_k is not None and 10.8 < norths_after[0] < GATE_A[0] + 1.3, "the scene did not come about"
+    assert reasons[34:36] == [TickReason.COAST, TickReason.UNFAMILIAR], \
+        f"the scene did not come about: the coast ends at {reasons[34:36]}, not where the unfamiliar stretch starts"
     assert pipe.target == 1, "the pass at a standstill did not count"
     assert min(norths_after) > GATE_A[0] + 0.3, f"went back to {min(norths_after):.2f} m north, through gate A"
     assert abs(norths_after[-1] - (gate_b[0] - PipelineConfig().back_off_m)) < 0.2, \

@@ -175,7 +175,7 @@ for d in random own; do
   $B/uds eval switcher --data data/planner_heldout_$d --switcher models/weights/switcher.pt --held-out-flights --json \
      --crash-penalty 60 | tail -1 > models/cards/switcher_eval/held_out_${d}_60s.json
 done
-$B/python -m models.training.held_out_table models/cards/switcher_eval  # the table of held_out.md
+$B/python -m models.training.held_out_table models/cards/switcher_eval  # prints the table in held_out.md
 $B/uds train switcher --data $D --out runs/paper_recipe --seed 0
 cp runs/paper_recipe/switcher.pt models/weights/switcher_paper.pt
 cp runs/paper_recipe/switcher.npz models/weights/switcher_paper.npz
