@@ -95,9 +95,10 @@ class TickReason(str, Enum):
     """Why a tick flies what it flies (`TickOutput.reason`); the value is what logs and JSON carry."""
 
     TRACK = "track"  # the target was measured this tick: the selector's strategy
-    COAST = "coast"  # not seen this tick, but within `coast_s` of the last sighting: the last estimate flown on
+    COAST = "coast"  # not seen this tick, but within `coast_s` of the last sighting (or too fast to stop short
+    # of the gate: coasting through): the last estimate flown on
     COMMIT = "commit"  # inside `commit_within_m`: the current trajectory flown through the gate unchanged
-    SEARCH = "search"  # not seen for `coast_s` (or never): `safe`, yawing toward the estimate
+    SEARCH = "search"  # not seen for `coast_s` (or never), and able to stop short: `safe`, yawing to the estimate
     FAULT = "fault"  # perception reported a fault (non-finite output): `safe`
     UNFAMILIAR = "unfamiliar"  # the frame is unlike the training frames (ν_all ≥ `unfamiliar_nu`): `safe`
     DONE = "done"  # every gate passed: `safe` (hover)
@@ -321,14 +322,21 @@ class Pipeline:
         believable = float(np.linalg.norm(m.pos_ned_m - np.asarray(pos_ned_m))) >= self.config.commit_within_m
         return facing and near and ours and ahead and believable and not self._last_gate_reverted
 
-    def _revert(self, m: GateMeasurement) -> None:
+    def _revert(self, m: GateMeasurement, t_s: float) -> None:
         self.target -= 1
+        self._restart_estimate(m, t_s)
+        self._passed = None
+        self._seen_target = True
+
+    def _restart_estimate(self, m: GateMeasurement, t_s: float) -> None:
+        """The target's estimate starts afresh from `m`, its one sighting so far (the sightings before were of
+        an estimate given up)."""
         self.filter.reset(*self.priors[self.target])
         self.filter.update(m)
         self._last_raw = (m.pos_ned_m, m.yaw_rad)
-        self._passed = None
-        self._seen_target = True
         self._prev_side = None
+        self._prev_seen_t = None
+        self._last_seen_t = t_s
         self.reverts += 1
 
     def _start(self, t_s: float, state: VehicleState) -> KinematicState:
@@ -371,17 +379,10 @@ class Pipeline:
             if self._confirming is not None:
                 if self._last_gate_ahead(m, state.pos_ned_m):
                     self._confirming = None
-                    self.filter.reset(*self.priors[self.target])
-                    self.filter.update(m)
-                    self._last_raw = (m.pos_ned_m, m.yaw_rad)
-                    self._prev_side = None
-                    self._prev_seen_t = None  # sightings before the reset were of the short estimate: one so far
-                    self._last_seen_t = t_s
-                    self.reverts += 1
+                    self._restart_estimate(m, t_s)
                     self._last_gate_reverted = True
             elif stale and self._still_ahead(m, state.pos_ned_m):
-                self._revert(m)
-                self._last_seen_t = t_s
+                self._revert(m, t_s)
             elif not stale and self.filter.update(m):
                 self._last_raw = (m.pos_ned_m, m.yaw_rad)
                 self._seen_target = True
