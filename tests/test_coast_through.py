@@ -19,7 +19,7 @@ import numpy as np
 
 from app.core.frames import gate_pose_body, rot_to_quat, rot_z
 from app.core.pipeline import FixedSelector, Pipeline, PipelineConfig, TickReason, VehicleState
-from app.core.planners import Strategy
+from app.core.planners import TIME_ALLOCATION, Strategy
 from models.runtime.perception import PerceptionEstimate
 
 GATE_A = np.array([10.0, 0.0, -2.0])
@@ -27,6 +27,7 @@ GATE_B = np.array([15.0, 0.0, -2.0])
 IMAGE = np.zeros((200, 200, 3), np.uint8)
 DT_S = 1.0 / 15.0
 START_VEL_M_S = np.array([3.3, 0.0, 0.0])  # flying at gate A: v²/2a = 2.2 m at `safe`'s 2.5 m/s²
+COMMIT_M = PipelineConfig().commit_within_m
 
 
 class SeesOnCue:
@@ -92,12 +93,16 @@ def _coast_ends_at(ticks: list[tuple[np.ndarray, np.ndarray, TickReason]], last_
     return next(t for k, t in enumerate(ticks) if k * DT_S - last_seen_tick * DT_S > coast_s)
 
 
+def _cannot_stop_short(pos: np.ndarray, vel: np.ndarray, gate: np.ndarray) -> bool:
+    """Flying north at `vel`, a brake at `safe`'s rate would end within `commit_within_m` of `gate`."""
+    return bool(vel[0] ** 2 / (2 * TIME_ALLOCATION[Strategy.SAFE].accel_m_s2) >= float(gate[0] - pos[0]) - COMMIT_M)
+
+
 def test_a_gate_lost_too_close_to_stop_short_of_is_flown_through() -> None:
     pipe, ticks = fly([GATE_A, GATE_B], {0})
     pos, vel, reason = _coast_ends_at(ticks, 0)
-    to_gate_m = float(GATE_A[0] - pos[0])
-    assert to_gate_m > PipelineConfig().commit_within_m, "the scene did not come about: committed already"
-    assert vel[0] ** 2 / (2 * 2.5) >= to_gate_m - PipelineConfig().commit_within_m, "it could have stopped short"
+    assert float(GATE_A[0] - pos[0]) > COMMIT_M, "the scene did not come about: committed already"
+    assert _cannot_stop_short(pos, vel, GATE_A), "the scene did not come about: it could have stopped short"
     assert reason is TickReason.COAST, f"{reason.value} where the coast ran out: it braked toward the gate"
     assert pipe.target == 1, "gate A's pass did not count"
     crossing = next(v for p, v, _ in ticks if p[0] >= GATE_A[0])
@@ -108,9 +113,9 @@ def test_a_gate_lost_far_enough_out_to_stop_short_of_is_braked_for() -> None:
     # The same, from 2 m farther out: the coast runs out where a brake stops short of the gate.
     _, ticks = fly([GATE_A, GATE_B], {0}, start_north_m=3.0, seconds=4.0)
     pos, vel, reason = _coast_ends_at(ticks, 0)
-    assert vel[0] ** 2 / (2 * 2.5) < float(GATE_A[0] - pos[0]) - PipelineConfig().commit_within_m
+    assert not _cannot_stop_short(pos, vel, GATE_A)
     assert reason is TickReason.SEARCH
-    assert max(p[0] for p, _, _ in ticks) < GATE_A[0] - PipelineConfig().commit_within_m + 0.1
+    assert max(p[0] for p, _, _ in ticks) < GATE_A[0] - COMMIT_M + 0.1
 
 
 def test_the_last_gate_seen_twice_is_flown_through_and_seen_once_is_braked_for() -> None:
@@ -126,8 +131,7 @@ def test_the_last_gate_seen_twice_is_flown_through_and_seen_once_is_braked_for()
     # Two sightings 0.67 s apart are not two within the coast: it brakes, too fast as it is to stop short.
     _, ticks = fly([GATE_A], {0, 10}, start_north_m=2.0, seconds=4.0)
     pos, vel, reason = _coast_ends_at(ticks, 10)
-    assert vel[0] ** 2 / (2 * 2.5) >= float(GATE_A[0] - pos[0]) - PipelineConfig().commit_within_m, \
-        "the scene did not come about: it could stop short"
+    assert _cannot_stop_short(pos, vel, GATE_A), "the scene did not come about: it could stop short"
     assert reason is TickReason.SEARCH, "it flew the last gate through on sightings 0.67 s apart"
 
 
@@ -141,10 +145,10 @@ def test_a_last_gate_found_still_ahead_on_one_sighting_is_braked_for() -> None:
     pipe, ticks = fly([true], set(), start_north_m=4.0, seconds=3.0, seer=SeesPlaced(placed),
                       start_vel_m_s=np.array([2.5, 0.0, 0.0]))
     assert pipe.reverts == 1, "the scene did not come about: the gate still ahead was not taken up"
-    assert (16 - 8) * DT_S <= PipelineConfig().coast_s, "the scene did not come about: sightings too far apart"
+    # the short estimate's last sighting (tick 8, 8 ticks before: within the coast) was taken up
+    assert ticks[8][2] is TickReason.TRACK, "the scene did not come about: the sighting at tick 8 did not count"
     pos, vel, reason = _coast_ends_at(ticks, 16)
-    assert vel[0] ** 2 / (2 * 2.5) >= float(true[0] - pos[0]) - PipelineConfig().commit_within_m, \
-        "the scene did not come about: it could stop short"
+    assert _cannot_stop_short(pos, vel, true), "the scene did not come about: it could stop short"
     assert reason is TickReason.SEARCH, "it flew through on one sighting and the short estimate's"
     # Seen twice once found ahead, it flies on through, as at any last gate seen twice (at ruckig's 3 m/s,
     # so the coast runs out before the commit radius).
@@ -152,9 +156,7 @@ def test_a_last_gate_found_still_ahead_on_one_sighting_is_braked_for() -> None:
                       start_vel_m_s=np.array([2.5, 0.0, 0.0]), strategy=Strategy.RUCKIG)
     assert pipe.reverts == 1, "the scene did not come about: the gate still ahead was not taken up"
     pos, vel, reason = _coast_ends_at(ticks, 18)
-    to_gate_m = float(true[0] - pos[0])
-    assert to_gate_m > PipelineConfig().commit_within_m, "the scene did not come about: committed already"
-    assert vel[0] ** 2 / (2 * 2.5) >= to_gate_m - PipelineConfig().commit_within_m, \
-        "the scene did not come about: it could stop short"
+    assert float(true[0] - pos[0]) > COMMIT_M, "the scene did not come about: committed already"
+    assert _cannot_stop_short(pos, vel, true), "the scene did not come about: it could stop short"
     assert reason is TickReason.COAST, f"{reason.value} where the coast ran out, on two sightings since the reset"
     assert pipe.done

@@ -19,8 +19,8 @@ from typing import Any
 
 FIXED = ("min-acc", "min-jerk", "min-jerk-stop", "min-vel")
 COLUMNS = ("uds", *FIXED, "threshold", "oracle")
-HEADER = ("| flown by | decisions | switcher's picks | min-acc always | min-jerk always | min-jerk-stop always "
-          "| min-vel always | threshold rule | oracle |")
+HEADINGS = {"uds": "switcher's picks", "threshold": "threshold rule", "oracle": "oracle"}  # the rest: "K always"
+HEADER = "| flown by | decisions | " + " | ".join(HEADINGS.get(k, f"{k} always") for k in COLUMNS) + " |"
 SETS = (("a random behaviour", " (seeds 905,000…)", "random"), ("the switcher itself", " (seeds 905,100…)", "own"))
 
 
@@ -37,7 +37,7 @@ def _row(label: str, result: dict[str, Any], with_crashes: bool) -> tuple[str, s
 
 
 def table(folder: Path) -> str:
-    rows, margins = [HEADER, "| --- " * 9 + "|"], []
+    rows, margins = [HEADER, "| --- " * (2 + len(COLUMNS)) + "|"], []
     for suffix, with_crashes in (("", True), ("_60s", False)):
         for flown_by, seeds, name in SETS:  # the seeds are named on the first row of each set only
             result = json.loads((folder / f"held_out_{name}{suffix}.json").read_text())
