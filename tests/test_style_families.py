@@ -22,10 +22,18 @@ def _view(seed: int, family: str) -> tuple[np.ndarray, object]:
 
 def test_the_held_out_family_is_never_a_training_family() -> None:
     assert HELD_OUT_FAMILY in STYLE_FAMILIES and HELD_OUT_FAMILY not in TRAINING_FAMILIES
-    assert set(TRAINING_FAMILIES) | {HELD_OUT_FAMILY} == set(STYLE_FAMILIES)
+    assert set(TRAINING_FAMILIES) | {HELD_OUT_FAMILY} <= set(STYLE_FAMILIES)
     draws = {family_of(s, TRAINING_FAMILIES) for s in range(200)}
     assert draws == set(TRAINING_FAMILIES)  # every training family is drawn, the held-out one never
     assert family_of(7, ("classic",)) == "classic"
+
+
+def test_patterns_is_opt_in_and_leaves_the_training_draws_as_they_were() -> None:
+    # the shipped networks' data (`--styles training`) was drawn over these four, in this order
+    assert TRAINING_FAMILIES == ("classic", "backdrop", "clutter", "dim")
+    assert "patterns" in STYLE_FAMILIES and "patterns" not in TRAINING_FAMILIES
+    style = SceneStyle.for_family("patterns", np.random.default_rng(4))
+    assert style.backdrop == "patterns" and style.family == "patterns"
 
 
 def test_classic_is_the_default_and_draws_what_random_draws() -> None:

@@ -117,8 +117,8 @@ def add_commands(sub: Any) -> None:
     s.add_argument("--noise", choices=NOISE, default="paper")
     s.add_argument("--transport", choices=("lockstep", "mavlink"), default="lockstep")
     s.add_argument("--style", default="classic", metavar="FAMILY",
-                   help="lockstep: the renderer's style family: classic (default), backdrop, clutter, dim or shapes "
-                   "(shapes is kept out of DroNet's training)")
+                   help="lockstep: the renderer's style family: classic (default), backdrop, clutter, dim, patterns "
+                   "or shapes (shapes is kept out of DroNet's training)")
     s.add_argument("--perception-backend", choices=("onnx", "torch"), default="onnx")
     s.add_argument("--weights", metavar="DIR", default=None,
                    help="learned planners: dronet, covnet (.onnx or .pt by backend) and switcher.npz from DIR "

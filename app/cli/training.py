@@ -270,7 +270,8 @@ def add_commands(sub: Any) -> None:
                    help="clip: hover this far before the first gate instead of flying the course")
     d.add_argument("--split", choices=("train", "val", "test", "all"), default="all")
     d.add_argument("--styles", default="classic", metavar="A,B", help="perception: the renderer's style families "
-                   "(classic, backdrop, clutter, dim, shapes; `training` = all but shapes, the held-out family)")
+                   "(classic, backdrop, clutter, dim, patterns, shapes; `training` = classic, backdrop, clutter, dim; "
+                   "shapes is the held-out family)")
     d.add_argument("--product", choices=("dronet", "covnet", "all"), default="dronet",
                    help="dronet: single frames with images; covnet: 12-frame sequences (ground truth only)")
     d.add_argument("--frames", type=int, default=None, help="DroNet frames (default 60000 train, 6000 val/test)")

@@ -10,6 +10,10 @@ Style families (`SceneStyle.for_family`), so a network cannot learn one world's 
 - `clutter`: the classic world with occluders beside the approach that hide part of the gates, gates of
   any hue and bar thickness;
 - `dim`: low light (gain, gamma), strong vignetting, near fog, gates of any hue;
+- `patterns`: the sky replaced by a world-fixed backdrop of stripes and plaids, posterised fractal noise in
+  a few flat colours, or line art; gates of any hue and bar thickness, with or without posts, sometimes
+  occluded. Added for a wider spread of backdrops; not in `TRAINING_FAMILIES`, so the shipped networks'
+  data commands (`--styles training`) draw what they drew before; name it in `--styles` to train on it;
 - `shapes`: a backdrop of random geometric shapes in random colours, floating gates (no posts) of any hue
   and bar thickness. Never used for training (`HELD_OUT_FAMILY`): the out-of-distribution test.
 
@@ -33,9 +37,9 @@ ImageRGB = NDArray[np.uint8]
 TEXTURE_TILE_PX = 512  # period of the ground texture
 TEXTURE_M_PER_PX = 0.08  # → 41 m period; the texture holds 3 × 3 periods around the camera
 GROUND_KINDS = ("noise", "grass", "checker", "patches", "tiles")
-STYLE_FAMILIES = ("classic", "backdrop", "clutter", "dim", "shapes")
+STYLE_FAMILIES = ("classic", "backdrop", "clutter", "dim", "patterns", "shapes")
 HELD_OUT_FAMILY = "shapes"
-TRAINING_FAMILIES = tuple(f for f in STYLE_FAMILIES if f != HELD_OUT_FAMILY)
+TRAINING_FAMILIES = ("classic", "backdrop", "clutter", "dim")
 BACKDROP_SIZE = (256, 1024)  # equirectangular: elevation +90°…−90° down the rows, azimuth −180°…180° across
 OTHER_LABEL = 255  # ID-buffer value for posts and distractors
 # Box corners: index = (sx > 0) + 2 (sy > 0) + 4 (sz > 0); faces as corner cycles, one per axis sign.
@@ -69,7 +73,7 @@ class SceneStyle:
     sun_dir_ned: tuple[float, float, float]  # unit vector towards the sun
     ambient: float  # shade = ambient + (1 − ambient) · max(0, n · sun); 1 = no shading
     family: str = "classic"
-    backdrop: str = "none"  # "none" (the sky), "fractal" or "shapes"
+    backdrop: str = "none"  # "none" (the sky), "fractal", "patterns" or "shapes"
     gate_bar_m: float = GATE_BAR_M  # the opening stays 1.6 m; the outer size grows with the bars
     occluders: float = 0.0  # per gate, the chance of an occluder beside its approach
     vignette: float = 0.0  # corner darkening: 1 − vignette · (r / r_corner)²
@@ -127,6 +131,9 @@ class SceneStyle:
         if family == "dim":
             look.update(gain=u(0.3, 0.6), gamma=u(1.1, 1.6), vignette=u(0.3, 0.7))
             return replace(base, gate_rgb=any_gate, fog_m=u(10.0, 30.0), sun_glow=0.0, **look)
+        if family == "patterns":
+            return replace(base, backdrop="patterns", gate_rgb=any_gate, gate_bar_m=bar, posts=bool(u() < 0.5),
+                           occluders=u(0.2, 0.7) if u() < 0.4 else 0.0, **look)
         return replace(base, backdrop="shapes", gate_rgb=any_gate, gate_bar_m=bar, posts=False, **look)
 
 
@@ -142,6 +149,8 @@ def make_backdrop(style: SceneStyle, rng: np.random.Generator) -> ImageRGB | Non
         field = _periodic_noise(rng, w, u(4.0, 40.0), u(1.4, 2.6))[:h]  # periodic across the azimuth
         t = 0.5 + 0.5 * np.tanh(u(0.6, 1.5) * field)
         return np.clip(a + (b - a) * t[..., None], 0, 255).astype(np.uint8)
+    if style.backdrop == "patterns":
+        return _pattern_backdrop(rng, h, w)
     import cv2
 
     img = np.empty((h, w, 3), np.uint8)
@@ -159,6 +168,36 @@ def make_backdrop(style: SceneStyle, rng: np.random.Generator) -> ImageRGB | Non
             pts = np.array([[cx + int(u(-size, size)), cy + int(u(-size, size))] for _ in range(3)], np.int32)
             cv2.fillConvexPoly(img, pts, colour)
     return img
+
+
+def _pattern_backdrop(rng: np.random.Generator, h: int, w: int) -> ImageRGB:
+    """Stripes or plaid (one or two oriented waves), posterised fractal noise, or line art, in 2–4 flat
+    colours; periodic across the azimuth but for the line art."""
+    import cv2
+
+    u = rng.uniform
+    colours = np.array([_hsv(u(0, 1), u(0.0, 0.9), u(0.15, 0.95)) for _ in range(int(rng.integers(2, 5)))],
+                       np.uint8)
+    kind = int(rng.integers(3))
+    if kind == 2:
+        img = np.empty((h, w, 3), np.uint8)
+        img[:] = colours[0]
+        for _ in range(int(rng.integers(30, 120))):
+            pts = np.cumsum(rng.normal(0.0, u(10, 80), (int(rng.integers(2, 6)), 2)), axis=0) + (u(0, w), u(0, h))
+            colour = tuple(int(c) for c in colours[int(rng.integers(1, len(colours)))])
+            cv2.polylines(img, [pts.astype(np.int32)], False, colour, int(rng.integers(1, 12)))
+        return img
+    if kind == 0:
+        az = np.linspace(0.0, 2 * math.pi, w, endpoint=False, dtype=np.float32)[None, :]
+        el = np.linspace(0.0, math.pi / 2, h, dtype=np.float32)[:, None] * (w / h / 4)  # same px scale as azimuth
+        field = np.zeros((h, w), np.float32)
+        for _ in range(int(rng.integers(1, 3))):
+            cycles = int(rng.integers(6, 90))  # whole cycles round the azimuth keep it seamless
+            field += np.sin(cycles * (az + u(-2.0, 2.0) * el * 4) + u(0, 2 * math.pi)).astype(np.float32)
+    else:
+        field = _periodic_noise(rng, w, u(4.0, 40.0), u(1.2, 2.4))[:h]
+    edges = np.quantile(field, np.linspace(0, 1, len(colours) + 1)[1:-1])
+    return colours[np.searchsorted(edges, field)]
 
 
 def camera_look(image: ImageRGB, style: SceneStyle) -> ImageRGB:
