@@ -10,6 +10,9 @@
 #          the tables under models/cards, so run it again after ship_switcher.sh re-flies the races.
 #   longer: the DroNet continued for eight more epochs and flown on the validation courses, not shipped
 #           (models/cards/dronet_longer/README.md; ~50 min on 2 vCPU, after `train`'s data)
+#   patterns: the DroNet continued on a fifth style family, `patterns`, with CovNet and the novelty
+#           statistics fitted to it, evaluated and flown on the validation courses, not shipped
+#           (models/cards/patterns/README.md; ~1 h 40 min on 2 vCPU, after `train`'s data)
 set -e
 cd "$(dirname "$0")/../.."
 B=.venv/bin
@@ -33,6 +36,44 @@ if [ "$1" = longer ]; then
   $B/uds eval perception --out $K/eval --dronet $C/dronet.pt --covnet $C/covnet.pt --held-out data/perception_shapes \
      --quiet
   cp $C/dronet_log.jsonl $C/novelty.card.json $K/
+  exit 0
+fi
+if [ "$1" = patterns ]; then
+  C=runs/pat
+  K=models/cards/patterns
+  S=classic,backdrop,clutter,dim,patterns
+  $B/uds data perception --product dronet --split train --frames 75000 --styles $S --out data/perception_p
+  $B/uds data perception --product dronet --split val --styles $S --out data/perception_p
+  $B/uds data perception --product dronet --split test --styles $S --out data/perception_p
+  $B/uds train dronet --data data/perception_p --out $C --init models/weights/dronet.pt --epochs 4 --lr 3e-4 --seed 0 \
+     --fp32
+  $B/uds train covnet --data data/perception --out $C --dronet $C/dronet.pt --loss nll
+  $B/uds train covnet --data data/perception --out $C --dronet $C/dronet.pt --loss mse
+  cp $C/covnet_nll.pt $C/covnet.pt
+  $B/uds train novelty --data data/perception_p --held-out data/perception_shapes --dronet $C/dronet.pt --out $C \
+     --card $C/novelty.md
+  $B/uds export onnx --dronet $C/dronet.pt --covnet $C/covnet.pt --out-dir $C
+  $B/uds eval perception --out $C/eval --dronet $C/dronet.pt --covnet $C/covnet.pt \
+     --held-out data/perception_shapes --compare-dronet models/weights/dronet.pt --quiet --json > $C/eval.json
+  for n in heavy paper; do
+    $B/uds bench race --flights 200 --seed0 990000 --planners uds --noise $n --jobs 2 --fresh \
+       --switcher models/weights/switcher.npz --weights $C --out $K/validation_$n
+  done
+  # the novelty statistics fitted to the four families' frames instead (as the shipped ones are), flown the same way
+  mkdir -p ${C}_n4 && cp $C/dronet.pt $C/dronet.onnx $C/covnet.pt $C/covnet.onnx ${C}_n4/
+  $B/uds train novelty --data data/perception --held-out data/perception_shapes --dronet ${C}_n4/dronet.pt \
+     --out ${C}_n4 --card ${C}_n4/novelty.md
+  for n in heavy paper; do
+    $B/uds bench race --flights 200 --seed0 990000 --planners uds --noise $n --jobs 2 --fresh \
+       --switcher models/weights/switcher.npz --weights ${C}_n4 --out $K/validation_novelty4_$n
+  done
+  # the candidate as flown best (`--weights models/cards/patterns/weights`), the five-family novelty fit beside it
+  mkdir -p $K/weights
+  cp ${C}_n4/dronet.pt ${C}_n4/dronet.onnx ${C}_n4/covnet.pt ${C}_n4/covnet.onnx ${C}_n4/novelty.npz $K/weights/
+  cp $C/novelty.npz $K/weights/novelty_five_families.npz
+  cp $C/dronet_log.jsonl $C/covnet_nll_log.jsonl $K/
+  cp $C/novelty.md $K/novelty.md && cp ${C}_n4/novelty.md $K/novelty4.md
+  cp $C/eval/result.json $K/eval_result.json
   exit 0
 fi
 if [ "$1" = train ]; then
