@@ -11,8 +11,8 @@
 #   longer: the DroNet continued for eight more epochs and flown on the validation courses, not shipped
 #           (models/cards/dronet_longer/README.md; ~50 min on 2 vCPU, after `train`'s data)
 #   patterns: the DroNet continued on a fifth style family, `patterns`, with CovNet and the novelty
-#           statistics fitted to it, evaluated and flown on the validation courses, not shipped
-#           (models/cards/patterns/README.md; ~1 h 40 min on 2 vCPU, after `train`'s data)
+#           statistics fitted to it, evaluated and flown on the validation courses, not shipped, then one label
+#           round on it (models/cards/patterns/README.md; ~2 h 40 min on 2 vCPU, after `train`'s data)
 set -e
 cd "$(dirname "$0")/../.."
 B=.venv/bin
@@ -74,6 +74,19 @@ if [ "$1" = patterns ]; then
   cp $C/dronet_log.jsonl $C/covnet_nll_log.jsonl $K/
   cp $C/novelty.md $K/novelty.md && cp ${C}_n4/novelty.md $K/novelty4.md
   cp $C/eval/result.json $K/eval_result.json
+  # one label round flown by the shipped switcher on it (250 flights, ~52 min), a switcher trained on that
+  # round alone (the shipped recipe), flown on the validation courses
+  $B/uds data planner --flights 250 --seed0 926000 --jobs 2 --horizon 6 --gates-ahead 2 \
+     --behaviour models/weights/switcher.npz --epsilon 0.25 --classes min-acc,min-jerk,min-jerk-stop \
+     --weights $K/weights --out data/planner10_pat
+  mkdir -p $K/labels_r1 $K/relabel1_switcher && cp data/planner10_pat/samples.npz data/planner10_pat/meta.json $K/labels_r1/
+  $B/uds train switcher --data data/planner10_pat --out runs/sw_pat --seed 0 --objective regress --label-cost time \
+     --crash-penalty 240 --classes min-acc,min-jerk,min-jerk-stop
+  cp runs/sw_pat/switcher.npz runs/sw_pat/switcher.pt $K/relabel1_switcher/
+  for n in heavy paper; do
+    $B/uds bench race --flights 200 --seed0 990000 --planners uds --noise $n --jobs 2 --fresh \
+       --switcher runs/sw_pat/switcher.npz --weights $K/weights --out $K/relabel1_$n
+  done
   exit 0
 fi
 if [ "$1" = train ]; then
