@@ -16,23 +16,27 @@
 set -e
 cd "$(dirname "$0")/../.."
 B=.venv/bin
+# CovNet (both losses, nll shipped) on the predictions of DroNet $1/dronet.pt, the novelty statistics fitted to
+# the frames of $2, and the ONNX export, all into $1
+fit_beside() {
+  $B/uds train covnet --data data/perception --out "$1" --dronet "$1/dronet.pt" --loss nll
+  $B/uds train covnet --data data/perception --out "$1" --dronet "$1/dronet.pt" --loss mse
+  cp "$1/covnet_nll.pt" "$1/covnet.pt"
+  $B/uds train novelty --data "$2" --held-out data/perception_shapes --dronet "$1/dronet.pt" --out "$1" \
+     --card "$1/novelty.md"
+  $B/uds export onnx --dronet "$1/dronet.pt" --covnet "$1/covnet.pt" --out-dir "$1"
+}
+# switcher $1 on the networks in $2, on the 200 validation courses (seeds from 990,000) at both noise levels,
+# into $3_heavy and $3_paper
+valrace() { for n in heavy paper; do $B/uds bench race --flights 200 --seed0 990000 --planners uds --noise $n \
+  --jobs 2 --fresh --switcher "$1" --weights "$2" --out "$3_$n"; done; }
 if [ "$1" = longer ]; then
   C=runs/dronet_s3
   K=models/cards/dronet_longer
   $B/uds train dronet --data data/perception --out $C --init models/weights/dronet.pt --epochs 8 --lr 3e-4 --seed 0 --fp32
-  $B/uds train covnet --data data/perception --out $C --dronet $C/dronet.pt --loss nll
-  $B/uds train covnet --data data/perception --out $C --dronet $C/dronet.pt --loss mse
-  cp $C/covnet_nll.pt $C/covnet.pt
-  $B/uds train novelty --data data/perception --held-out data/perception_shapes --dronet $C/dronet.pt --out $C \
-     --card $C/novelty.md
-  $B/uds export onnx --dronet $C/dronet.pt --covnet $C/covnet.pt --out-dir $C
-  for n in heavy paper; do
-    $B/uds bench race --flights 200 --seed0 990000 --planners uds --noise $n --jobs 2 --fresh \
-       --switcher models/cards/dagger/behaviour_r8.npz --weights $C --out $K/validation_$n
-    # the 240 s switcher shipped after it, on the same courses
-    $B/uds bench race --flights 200 --seed0 990000 --planners uds --noise $n --jobs 2 --fresh \
-       --switcher models/weights/switcher.npz --weights $C --out $K/validation_p240_$n
-  done
+  fit_beside $C data/perception
+  valrace models/cards/dagger/behaviour_r8.npz $C $K/validation
+  valrace models/weights/switcher.npz $C $K/validation_p240  # the 240 s switcher shipped after it
   $B/uds eval perception --out $K/eval --dronet $C/dronet.pt --covnet $C/covnet.pt --held-out data/perception_shapes \
      --quiet
   cp $C/dronet_log.jsonl $C/novelty.card.json $K/
@@ -47,26 +51,15 @@ if [ "$1" = patterns ]; then
   $B/uds data perception --product dronet --split test --styles $S --out data/perception_p
   $B/uds train dronet --data data/perception_p --out $C --init models/weights/dronet.pt --epochs 4 --lr 3e-4 --seed 0 \
      --fp32
-  $B/uds train covnet --data data/perception --out $C --dronet $C/dronet.pt --loss nll
-  $B/uds train covnet --data data/perception --out $C --dronet $C/dronet.pt --loss mse
-  cp $C/covnet_nll.pt $C/covnet.pt
-  $B/uds train novelty --data data/perception_p --held-out data/perception_shapes --dronet $C/dronet.pt --out $C \
-     --card $C/novelty.md
-  $B/uds export onnx --dronet $C/dronet.pt --covnet $C/covnet.pt --out-dir $C
+  fit_beside $C data/perception_p
   $B/uds eval perception --out $C/eval --dronet $C/dronet.pt --covnet $C/covnet.pt \
      --held-out data/perception_shapes --compare-dronet models/weights/dronet.pt --quiet --json > $C/eval.json
-  for n in heavy paper; do
-    $B/uds bench race --flights 200 --seed0 990000 --planners uds --noise $n --jobs 2 --fresh \
-       --switcher models/weights/switcher.npz --weights $C --out $K/validation_$n
-  done
+  valrace models/weights/switcher.npz $C $K/validation
   # the novelty statistics fitted to the four families' frames instead (as the shipped ones are), flown the same way
   mkdir -p ${C}_n4 && cp $C/dronet.pt $C/dronet.onnx $C/covnet.pt $C/covnet.onnx ${C}_n4/
   $B/uds train novelty --data data/perception --held-out data/perception_shapes --dronet ${C}_n4/dronet.pt \
      --out ${C}_n4 --card ${C}_n4/novelty.md
-  for n in heavy paper; do
-    $B/uds bench race --flights 200 --seed0 990000 --planners uds --noise $n --jobs 2 --fresh \
-       --switcher models/weights/switcher.npz --weights ${C}_n4 --out $K/validation_novelty4_$n
-  done
+  valrace models/weights/switcher.npz ${C}_n4 $K/validation_novelty4
   # the candidate as flown best (`--weights models/cards/patterns/weights`), the five-family novelty fit beside it
   mkdir -p $K/weights
   cp ${C}_n4/dronet.pt ${C}_n4/dronet.onnx ${C}_n4/covnet.pt ${C}_n4/covnet.onnx ${C}_n4/novelty.npz $K/weights/
@@ -83,10 +76,7 @@ if [ "$1" = patterns ]; then
   $B/uds train switcher --data data/planner10_pat --out runs/sw_pat --seed 0 --objective regress --label-cost time \
      --crash-penalty 240 --classes min-acc,min-jerk,min-jerk-stop
   cp runs/sw_pat/switcher.npz runs/sw_pat/switcher.pt $K/relabel1_switcher/
-  for n in heavy paper; do
-    $B/uds bench race --flights 200 --seed0 990000 --planners uds --noise $n --jobs 2 --fresh \
-       --switcher runs/sw_pat/switcher.npz --weights $K/weights --out $K/relabel1_$n
-  done
+  valrace runs/sw_pat/switcher.npz $K/weights $K/relabel1
   exit 0
 fi
 if [ "$1" = train ]; then
