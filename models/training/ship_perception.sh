@@ -13,6 +13,8 @@
 #   patterns: the DroNet continued on a fifth style family, `patterns`, with CovNet and the novelty
 #           statistics fitted to it, evaluated and flown on the validation courses, not shipped, then one label
 #           round on it (models/cards/patterns/README.md; ~2 h 40 min on 2 vCPU, after `train`'s data)
+#   relabel [FIRST LAST]: label rounds FIRST (2) to LAST (3) on that perception, each flown by the switcher
+#           the rounds before it gave, a switcher on all of them flown on the validation courses (~1 h a round)
 set -e
 cd "$(dirname "$0")/../.."
 B=.venv/bin
@@ -77,6 +79,27 @@ if [ "$1" = patterns ]; then
      --crash-penalty 240 --classes min-acc,min-jerk,min-jerk-stop
   cp runs/sw_pat/switcher.npz runs/sw_pat/switcher.pt $K/relabel1_switcher/
   valrace runs/sw_pat/switcher.npz $K/weights $K/relabel1
+  exit 0
+fi
+if [ "$1" = relabel ]; then
+  # more label rounds on the patterns perception, each flown by the switcher the rounds before it gave (round
+  # N: 250 flights from seed 925,000 + 1,000 N, ~52 min), a switcher trained on every round so far with the
+  # shipped recipe, flown on the validation courses (~8 min); the rounds from ${2:-2} to ${3:-3}
+  K=models/cards/patterns
+  L=$K/labels_r1
+  for r in $(seq 2 "${3:-3}"); do
+    L=$L,$K/labels_r$r
+    [ "$r" -lt "${2:-2}" ] && continue
+    $B/uds data planner --flights 250 --seed0 $((925000 + 1000 * r)) --jobs 2 --horizon 6 --gates-ahead 2 \
+       --behaviour $K/relabel$((r - 1))_switcher/switcher.npz --epsilon 0.25 \
+       --classes min-acc,min-jerk,min-jerk-stop --weights $K/weights --out data/planner_pat_r$r
+    mkdir -p $K/labels_r$r $K/relabel${r}_switcher
+    cp data/planner_pat_r$r/samples.npz data/planner_pat_r$r/meta.json $K/labels_r$r/
+    $B/uds train switcher --data $L --out runs/sw_pat_r$r --seed 0 --objective regress --label-cost time \
+       --crash-penalty 240 --classes min-acc,min-jerk,min-jerk-stop
+    cp runs/sw_pat_r$r/switcher.npz runs/sw_pat_r$r/switcher.pt $K/relabel${r}_switcher/
+    valrace runs/sw_pat_r$r/switcher.npz $K/weights $K/relabel$r
+  done
   exit 0
 fi
 if [ "$1" = train ]; then
