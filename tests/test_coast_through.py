@@ -16,10 +16,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from hypothesis import given
+from hypothesis import strategies as st
 
 from app.core.frames import gate_pose_body, rot_to_quat, rot_z
 from app.core.pipeline import FixedSelector, Pipeline, PipelineConfig, TickReason, VehicleState
-from app.core.planners import TIME_ALLOCATION, Strategy
+from app.core.planners import TIME_ALLOCATION, KinematicState, Strategy
 from models.runtime.perception import PerceptionEstimate
 
 GATE_A = np.array([10.0, 0.0, -2.0])
@@ -160,3 +162,17 @@ def test_a_last_gate_found_still_ahead_on_one_sighting_is_braked_for() -> None:
     assert _cannot_stop_short(pos, vel, true), "the scene did not come about: it could stop short"
     assert reason is TickReason.COAST, f"{reason.value} where the coast ran out, on two sightings since the reset"
     assert pipe.done
+
+
+
+@given(st.floats(3.0, 8.0), st.floats(-3.0, 3.0), st.floats(-1.0, 1.0))
+def test_a_brake_moving_away_from_the_gate_never_counts_as_unable_to_stop_short(
+        speed_m_s: float, v_east_m_s: float, v_down_m_s: float) -> None:
+    # 3 m short of gate A: flying at it this fast, a brake at `safe`'s rate ends in it; flying away from it as
+    # fast (with any sideways part), v²/2a is as large but a brake cannot end in it.
+    pipe = Pipeline(SeesOnCue([GATE_A], set()), FixedSelector(Strategy.MIN_JERK),  # type: ignore[arg-type]
+                    [(GATE_A, 0.0)])
+    pos = GATE_A - np.array([3.0, 0.0, 0.0])  # v²/2a ≥ 1.8 m against 3 − `commit_within_m` = 1.5 m
+    assert pipe._cannot_stop_short(KinematicState(pos, np.array([speed_m_s, 0.0, 0.0]), np.zeros(3)))
+    away = np.array([-speed_m_s, v_east_m_s, v_down_m_s])
+    assert not pipe._cannot_stop_short(KinematicState(pos, away, np.zeros(3)))
