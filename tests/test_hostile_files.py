@@ -122,40 +122,18 @@ def _write(path: Path, text: str) -> Path:
     return path
 
 
-@pytest.mark.parametrize("case, text, key", JSON_NUMBERS, ids=[c[0] for c in JSON_NUMBERS])
-def test_track_json_numbers(tmp_path: Path, case: str, text: str, key: str) -> None:
-    path = _write(tmp_path / "course.json", text)
-    with pytest.raises(TrackError) as info:
-        load_track(path)
-    msg = one_line(info.value)
-    assert str(path) in msg and key in msg, msg
+TRACK_CASES = ([(c, t, k, "json") for c, t, k in JSON_NUMBERS + JSON_SHAPES + JSON_DAMAGE]
+               + [(c, t, k, "toml") for c, t, k in TOML_CASES])
 
 
-@pytest.mark.parametrize("case, text, key", JSON_SHAPES, ids=[c[0] for c in JSON_SHAPES])
-def test_track_json_shapes(tmp_path: Path, case: str, text: str, key: str) -> None:
-    path = _write(tmp_path / "course.json", text)
-    with pytest.raises(TrackError) as info:
-        load_track(path)
-    msg = one_line(info.value)
-    assert str(path) in msg and key in msg, msg
-
-
-@pytest.mark.parametrize("case, text, words", JSON_DAMAGE, ids=[c[0] for c in JSON_DAMAGE])
-def test_track_json_damage(tmp_path: Path, case: str, text: str, words: str) -> None:
-    path = _write(tmp_path / "course.json", text)
+@pytest.mark.parametrize("case, text, words, suffix", TRACK_CASES, ids=[f"{c[3]}-{c[0]}" for c in TRACK_CASES])
+def test_track_file_faults(tmp_path: Path, case: str, text: str, words: str, suffix: str) -> None:
+    # bad numbers, wrong shapes, damaged files: one line naming the file and what is wrong
+    path = _write(tmp_path / f"course.{suffix}", text)
     with pytest.raises(TrackError) as info:
         load_track(path)
     msg = one_line(info.value)
     assert str(path) in msg and words in msg, msg
-
-
-@pytest.mark.parametrize("case, text, key", TOML_CASES, ids=[c[0] for c in TOML_CASES])
-def test_track_toml(tmp_path: Path, case: str, text: str, key: str) -> None:
-    path = _write(tmp_path / "course.toml", text)
-    with pytest.raises(TrackError) as info:
-        load_track(path)
-    msg = one_line(info.value)
-    assert str(path) in msg and key in msg, msg
 
 
 TRACK_NAMES = [
