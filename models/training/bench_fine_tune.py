@@ -85,7 +85,7 @@ def _markdown(res: dict[str, Any]) -> str:
             f"{r(res[name]['in_distribution'], 'mae_disturbed')} |" for name in ("before", "after")]
     return "\n".join([
         "# Fine-tuning DroNet on five minutes of an unfamiliar look",
-        "", "`python -m models.training.bench_fine_tune --out models/cards/fine_tune`", "",
+        "", f"`{res.get('command', 'python -m models.training.bench_fine_tune')}`", "",
         f"{res['frames']:,} frames ({res['seconds_of_flight']:.0f} s of flight) of the held-out style family; "
         f"{res['epochs']} epochs from `{res['init']}`; data {res['data_wall_s']} s, training {res['train_wall_s']} s "
         "on 2 vCPU.", "",
@@ -104,6 +104,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--held-out", default="data/perception_shapes")
     ap.add_argument("--init", default="models/weights/dronet.pt")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--epochs", type=int, default=3, help="fine-tuning epochs (the best on the validation frames "
+                    "is kept)")
     args = ap.parse_args(argv)
     out = Path(args.out)
     for folder in (Path(args.data), Path(args.held_out)):
@@ -112,7 +114,9 @@ def main(argv: list[str] | None = None) -> int:
                   file=sys.stderr)
             return 2
     out.mkdir(parents=True, exist_ok=True)
-    res = run(Path(args.work), Path(args.data), Path(args.held_out), Path(args.init), args.seed)
+    res = run(Path(args.work), Path(args.data), Path(args.held_out), Path(args.init), args.seed, args.epochs)
+    res["command"] = " ".join(["python -m models.training.bench_fine_tune", "--out", str(out)]
+                              + ([] if args.epochs == 3 else ["--epochs", str(args.epochs)]))
     (out / "result.json").write_text(json.dumps(res, indent=2) + "\n")
     (out / "result.md").write_text(_markdown(res))
     print(_markdown(res))

@@ -124,6 +124,8 @@ $B/uds export onnx
 mkdir -p models/cards
 $B/uds bench perception --seconds 5 --out models/cards/bench
 $B/python -m models.training.bench_fine_tune --out models/cards/fine_tune  # before the evaluation, which reads it
+# ten epochs instead of three, beside it (models/cards/fine_tune/epochs10/result.md): not the recipe
+$B/python -m models.training.bench_fine_tune --out models/cards/fine_tune/epochs10 --work data/fine_tune10 --epochs 10
 $B/uds eval perception --json --out models/cards/eval --figure models/cards/noise_levels.png --cards models/weights \
    --bench-json models/cards/bench/result.json --compare-covnet models/weights/covnet_$OTHER.pt \
    --held-out data/perception_shapes --compare-dronet models/weights/classic/dronet.pt \
