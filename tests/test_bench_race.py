@@ -161,6 +161,22 @@ def test_weights_folder_flies_the_networks_it_holds(bench: tuple[RaceBench, Path
 
 
 @pytest.mark.slow
+def test_a_race_in_another_style_flies_other_frames(bench: tuple[RaceBench, Path]) -> None:
+    """--style: the same course and seed drawn in the held-out look flies another flight, and says so."""
+    from sim_bridge.bench.race import run_bench_race
+
+    shipped, _ = bench
+    r = run_bench_race(1, ["uds"], seed0=1_000_003, jobs=1, progress=False, style="shapes")
+    assert r.style == "shapes" and shipped.style == "classic"
+    mine = next(f for f in shipped.traces if f["planner"] == "uds" and f["seed"] == 1_000_003)["trace"]
+    assert r.traces[0]["trace"]["sigma2_sum"] != mine["sigma2_sum"], "the frames were the classic ones"
+    assert "drawn in the `shapes` style" in table_md(r.to_json())
+    assert "style" not in table_md(shipped.to_json()).split("\n")[0]
+    with pytest.raises(ValueError, match="choose one of"):
+        run_bench_race(1, ["uds"], seed0=1_000_003, jobs=1, progress=False, style="photo")
+
+
+@pytest.mark.slow
 def test_smoke_explains_every_crash(bench: tuple[RaceBench, Path]) -> None:
     """Every crash the referee calls gets a cause from the crash anatomy, in the result and in the table."""
     r, out = bench
@@ -199,3 +215,12 @@ def test_compare_pairs_races_by_method_and_seed() -> None:
     assert by["uds"]["success_before"] == 0.5 and by["uds"]["success_after"] == 0.75
     assert by["uds"]["lap_before_s"] == 11.5 and by["uds"]["lap_after_s"] == 11.0
     assert (by["min-acc"]["won"], by["min-acc"]["lost"]) == (0, 0)
+
+
+def test_cli_refuses_an_unknown_style_in_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    from app.cli.main import main
+
+    code = main(["bench", "race", "--flights", "1", "--style", "photo"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1, err
+    assert "--style 'photo'" in err[0] and "shapes" in err[0]

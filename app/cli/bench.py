@@ -47,7 +47,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             if p not in PLANNERS:
                 raise UserError(f"unknown planner {p!r}; valid: {', '.join(PLANNERS)}")
         from sim_bridge.jobs import JOBS_DIR
+        from sim_bridge.world.scene import STYLE_FAMILIES
 
+        if args.style not in STYLE_FAMILIES:
+            raise UserError(f"--style {args.style!r}: choose one of {', '.join(STYLE_FAMILIES)}")
         if args.weights is not None:
             from models.runtime.perception import default_paths
 
@@ -63,7 +66,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         rresult = run_bench_race(args.flights, planners, seed0=args.seed0, noise=args.noise, jobs=exec_config(args),
                                  use_filter=not args.no_filter, progress=not args.quiet,
                                  switcher=args.switcher, unfamiliar_nu=args.unfamiliar_nu, store=store,
-                                 max_var_sum=args.max_var_sum, weights_dir=args.weights)
+                                 max_var_sum=args.max_var_sum, weights_dir=args.weights, style=args.style)
         rjson = rresult.to_json()
         print(table_md(rjson), end="", flush=True)
         if args.out:
@@ -137,6 +140,9 @@ def add_commands(sub: Any) -> None:
     b.add_argument("--weights", default=None, metavar="DIR",
                    help="race: the folder of the networks to fly, DroNet, CovNet and novelty statistics as "
                    "`uds export onnx` writes them (default: the shipped models/weights)")
+    b.add_argument("--style", default="classic", metavar="FAMILY",
+                   help="race: the renderer's style family every course is drawn in: classic (default), backdrop, "
+                   "clutter, dim, patterns or shapes (the one kept out of training)")
     b.add_argument("--quiet", action="store_true")
     outputs(b)
     b.set_defaults(func=_cmd_bench)

@@ -99,14 +99,14 @@ def _init(payload: dict[str, Any]) -> None:
 RACE_JOBS_VERSION = 1  # what a stored race flight holds; a change makes old stores refused, not mixed
 
 
-def _job(args: tuple[int, str, str, bool, float, float]) -> dict[str, Any]:
+def _job(args: tuple[int, str, str, bool, float, float, str]) -> dict[str, Any]:
     from sim_bridge.flights.lockstep_runner import RunConfig, run_lockstep
     from sim_bridge.world.tracks import load_track
 
-    seed, planner, noise, use_filter, unfamiliar_nu, max_var_sum = args
+    seed, planner, noise, use_filter, unfamiliar_nu, max_var_sum, style = args
     r = run_lockstep(load_track(f"random:{seed}"), planner, _WORKER["perception"],
                      RunConfig(seed=seed, noise=noise, use_filter=use_filter, unfamiliar_nu=unfamiliar_nu,
-                               max_var_sum=max_var_sum),
+                               max_var_sum=max_var_sum, style=style),
                      switcher_path=_WORKER["switcher"],
                      stop_at_landing=True)  # PX4's descent adds nothing to the score
     return {**r.to_json(with_trace=True), "seed": seed, "planner": planner}
@@ -170,6 +170,7 @@ class RaceBench(Result):
     executor: str = ""  # where the flights ran (`sim_bridge.jobs.ExecConfig.describe`)
     weights: str | None = None  # the networks' folder (None: the shipped models/weights)
     files_sha256: dict[str, str] = field(default_factory=dict)  # the networks and switcher flown, by their bytes
+    style: str = "classic"  # the renderer's style family the courses were drawn in
 
     # Where and how fast it ran: OUT/timing.json, not result.json, which is the same bytes wherever it ran.
     TIMING = ("wall_time_s", "executor")
@@ -189,27 +190,31 @@ def run_bench_race(flights: int, planners: list[str], seed0: int = 1_000_000, no
                    jobs: int | ExecConfig = 2, use_filter: bool = True, backend: str = "onnx",
                    progress: bool = True, switcher: str | None = None, unfamiliar_nu: float = UNFAMILIAR_NU,
                    store: str | Path | None = None, max_var_sum: float = MAX_VAR_SUM,
-                   weights_dir: str | Path | None = None) -> RaceBench:
+                   weights_dir: str | Path | None = None, style: str = "classic") -> RaceBench:
     """Fly `flights` seeds × `planners` and summarize. The result's `traces` (per flight: planner, seed,
     success, crash and the per-tick trace) is for the plots only. `jobs`: local processes, or where to run
     (`sim_bridge.jobs`); `store`: a folder that keeps each finished flight, so a stopped run resumes;
-    `weights_dir`: the folder of the networks to fly (default: the shipped ones)."""
+    `weights_dir`: the folder of the networks to fly (default: the shipped ones); `style`: the renderer's style
+    family every course is drawn in."""
     from tqdm import tqdm
 
+    from sim_bridge.world.scene import STYLE_FAMILIES
 
+    if style not in STYLE_FAMILIES:
+        raise ValueError(f"style {style!r}: choose one of {', '.join(STYLE_FAMILIES)}")
     if seed0 < VALIDATION_SEED0 or (seed0 < 1_000_000 and seed0 + flights > 1_000_000):
         raise ValueError("race seeds are the validation races 990,000–999,999 or the benchmark's from 1,000,000 "
                          "(training data uses the seeds below)")
     cfg = jobs if isinstance(jobs, ExecConfig) else ExecConfig(jobs=jobs)
     t0 = time.perf_counter()
-    work = [(f"{p}-{seed0 + k}", (seed0 + k, p, noise, use_filter, unfamiliar_nu, max_var_sum))
+    work = [(f"{p}-{seed0 + k}", (seed0 + k, p, noise, use_filter, unfamiliar_nu, max_var_sum, style))
             for k in range(flights) for p in planners]
     payload = race_payload(backend, switcher, weights_dir)
     sha = files_sha256(payload["files"])
     js = None if store is None else JobStore(store, {
         "what": "race", "version": RACE_JOBS_VERSION, "noise": noise, "filter": use_filter,
         "unfamiliar_nu": unfamiliar_nu, "max_var_sum": max_var_sum, "backend": backend,
-        "files_sha256": sha})
+        "files_sha256": sha, "style": style})
     bar = tqdm(total=len(work), unit="flight", desc="race", disable=not progress,
                mininterval=0.1 if sys.stderr.isatty() else 30.0)
     runs: list[dict[str, Any]] = []
@@ -229,7 +234,8 @@ def run_bench_race(flights: int, planners: list[str], seed0: int = 1_000_000, no
         runs=[{k: r.get(k) for k in ("planner", "seed", "success", "lap_time_s", "gates_passed", "crash",
                                      "mean_speed_m_s", "anatomy")} for r in runs],
         traces=[{k: r.get(k) for k in ("planner", "seed", "success", "crash", "trace")} for r in runs],
-        executor=cfg.describe(), weights=None if weights_dir is None else str(weights_dir), files_sha256=sha)
+        executor=cfg.describe(), weights=None if weights_dir is None else str(weights_dir), files_sha256=sha,
+        style=style)
 
 
 def _pct(x: float | None) -> str:
@@ -246,7 +252,9 @@ def table_md(result: dict[str, Any]) -> str:
     """The benchmark (its JSON, as result.json holds it) as Markdown: every method beside the paper's race
     table, then the switching methods' planner share beside the paper's UDS."""
     lines = [f"Race benchmark: {result['flights']} paired flights per method, noise `{result['noise']}`, seeds "
-             f"{result['seed0']}…, filter {'on' if result['filter'] else 'off'}, "
+             f"{result['seed0']}…, "
+             + ("" if result.get("style", "classic") == "classic" else f"drawn in the `{result['style']}` style, ")
+             + f"filter {'on' if result['filter'] else 'off'}, "
              + ("no hold on unfamiliar frames" if result.get("unfamiliar_nu", 4.0) >= 1e9
                 else f"hold at unfamiliarity ≥ {result.get('unfamiliar_nu', 4.0):g}")
              + ("" if result.get("max_var_sum", 1e9) >= 1e9
