@@ -15,6 +15,7 @@ from app.cli.common import (
     PLANNERS,
     UserError,
     add_jobs_args,
+    check_style,
     emit,
     exec_config,
     float_in,
@@ -47,10 +48,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             if p not in PLANNERS:
                 raise UserError(f"unknown planner {p!r}; valid: {', '.join(PLANNERS)}")
         from sim_bridge.jobs import JOBS_DIR
-        from sim_bridge.world.scene import STYLE_FAMILIES
 
-        if args.style not in STYLE_FAMILIES:
-            raise UserError(f"--style {args.style!r}: choose one of {', '.join(STYLE_FAMILIES)}")
+        check_style(args.style)
         if args.weights is not None:
             from models.runtime.perception import default_paths
 

@@ -74,6 +74,14 @@ def weights_switcher(args: argparse.Namespace) -> str | None:
     return str(default_switcher_path(args.weights))
 
 
+def check_style(style: str) -> None:
+    """`--style`: UserError (one line) unless it names one of the renderer's style families."""
+    from sim_bridge.world.scene import STYLE_FAMILIES
+
+    if style not in STYLE_FAMILIES:
+        raise UserError(f"--style {style!r}: choose one of {', '.join(STYLE_FAMILIES)}")
+
+
 # ---------------------------------------------------------------------------- argument validators
 # Command-line values cross a boundary: each is checked where it is parsed (finite, in range), so a bad
 # value is one line on stderr and exit code 2, before anything starts.

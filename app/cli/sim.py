@@ -12,6 +12,7 @@ from app.cli.common import (
     NOISE,
     PILOTS,
     UserError,
+    check_style,
     emit,
     float_in,
     int_in,
@@ -24,10 +25,7 @@ from app.cli.common import (
 def _cmd_sim(args: argparse.Namespace) -> int:
     if args.record and args.planner == "scripted":
         raise UserError("--record records UDS's flight program; the scripted pilot is not it: choose --planner")
-    from sim_bridge.world.scene import STYLE_FAMILIES
-
-    if args.style not in STYLE_FAMILIES:
-        raise UserError(f"--style {args.style!r}: choose one of {', '.join(STYLE_FAMILIES)}")
+    check_style(args.style)
     if args.style != "classic" and (args.transport == "mavlink" or args.planner == "scripted"):
         raise UserError("--style: a UDS planner on --transport lockstep only")
     if args.planner != "scripted" and args.transport == "mavlink":
