@@ -164,7 +164,6 @@ def test_a_last_gate_found_still_ahead_on_one_sighting_is_braked_for() -> None:
     assert pipe.done
 
 
-
 @given(st.floats(3.0, 8.0), st.floats(-3.0, 3.0), st.floats(-1.0, 1.0))
 def test_a_brake_moving_away_from_the_gate_never_counts_as_unable_to_stop_short(
         speed_m_s: float, v_east_m_s: float, v_down_m_s: float) -> None:

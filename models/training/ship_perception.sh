@@ -32,6 +32,20 @@ fit_beside() {
 # into $3_heavy and $3_paper
 valrace() { for n in heavy paper; do $B/uds bench race --flights 200 --seed0 990000 --planners uds --noise $n \
   --jobs 2 --fresh --switcher "$1" --weights "$2" --out "$3_$n"; done; }
+# label round $1 on the patterns perception (models/cards/patterns/weights): 250 flights from seed
+# 925,000 + 1,000·$1 (~52 min), flown by switcher $2 (ε 0.25), kept in labels_r$1; then a switcher trained on
+# the label folders $3 with the shipped recipe (240 s per crash, three classes), kept in relabel$1_switcher
+# and flown on the validation courses into relabel$1_{heavy,paper}
+pat_round() {
+  local K=models/cards/patterns C3=min-acc,min-jerk,min-jerk-stop D=data/planner_pat_r$1 R=runs/sw_pat_r$1
+  $B/uds data planner --flights 250 --seed0 $((925000 + 1000 * $1)) --jobs 2 --horizon 6 --gates-ahead 2 \
+     --behaviour "$2" --epsilon 0.25 --classes $C3 --weights $K/weights --out $D
+  mkdir -p $K/labels_r$1 $K/relabel$1_switcher && cp $D/samples.npz $D/meta.json $K/labels_r$1/
+  $B/uds train switcher --data "$3" --out $R --seed 0 --objective regress --label-cost time --crash-penalty 240 \
+     --classes $C3
+  cp $R/switcher.npz $R/switcher.pt $K/relabel$1_switcher/
+  valrace $R/switcher.npz $K/weights $K/relabel$1
+}
 if [ "$1" = longer ]; then
   C=runs/dronet_s3
   K=models/cards/dronet_longer
@@ -69,36 +83,18 @@ if [ "$1" = patterns ]; then
   cp $C/dronet_log.jsonl $C/covnet_nll_log.jsonl $K/
   cp $C/novelty.md $K/novelty.md && cp ${C}_n4/novelty.md $K/novelty4.md
   cp $C/eval/result.json $K/eval_result.json
-  # one label round flown by the shipped switcher on it (250 flights, ~52 min), a switcher trained on that
-  # round alone (the shipped recipe), flown on the validation courses
-  $B/uds data planner --flights 250 --seed0 926000 --jobs 2 --horizon 6 --gates-ahead 2 \
-     --behaviour models/weights/switcher.npz --epsilon 0.25 --classes min-acc,min-jerk,min-jerk-stop \
-     --weights $K/weights --out data/planner10_pat
-  mkdir -p $K/labels_r1 $K/relabel1_switcher && cp data/planner10_pat/samples.npz data/planner10_pat/meta.json $K/labels_r1/
-  $B/uds train switcher --data data/planner10_pat --out runs/sw_pat --seed 0 --objective regress --label-cost time \
-     --crash-penalty 240 --classes min-acc,min-jerk,min-jerk-stop
-  cp runs/sw_pat/switcher.npz runs/sw_pat/switcher.pt $K/relabel1_switcher/
-  valrace runs/sw_pat/switcher.npz $K/weights $K/relabel1
+  # one label round flown by the shipped switcher on it, a switcher trained on that round alone
+  pat_round 1 models/weights/switcher.npz $K/labels_r1
   exit 0
 fi
 if [ "$1" = relabel ]; then
-  # more label rounds on the patterns perception, each flown by the switcher the rounds before it gave (round
-  # N: 250 flights from seed 925,000 + 1,000 N, ~52 min), a switcher trained on every round so far with the
-  # shipped recipe, flown on the validation courses (~8 min); the rounds from ${2:-2} to ${3:-3}
+  # the rounds from ${2:-2} to ${3:-3}, each flown by the switcher the rounds before it gave, each switcher
+  # trained on every round so far (round 1 is `patterns`' own)
   K=models/cards/patterns
   L=$K/labels_r1
   for r in $(seq 2 "${3:-3}"); do
     L=$L,$K/labels_r$r
-    [ "$r" -lt "${2:-2}" ] && continue
-    $B/uds data planner --flights 250 --seed0 $((925000 + 1000 * r)) --jobs 2 --horizon 6 --gates-ahead 2 \
-       --behaviour $K/relabel$((r - 1))_switcher/switcher.npz --epsilon 0.25 \
-       --classes min-acc,min-jerk,min-jerk-stop --weights $K/weights --out data/planner_pat_r$r
-    mkdir -p $K/labels_r$r $K/relabel${r}_switcher
-    cp data/planner_pat_r$r/samples.npz data/planner_pat_r$r/meta.json $K/labels_r$r/
-    $B/uds train switcher --data $L --out runs/sw_pat_r$r --seed 0 --objective regress --label-cost time \
-       --crash-penalty 240 --classes min-acc,min-jerk,min-jerk-stop
-    cp runs/sw_pat_r$r/switcher.npz runs/sw_pat_r$r/switcher.pt $K/relabel${r}_switcher/
-    valrace runs/sw_pat_r$r/switcher.npz $K/weights $K/relabel$r
+    if [ "$r" -ge "${2:-2}" ]; then pat_round "$r" $K/relabel$((r - 1))_switcher/switcher.npz "$L"; fi
   done
   exit 0
 fi
