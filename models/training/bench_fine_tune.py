@@ -85,7 +85,7 @@ def _markdown(res: dict[str, Any]) -> str:
             f"{r(res[name]['in_distribution'], 'mae_disturbed')} |" for name in ("before", "after")]
     return "\n".join([
         "# Fine-tuning DroNet on five minutes of an unfamiliar look",
-        "", f"`{res.get('command', 'python -m models.training.bench_fine_tune')}`", "",
+        "", f"`{res['command']}`", "",
         f"{res['frames']:,} frames ({res['seconds_of_flight']:.0f} s of flight) of the held-out style family; "
         f"{res['epochs']} epochs from `{res['init']}`; data {res['data_wall_s']} s, training {res['train_wall_s']} s "
         "on 2 vCPU.", "",
@@ -115,8 +115,11 @@ def main(argv: list[str] | None = None) -> int:
             return 2
     out.mkdir(parents=True, exist_ok=True)
     res = run(Path(args.work), Path(args.data), Path(args.held_out), Path(args.init), args.seed, args.epochs)
+    # the command that writes this result: --out and every option set away from its default (--work is scratch)
+    moved = [(f"--{k.replace('_', '-')}", str(getattr(args, k))) for k in ("data", "held_out", "init", "seed", "epochs")
+             if getattr(args, k) != ap.get_default(k)]
     res["command"] = " ".join(["python -m models.training.bench_fine_tune", "--out", str(out)]
-                              + ([] if args.epochs == 3 else ["--epochs", str(args.epochs)]))
+                              + [w for pair in moved for w in pair])
     (out / "result.json").write_text(json.dumps(res, indent=2) + "\n")
     (out / "result.md").write_text(_markdown(res))
     print(_markdown(res))
